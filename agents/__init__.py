@@ -1,0 +1,1 @@
+"""Agents for stepstone-gym: the HZD controller (baseline) and learned policies."""

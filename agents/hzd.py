@@ -1,0 +1,215 @@
+"""The HZD controller: input-output linearization on a periodic gait + (robust) CBF-CLF-QP.
+
+Each tick, on the controller's *nominal* model (no payload):
+
+1. IO linearization of the gait's virtual constraints (paper eq. 4-6, 27-28):
+   ``y_ddot = Lf2_y + LgLf_y u``; ``u = u* + (LgLf_y)^-1 mu``.
+2. The unified QP of eq. (36) in the virtual input ``mu`` (4,):
+   ``min mu'mu + p delta^2`` subject to the (robust) RES-CLF, the (robust) time-varying
+   footstep ECBFs h1, h2 (eq. 40-41), the (robust) contact constraints
+   ``N >= delta_N``, ``|F| <= k_f N`` and the torque bounds ``|u| <= u_max``. Each group
+   is one flag; ``robust`` adds the worst case over the calibrated uncertainty box
+   (channels ``"output"`` = y_ddot, ``"swing"`` = swing-foot acceleration,
+   ``"contact"`` = contact force; see :mod:`safety_filter.robust_qp`).
+
+``delta_N = 0.1 m g`` uses the heaviest robot the uncertainty declares (nominal mass +
+the payload range's upper end), so that the bound holds for the true, unknown mass.
+If the QP fails even after relaxation, the controller applies the saturated
+``u*`` and says so (``HZDOutput.fallback``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from safety_filter.barriers import TwoCircleBarrier
+from safety_filter.clf import RESCLF
+from safety_filter.ecbf import tv_ecbf_row
+from safety_filter.qp import DEFAULT_BACKEND
+from safety_filter.robust_qp import (
+    ConstraintGroup,
+    QPResult,
+    RobustCBFCLFQP,
+    RobustQPConfig,
+    Uncertainty,
+)
+from stepstone_gym import robot
+from stepstone_gym.gait import Gait, load_gait
+from stepstone_gym.model import GRAVITY, RabbitModel
+from stepstone_gym.robot import Leg
+from stepstone_gym.stones import StoneWindow
+
+
+@dataclass(frozen=True)
+class HZDConfig:
+    """Settings of :class:`HZDController` (SI units).
+
+    Attributes:
+        epsilon: RES-CLF time scale, s (PD-equivalent gains 1/eps^2, 2/eps).
+        clf_penalty: p, weight of the CLF relaxation delta^2.
+        u_max: torque bound, N m.
+        use_clf, footstep, contact, torque: constraint groups on/off.
+        robust: enforce the worst case over the uncertainty bounds.
+        gamma1, gamma: ECBF poles of the footstep barriers, 1/s (eq. 23-24).
+        R1, R2: two-circle radii, m.
+        delta_N_ratio: N >= delta_N_ratio * m_max * g.
+        k_f: friction coefficient of the contact constraint.
+        backend: QP backend name.
+        infeasible_policy: "relax" or "raise" (see safety_filter.robust_qp).
+    """
+
+    epsilon: float = 0.05
+    clf_penalty: float = 1e3
+    u_max: float = robot.U_MAX
+    use_clf: bool = True
+    footstep: bool = False
+    contact: bool = False
+    torque: bool = True
+    robust: bool = False
+    gamma1: float = 15.0
+    gamma: float = 15.0
+    R1: float = 1.0
+    R2: float = 0.5
+    delta_N_ratio: float = 0.1
+    k_f: float = 0.8
+    backend: str = DEFAULT_BACKEND
+    infeasible_policy: str = "relax"
+
+    def __post_init__(self) -> None:
+        for name in ("epsilon", "clf_penalty", "u_max", "gamma1", "gamma", "k_f"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be a positive number, got {value}")
+        if not 0.0 <= self.delta_N_ratio < 1.0:
+            raise ValueError("delta_N_ratio must be in [0, 1)")
+
+
+@dataclass(frozen=True)
+class HZDOutput:
+    """One controller tick.
+
+    Attributes:
+        u: torques in actuator order, (4,), N m.
+        qp: the QP result (status, slacks, margins, solve time).
+        y, y_dot: outputs and rates, (4,) each.
+        V: CLF value.
+        s: gait phase.
+        fallback: True when the QP failed and the saturated u* was applied.
+        barriers: (h1, h2, B1, B2) when the footstep group is on, else None.
+    """
+
+    u: np.ndarray
+    qp: QPResult
+    y: np.ndarray
+    y_dot: np.ndarray
+    V: float
+    s: float
+    fallback: bool
+    barriers: tuple[float, float, float, float] | None
+
+
+class HZDController:
+    """HZD controller on the nominal model with the (robust) CBF-CLF-QP.
+
+    Args:
+        config: controller settings.
+        gait: the periodic gait; default the packaged one.
+        model: the controller's nominal model; default RABBIT without payload.
+        uncertainty: channel -> box bounds (needed when ``config.robust``).
+        payload_max: the declared payload upper bound, kg (for delta_N).
+    """
+
+    def __init__(
+        self,
+        config: HZDConfig | None = None,
+        gait: Gait | None = None,
+        model: RabbitModel | None = None,
+        uncertainty: dict[str, Uncertainty] | None = None,
+        payload_max: float = 0.0,
+    ) -> None:
+        self.config = cfg = config or HZDConfig()
+        self.gait = gait or load_gait()
+        self.model = model or RabbitModel()
+        self.clf = RESCLF(robot.NU, cfg.epsilon)
+        self.barrier = TwoCircleBarrier(cfg.R1, cfg.R2)
+        self.delta_N = cfg.delta_N_ratio * (self.model.mass + payload_max) * GRAVITY
+        groups = []
+        if cfg.footstep:
+            groups.append(ConstraintGroup("footstep", 2, channel="swing", priority=1))
+        if cfg.contact:
+            groups.append(ConstraintGroup("contact", 3, channel="contact", priority=2))
+        self.qp = RobustCBFCLFQP(
+            RobustQPConfig(
+                m_in=robot.NU, m_u=robot.NU, groups=groups,
+                uncertainty=uncertainty or {}, use_clf=cfg.use_clf,
+                clf_channel="output" if cfg.use_clf and cfg.robust else None,
+                clf_penalty=cfg.clf_penalty, robust=cfg.robust, backend=cfg.backend,
+                infeasible_policy=cfg.infeasible_policy,
+            )
+        )
+        self._H = 2.0 * np.eye(robot.NU)
+        self._f = np.zeros(robot.NU)
+        lim = cfg.u_max if cfg.torque else np.inf
+        self._u_min = np.full(robot.NU, -lim)
+        self._u_max = np.full(robot.NU, lim)
+        kf = cfg.k_f
+        # Contact rows on lam = (F, N): N - delta_N >= 0, k_f N - F >= 0, k_f N + F >= 0.
+        self._W_contact = np.array([[0.0, 1.0], [-1.0, kf], [1.0, kf]])
+        self._c_contact = np.array([-self.delta_N, 0.0, 0.0])
+
+    def control(
+        self, q: np.ndarray, qd: np.ndarray, stance: Leg, window: StoneWindow | None = None
+    ) -> HZDOutput:
+        """Torques for the state (q, qd) with the given stance leg.
+
+        Args:
+            q: qpos, (7,) (the root x is irrelevant). qd: qvel, (7,).
+            stance: the stance leg.
+            window: the target stone's landing window now (needed with ``footstep``).
+        """
+        cfg = self.config
+        sd = self.model.stance_dynamics(q, qd, stance)
+        y, y_dot, Lf2, LgLf = self.gait.io_linearization(sd, q, qd)
+        U = np.linalg.inv(LgLf)
+        u_star = -U @ Lf2
+        rows = {}
+        barriers = None
+        if cfg.footstep:
+            if window is None:
+                raise ValueError("the footstep constraints need the stone window")
+            pdd0 = sd.e + sd.E @ u_star
+            Pdd = sd.E @ U
+            rows_fs = []
+            for part in (
+                self.barrier.upper(sd.p_sw, window.l_max, window.l_max_dot, window.l_max_ddot),
+                self.barrier.lower(sd.p_sw, window.l_min, window.l_min_dot, window.l_min_ddot),
+            ):
+                rows_fs.append(
+                    tv_ecbf_row(part.h, part.h_t, part.h_tt, part.h_p, part.h_pt, part.h_pp,
+                                sd.v_sw, pdd0, Pdd, cfg.gamma1, cfg.gamma)
+                )
+            rows["footstep"] = (
+                np.array([r.a for r in rows_fs]),
+                np.vstack([r.b for r in rows_fs]),
+                np.vstack([r.w for r in rows_fs]),
+            )
+            barriers = (rows_fs[0].h, rows_fs[1].h, rows_fs[0].B, rows_fs[1].B)
+        if cfg.contact:
+            lam0 = sd.c + sd.d @ u_star
+            Lam = sd.d @ U
+            W = self._W_contact
+            rows["contact"] = (W @ lam0 + self._c_contact, W @ Lam, W)
+        clf_row = None
+        V = 0.0
+        if cfg.use_clf:
+            cv = self.clf(y, y_dot)
+            V = cv.V
+            clf_row = (-(cv.Lf_V + cv.lam * cv.V), -cv.Lg_V, cv.Lg_V if cfg.robust else None)
+        res = self.qp.solve(self._H, self._f, u_star, U, self._u_min, self._u_max, rows, clf_row)
+        fallback = not res.ok
+        u = np.clip(u_star, self._u_min, self._u_max) if fallback else res.u
+        theta = float(robot.phase_row(stance) @ q)
+        return HZDOutput(u=u, qp=res, y=y, y_dot=y_dot, V=V, s=self.gait.phase(theta),
+                         fallback=fallback, barriers=barriers)

@@ -1,0 +1,200 @@
+"""HZD gaits of RABBIT: Bezier virtual constraints on a monotone phase variable.
+
+A gait is the set of virtual constraints ``y = H0 q - h_d(theta(q)) = 0`` on the four
+actuated angles in stance order (stance hip, swing hip, stance knee, swing knee), with
+
+* ``theta(q) = c q``, the angle of the stance-foot-to-hip line from vertical
+  (see :mod:`stepstone_gym.robot`), increasing through a step;
+* ``s = (theta - theta_plus) / (theta_minus - theta_plus)`` in [0, 1];
+* ``h_d(theta) = sum_k alpha[:, k] * binom(M, k) s^k (1 - s)^(M - k)``, a degree-M
+  Bezier polynomial per output (alpha: (4, M + 1), rad).
+
+This module holds the gait data and the output geometry (``y``, ``y_dot`` and the
+input-output linearization ``y_ddot = Lf2_y + LgLf_y u`` from a
+:class:`~stepstone_gym.model.StanceDynamics`). Gait design lives in
+``agents.gait_design``; the shipped gait is ``data/gait.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from math import comb
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stepstone_gym import robot
+from stepstone_gym.model import StanceDynamics
+from stepstone_gym.robot import Leg
+
+GAIT_FILE = "gait.json"
+
+
+def bezier_basis(s: float, M: int, order: int = 0) -> np.ndarray:
+    """Derivatives of the degree-M Bernstein basis at s, shape (M + 1,).
+
+    Args:
+        s: curve parameter (unbounded: the polynomial extrapolates outside [0, 1]).
+        M: degree.
+        order: 0, 1 or 2 (d^order / ds^order).
+    """
+    if order == 0:
+        return np.array([comb(M, k) * s**k * (1 - s) ** (M - k) for k in range(M + 1)])
+    # d/ds of a degree-M curve is a degree-(M-1) curve on the coefficient differences.
+    lower = bezier_basis(s, M - 1, order - 1)
+    out = np.zeros(M + 1)
+    out[1:] += M * lower
+    out[:-1] -= M * lower
+    return out
+
+
+@dataclass(frozen=True)
+class Gait:
+    """A periodic HZD gait.
+
+    Attributes:
+        alpha: Bezier coefficients, (4, M + 1), rad, rows in stance order
+            (stance hip, swing hip, stance knee, swing knee).
+        theta_plus: phase at the start of a step, rad.
+        theta_minus: phase at the end of a step, rad.
+        info: design metadata and verified figures (step length, speed, ...).
+    """
+
+    alpha: np.ndarray
+    theta_plus: float
+    theta_minus: float
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        alpha = np.asarray(self.alpha, dtype=float)
+        if alpha.ndim != 2 or alpha.shape[0] != robot.NU or alpha.shape[1] < 3:
+            raise ValueError(f"alpha must have shape (4, M + 1) with M >= 2, got {alpha.shape}")
+        if not np.all(np.isfinite(alpha)):
+            raise ValueError("alpha must be finite")
+        if not self.theta_minus > self.theta_plus:
+            raise ValueError("theta_minus must exceed theta_plus (monotone phase)")
+        object.__setattr__(self, "alpha", alpha)
+        object.__setattr__(self, "_basis_cache", {})
+
+    @property
+    def degree(self) -> int:
+        """Bezier degree M."""
+        return self.alpha.shape[1] - 1
+
+    @property
+    def dtheta(self) -> float:
+        """theta_minus - theta_plus, rad."""
+        return self.theta_minus - self.theta_plus
+
+    def phase(self, theta: float) -> float:
+        """Normalized phase s (not clipped)."""
+        return (theta - self.theta_plus) / self.dtheta
+
+    def desired(self, theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """h_d, dh_d/dtheta, d2h_d/dtheta2 at theta, each (4,)."""
+        s = self.phase(theta)
+        M, A, dth = self.degree, self.alpha, self.dtheta
+        return (
+            A @ bezier_basis(s, M),
+            A @ bezier_basis(s, M, 1) / dth,
+            A @ bezier_basis(s, M, 2) / dth**2,
+        )
+
+    def outputs(
+        self, q: np.ndarray, qd: np.ndarray, stance: Leg
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+        """Outputs and their Jacobian.
+
+        Args:
+            q: qpos, (7,). qd: qvel, (7,). stance: the stance leg.
+
+        Returns:
+            y (4,) rad, y_dot (4,) rad/s, J_y (4, 7) with y_dot = J_y qd, the second
+            derivative of h_d along theta times theta_dot^2 (4,), and theta (rad).
+        """
+        idx = robot.actuated_qpos(stance)
+        c = robot.phase_row(stance)
+        theta = float(c @ q)
+        theta_dot = float(c @ qd)
+        h, dh, ddh = self.desired(theta)
+        J_y = -np.outer(dh, c)
+        J_y[np.arange(robot.NU), idx] += 1.0
+        y = q[idx] - h
+        return y, J_y @ qd, J_y, ddh * theta_dot**2, theta
+
+    def io_linearization(
+        self, sd: StanceDynamics, q: np.ndarray, qd: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Input-output linearization y_ddot = Lf2_y + LgLf_y u (paper eq. 4).
+
+        Args:
+            sd: stance dynamics at (q, qd).
+            q: qpos, (7,). qd: qvel, (7,).
+
+        Returns:
+            y (4,), y_dot (4,), Lf2_y (4,) in rad/s^2, LgLf_y (4, 4) in rad/s^2 per N m.
+        """
+        y, y_dot, J_y, curv, _ = self.outputs(q, qd, sd.stance)
+        return y, y_dot, J_y @ sd.a - curv, J_y @ sd.b
+
+    def configuration(self, theta: float, stance: Leg = Leg.LEFT) -> np.ndarray:
+        """Angles on the zero dynamics at phase theta; root at (0, 0). qpos (7,)."""
+        T, idx = _zero_dynamics_map(stance)
+        h, _, _ = self.desired(theta)
+        q = np.zeros(robot.NQ)
+        q[idx] = np.linalg.solve(T, np.append(h, theta))
+        return q
+
+    def velocity(self, theta: float, theta_dot: float, stance: Leg = Leg.LEFT) -> np.ndarray:
+        """Angular rates on the zero dynamics; root rates 0 (pin them). qvel (7,)."""
+        T, idx = _zero_dynamics_map(stance)
+        _, dh, _ = self.desired(theta)
+        qd = np.zeros(robot.NQ)
+        qd[idx] = np.linalg.solve(T, np.append(dh, 1.0)) * theta_dot
+        return qd
+
+    # --------------------------------------------------------------- storage
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary."""
+        return {
+            "alpha": self.alpha.tolist(),
+            "theta_plus": self.theta_plus,
+            "theta_minus": self.theta_minus,
+            "info": self.info,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Gait:
+        """Inverse of :meth:`to_dict`."""
+        try:
+            return cls(
+                alpha=np.asarray(data["alpha"], dtype=float),
+                theta_plus=float(data["theta_plus"]),
+                theta_minus=float(data["theta_minus"]),
+                info=dict(data.get("info", {})),
+            )
+        except KeyError as err:
+            raise ValueError(f"gait data lacks {err}") from err
+
+    def save(self, path: str | Path) -> None:
+        """Write the gait as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+
+def _zero_dynamics_map(stance: Leg) -> tuple[np.ndarray, np.ndarray]:
+    """[H0; c] restricted to the five angles, (5, 5), and their qpos indices (5,)."""
+    idx = np.array([robot.PITCH, *robot.actuated_qpos(stance)])
+    T = np.vstack([robot.output_matrix(stance), robot.phase_row(stance)])[:, idx]
+    return T, idx
+
+
+def load_gait(path: str | Path | None = None) -> Gait:
+    """Load a gait file; default the packaged, verified gait."""
+    if path is None:
+        text = (resources.files("stepstone_gym") / "data" / GAIT_FILE).read_text()
+    else:
+        text = Path(path).read_text()
+    return Gait.from_dict(json.loads(text))
