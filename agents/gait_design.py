@@ -51,7 +51,7 @@ class GaitSpec:
     degree: int = 5
     grid: int = 24  # RK4 intervals over a step
     step_length: tuple[float, float] = (0.41, 0.45)
-    speed: tuple[float, float] = (0.80, 0.98)
+    speed: tuple[float, float] = (0.90, 0.98)
     max_torque: float = 95.0
     min_N_over_mg: float = 0.25
     max_F_over_N: float = 0.55

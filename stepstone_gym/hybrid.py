@@ -218,11 +218,12 @@ class HybridSimulator:
             event = self._impact(qc, qdc, self.t + tc)
             if event is None:
                 return self._fail(Failure.INVALID_IMPACT, lam)
-            q1, qd1 = self._flow(self.q, self.qd, u, cfg.dt - tc, self.stance)
+            self.t = event.t
         elif h1 < -cfg.scuff_tolerance:
             return self._fail(Failure.SCUFF, lam)
-        self.q, self.qd = q1, qd1
-        self.t += cfg.dt
+        else:
+            self.q, self.qd = q1, qd1
+            self.t += cfg.dt
         if self.q[robot.ROOT_Z] < cfg.min_hip_height or abs(self.q[robot.PITCH]) > cfg.max_pitch:
             return self._fail(Failure.FALL, lam)
         return TickResult(contact=lam, touchdown=event, failure=None)

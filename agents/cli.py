@@ -1,0 +1,193 @@
+"""The ``stepstone`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _write_json(path: str | None, data: dict) -> None:
+    if path:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(data, indent=2) + "\n")
+        print(f"wrote {p}")
+
+
+def _table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
+    """Format rows as a fixed-width table; columns are (key, header, format)."""
+    head = "  ".join(f"{h:>{max(len(h), 8)}}" for _, h, _ in columns)
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        cells = []
+        for key, h, fmt in columns:
+            v = r.get(key)
+            text = "-" if v is None else format(v, fmt)
+            cells.append(f"{text:>{max(len(h), 8)}}")
+        lines.append("  ".join(cells))
+    return "\n".join(lines)
+
+
+STEP_COLUMNS = [
+    ("index", "step", "d"), ("step_length_m", "length m", ".4f"),
+    ("duration_s", "dur s", ".3f"), ("peak_torque_Nm", "max|u| Nm", ".1f"),
+    ("min_N_over_mg", "min N/mg", ".3f"), ("max_F_over_N", "max|F/N|", ".3f"),
+]
+
+
+def cmd_walk(args: argparse.Namespace) -> int:
+    """Walk on the hybrid model with the HZD controller (nominal CLF-QP)."""
+    from agents.hzd import HZDConfig, HZDController
+    from agents.walking import post_impact_coordinates, start_state, step_summaries, walk
+    from stepstone_gym.gait import load_gait
+    from stepstone_gym.hybrid import HybridSimulator
+    from stepstone_gym.model import RabbitModel
+
+    if args.physics != "hybrid":
+        print("walk: only --physics hybrid is available in this version", file=sys.stderr)
+        return 2
+    gait = load_gait(args.gait)
+    controller = HZDController(HZDConfig(backend=args.backend), gait=gait)
+    sim = HybridSimulator(RabbitModel(payload_mass=args.payload))
+    q, qd, stance, foot_x = start_state(gait, controller.model)
+    x_star = post_impact_coordinates(q, qd, stance)
+    sim.reset(q, qd, stance, foot_x)
+    result = walk(controller, sim, args.steps, progress=not args.quiet)
+    steps = step_summaries(result)
+    rows = [s.to_dict() for s in steps]
+    print(_table(rows, STEP_COLUMNS))
+    tr = result.trajectory
+    failure = tr.failure.value if tr.failure is not None else None
+    if tr.steps:
+        last = tr.steps[-1]
+        x_last = post_impact_coordinates(last.q_minus, last.qd_plus, last.new_stance)
+        dist = float(np.linalg.norm(x_last - x_star))
+    else:
+        dist = None
+    summary = {
+        "payload_kg": args.payload, "steps_requested": args.steps,
+        "steps_completed": len(tr.steps), "failure": failure,
+        "peak_torque_Nm": float(np.abs(tr.u).max()) if len(tr.u) else None,
+        "min_N_over_mg": min((s.min_N_over_mg for s in steps), default=None),
+        "max_F_over_N": max((s.max_F_over_N for s in steps), default=None),
+        "post_impact_distance_to_fixed_point": dist,
+        "qp_median_solve_us": float(np.median(result.solve_time_s) * 1e6),
+        "simulated_s": float(tr.t[-1]) if len(tr.t) else 0.0,
+        "steps": rows,
+    }
+    print(f"\nsteps completed: {summary['steps_completed']}/{args.steps}   failure: {failure}")
+    print(f"peak |u| {summary['peak_torque_Nm']:.1f} N m   min N/mg "
+          f"{summary['min_N_over_mg']}   max |F/N| {summary['max_F_over_N']}")
+    if dist is not None:
+        print(f"last post-impact state: distance to the gait's fixed point {dist:.2e}")
+    _write_json(args.json, summary)
+    if args.plots:
+        from agents.plots import plot_walk
+
+        for p in plot_walk(result, args.plots):
+            print(f"wrote {p}")
+    return 0 if failure is None and len(tr.steps) == args.steps else 1
+
+
+def cmd_gait_optimize(args: argparse.Namespace) -> int:
+    """Optimize the periodic gait, verify it in closed loop and save it."""
+    from agents.gait_design import GaitSpec, optimize_gait
+    from agents.walking import verify_gait
+    from stepstone_gym.gait import Gait
+
+    spec = GaitSpec(degree=args.degree, max_iter=args.max_iter)
+    gait, ev, ok = optimize_gait(spec, verbose=not args.quiet)
+    print(f"optimizer: {gait.info['optimizer']['message']} (constraints met: {ok})")
+    if not ok:
+        print("gait optimize: the optimum violates the design constraints", file=sys.stderr)
+        return 1
+    report = verify_gait(gait)
+    info = dict(gait.info, verification=report)
+    gait = Gait(alpha=gait.alpha, theta_plus=gait.theta_plus, theta_minus=gait.theta_minus,
+                info=info)
+    out = Path(args.out)
+    gait.save(out)
+    print(f"wrote {out}")
+    _print_verify(report)
+    return 0
+
+
+def _print_verify(report: dict) -> None:
+    keys = ["fixed_point_residual", "hzd_fixed_point_residual", "poincare_eig_max",
+            "step_length_m", "speed_mps", "step_duration_s", "peak_torque_Nm",
+            "min_N_over_mg", "max_F_over_N", "min_swing_clearance_m"]
+    for k in keys:
+        print(f"{k:>28}: {report[k]:.6g}")
+    eig = ", ".join(f"{v:.3g}" for v in report["poincare_eigenvalue_magnitudes"])
+    print(f"{'|eig| of the Poincare Jacobian':>28}: {eig}")
+
+
+def cmd_gait_verify(args: argparse.Namespace) -> int:
+    """Verify a gait in the closed-loop hybrid simulation."""
+    from agents.walking import verify_gait
+    from stepstone_gym.gait import load_gait
+
+    report = verify_gait(load_gait(args.gait), warmup_steps=args.warmup)
+    _print_verify(report)
+    _write_json(args.json, report)
+    return 0 if report["poincare_eig_max"] < 1.0 else 1
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run the benchmarks, print a table and write JSON."""
+    from agents.bench import run_benchmarks
+
+    results = run_benchmarks(quick=args.quick)
+    _write_json(args.json, results)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``stepstone``."""
+    parser = argparse.ArgumentParser(prog="stepstone", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("walk", help="walk RABBIT with the HZD controller")
+    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--payload", type=float, default=0.0, help="torso payload, kg")
+    p.add_argument("--physics", choices=["hybrid", "mujoco"], default="hybrid")
+    p.add_argument("--gait", default=None, help="gait JSON (default: the shipped gait)")
+    p.add_argument("--backend", default="daqp", help="QP backend")
+    p.add_argument("--json", default=None, help="write the results here")
+    p.add_argument("--plots", default=None, help="write plots into this folder")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_walk)
+
+    g = sub.add_parser("gait", help="design or verify the periodic HZD gait")
+    gsub = g.add_subparsers(dest="gait_command", required=True)
+    o = gsub.add_parser("optimize", help="optimize the gait and save it")
+    o.add_argument("--out", default="gait.json")
+    o.add_argument("--degree", type=int, default=5)
+    o.add_argument("--max-iter", type=int, default=200)
+    o.add_argument("--quiet", action="store_true")
+    o.set_defaults(func=cmd_gait_optimize)
+    v = gsub.add_parser("verify", help="closed-loop verification of a gait")
+    v.add_argument("--gait", default=None, help="gait JSON (default: the shipped gait)")
+    v.add_argument("--warmup", type=int, default=30, help="steps to the closed-loop fixed point")
+    v.add_argument("--json", default=None)
+    v.set_defaults(func=cmd_gait_verify)
+
+    b = sub.add_parser("bench", help="benchmarks: a table on screen, JSON on disk")
+    b.add_argument("--json", default="benchmarks/results.json")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions")
+    b.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``stepstone`` command."""
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

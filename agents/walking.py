@@ -1,0 +1,268 @@
+"""Closed-loop walking on the rigid hybrid model: runs, per-step summaries, Poincare maps.
+
+One code path serves ``stepstone walk``, ``stepstone gait verify`` and the tests:
+:func:`start_state` puts the robot on the gait's post-impact fixed point,
+:func:`walk` runs an :class:`~agents.hzd.HZDController` on a
+:class:`~stepstone_gym.hybrid.HybridSimulator` and logs a
+:class:`~stepstone_gym.hybrid.Trajectory`, :func:`step_summaries` reduces it per step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from agents.hzd import HZDController, HZDOutput
+from stepstone_gym import robot
+from stepstone_gym.gait import Gait
+from stepstone_gym.hybrid import HybridSimulator, Trajectory
+from stepstone_gym.model import GRAVITY, RabbitModel
+from stepstone_gym.robot import Leg
+from stepstone_gym.stones import StoneSequence
+
+
+def start_state(gait: Gait, model: RabbitModel) -> tuple[np.ndarray, np.ndarray, Leg, float]:
+    """Post-impact state of the gait's periodic orbit.
+
+    Returns:
+        q (7,), qd (7,), the stance leg (right) and the stance foot x (m); the
+        previous stance (left) foot is at x = 0.
+    """
+    zeta_minus = float(gait.info["zeta_minus"])
+    q = gait.configuration(gait.theta_minus, Leg.LEFT)
+    qd = gait.velocity(gait.theta_minus, np.sqrt(2.0 * zeta_minus), Leg.LEFT)
+    q, qd = model.pin(q, qd, Leg.LEFT, (0.0, 0.0))
+    imp = model.impact(q, qd, Leg.RIGHT)
+    foot_x = float(model.foot_positions(q)[Leg.RIGHT, 0])
+    return q, imp.qd_plus, Leg.RIGHT, foot_x
+
+
+@dataclass(frozen=True)
+class StepSummary:
+    """Per-step figures of a walk (SI units)."""
+
+    index: int
+    step_length_m: float
+    duration_s: float
+    peak_torque_Nm: float
+    min_N_over_mg: float
+    max_F_over_N: float
+    window_m: tuple[float, float] | None = None
+    landing_m: float | None = None
+    margin_m: float | None = None
+    infeasible_ticks: int = 0
+
+    def to_dict(self) -> dict:
+        """JSON-ready dictionary."""
+        return {k: v for k, v in self.__dict__.items()}
+
+
+@dataclass
+class WalkResult:
+    """A logged walk: the trajectory and the controller's per-tick diagnostics."""
+
+    trajectory: Trajectory
+    qp_relaxed: np.ndarray  # (n,) bool: the QP needed slack (infeasible as posed)
+    qp_failed: np.ndarray  # (n,) bool: fallback torque applied
+    solve_time_s: np.ndarray  # (n,)
+    V: np.ndarray  # (n,)
+    barriers: np.ndarray | None  # (n, 4): h1, h2, B1, B2
+    windows: np.ndarray | None  # (n, 2): l_min, l_max relative to the stance foot
+    mass: float  # of the simulated robot, kg
+
+
+def walk(
+    controller: HZDController,
+    sim: HybridSimulator,
+    steps: int,
+    stones: StoneSequence | None = None,
+    progress: bool = False,
+    max_time: float | None = None,
+    on_tick: Callable[[HZDOutput], None] | None = None,
+) -> WalkResult:
+    """Walk ``steps`` steps (or until a failure) from the simulator's current state.
+
+    Args:
+        controller: the controller (its nominal model, gait, QP).
+        sim: the simulated robot, already reset.
+        steps: number of touchdowns to walk.
+        stones: stone sequence; its step i window is given to the controller during
+            step i (required when the controller's footstep constraints are on).
+        progress: show a progress bar.
+        max_time: stop after this much simulated time, s (default 3 s per step).
+        on_tick: optional callback with every controller output.
+    """
+    if stones is not None and len(stones) < steps:
+        raise ValueError(f"{steps} steps need {steps} stones, got {len(stones)}")
+    max_time = 3.0 * steps if max_time is None else max_time
+    log: dict[str, list] = {k: [] for k in
+                            ("t", "q", "qd", "u", "lam", "stance", "swing", "tau", "relaxed",
+                             "failed", "time", "V", "bar", "win")}
+    events = []
+    bar = tqdm(total=steps, desc="walking", unit="step", disable=not progress)
+    while sim.steps < steps and sim.t < max_time:
+        window = stones.window(sim.steps, sim.tau) if stones is not None else None
+        out = controller.control(sim.q, sim.qd, sim.stance, window)
+        p_sw, _ = sim.model.swing_foot(sim.q, sim.qd, sim.stance)
+        log["t"].append(sim.t)
+        log["q"].append(sim.q)
+        log["qd"].append(sim.qd)
+        log["stance"].append(int(sim.stance))
+        log["tau"].append(sim.tau)
+        log["swing"].append(p_sw)
+        res = sim.step(out.u)
+        log["u"].append(out.u)
+        log["lam"].append(res.contact)
+        log["relaxed"].append(out.qp.status.value == "relaxed")
+        log["failed"].append(out.fallback)
+        log["time"].append(out.qp.solve_time_s)
+        log["V"].append(out.V)
+        if out.barriers is not None:
+            log["bar"].append(out.barriers)
+            log["win"].append((window.l_min, window.l_max))
+        if on_tick is not None:
+            on_tick(out)
+        if res.touchdown is not None:
+            events.append(res.touchdown)
+            bar.update(1)
+        if res.failure is not None:
+            break
+    bar.close()
+    traj = Trajectory(
+        t=np.array(log["t"]), q=np.array(log["q"]), qd=np.array(log["qd"]),
+        u=np.array(log["u"]), contact=np.array(log["lam"]), stance=np.array(log["stance"]),
+        swing=np.array(log["swing"]), tau=np.array(log["tau"]), steps=events,
+        failure=sim.failure,
+    )
+    return WalkResult(
+        trajectory=traj, qp_relaxed=np.array(log["relaxed"]), qp_failed=np.array(log["failed"]),
+        solve_time_s=np.array(log["time"]), V=np.array(log["V"]),
+        barriers=np.array(log["bar"]) if log["bar"] else None,
+        windows=np.array(log["win"]) if log["win"] else None, mass=sim.model.mass,
+    )
+
+
+def step_summaries(result: WalkResult, stones: StoneSequence | None = None) -> list[StepSummary]:
+    """Per-step figures of the completed steps of a walk."""
+    traj = result.trajectory
+    mg = result.mass * GRAVITY
+    idx = traj.step_index
+    out = []
+    for k, ev in enumerate(traj.steps):
+        sel = idx == k
+        N, F = traj.contact[sel, 1], traj.contact[sel, 0]
+        window = landing = margin = None
+        if stones is not None:
+            w = stones.window(k, ev.duration)
+            window = (w.l_min, w.l_max)
+            landing = ev.step_length
+            margin = min(landing - w.l_min, w.l_max - landing)
+        out.append(StepSummary(
+            index=k, step_length_m=ev.step_length, duration_s=ev.duration,
+            peak_torque_Nm=float(np.abs(traj.u[sel]).max()),
+            min_N_over_mg=float(N.min() / mg), max_F_over_N=float(np.max(np.abs(F / N))),
+            window_m=window, landing_m=landing, margin_m=margin,
+            infeasible_ticks=int(result.qp_relaxed[sel].sum() + result.qp_failed[sel].sum()),
+        ))
+    return out
+
+
+def post_impact_coordinates(q: np.ndarray, qd: np.ndarray, stance: Leg) -> np.ndarray:
+    """Stance-relative (Westervelt) post-impact state, (10,): q_W then its rate."""
+    return np.concatenate([robot.to_westervelt(q, stance), robot.to_westervelt(qd, stance)])
+
+
+def poincare_map(
+    controller: HZDController, sim_model: RabbitModel, x: np.ndarray
+) -> np.ndarray:
+    """One step of the closed-loop restricted Poincare map on post-impact states.
+
+    Args:
+        controller: the closed-loop controller.
+        sim_model: the simulated robot.
+        x: post-impact state in Westervelt coordinates (10,), new stance = right leg.
+
+    Returns:
+        The next post-impact state (10,) (legs relabeled), or NaN on failure.
+    """
+    stance = Leg.RIGHT
+    q = robot.from_westervelt(x[:5], stance)
+    qd = robot.from_westervelt(x[5:], stance)
+    sim = HybridSimulator(sim_model)
+    sim.reset(q, qd, stance)
+    result = walk(controller, sim, 1, max_time=2.0)
+    if not result.trajectory.steps:
+        return np.full(10, np.nan)
+    return post_impact_coordinates(sim.q, sim.qd, sim.stance)
+
+
+def verify_gait(
+    gait: Gait, controller: HZDController | None = None, warmup_steps: int = 30,
+    fd_step: float = 1e-6,
+) -> dict:
+    """Verify a gait in the closed-loop hybrid simulation (nominal model, no payload).
+
+    1. Walk ``warmup_steps`` from the HZD fixed point: the post-impact state converges to
+       the closed-loop fixed point x* (1 kHz ZOH control differs slightly from the ideal
+       zero dynamics). Plain iteration keeps every iterate on the impact surface. ``fixed_point_residual`` = ||P(x*) - x*||;
+       ``hzd_fixed_point_residual`` is the same for the designed HZD fixed point.
+    2. Jacobian of P at x* by central differences in the 10 Westervelt coordinates;
+       its eigenvalue magnitudes (one is ~0: the impact surface is 9-dimensional).
+    3. Figures of the step from x*: step length, speed, duration, peak |u|,
+       min N/(m g), max |F/N|, min swing-foot height over the mid-swing phase
+       s in [0.25, 0.75].
+
+    Returns:
+        A JSON-ready dictionary with the keys of the issue and the eigenvalues.
+    """
+    controller = controller or HZDController(gait=gait)
+    model = RabbitModel()
+    q, qd, stance, foot_x = start_state(gait, model)
+    x_hzd = post_impact_coordinates(q, qd, stance)
+    hzd_residual = float(np.linalg.norm(poincare_map(controller, model, x_hzd) - x_hzd))
+    x = x_hzd
+    for _ in range(warmup_steps):
+        x = poincare_map(controller, model, x)
+        if not np.all(np.isfinite(x)):
+            raise RuntimeError("the gait fails in closed loop before converging")
+    residual = float(np.linalg.norm(poincare_map(controller, model, x) - x))
+    J = _jacobian(controller, model, x, fd_step)
+    eig = np.sort(np.abs(np.linalg.eigvals(J)))[::-1]
+
+    sim = HybridSimulator(model)
+    sim.reset(robot.from_westervelt(x[:5], Leg.RIGHT), robot.from_westervelt(x[5:], Leg.RIGHT),
+              Leg.RIGHT)
+    result = walk(controller, sim, 1, max_time=2.0)
+    summary = step_summaries(result)[0]
+    traj = result.trajectory
+    theta = np.einsum("ij,j->i", traj.q, robot.phase_row(Leg.RIGHT))
+    s = gait.phase(theta)
+    mid = (s >= 0.25) & (s <= 0.75)
+    return {
+        "fixed_point_residual": residual,
+        "hzd_fixed_point_residual": hzd_residual,
+        "poincare_eig_max": float(eig[0]),
+        "poincare_eigenvalue_magnitudes": [float(v) for v in eig],
+        "step_length_m": summary.step_length_m,
+        "speed_mps": summary.step_length_m / summary.duration_s,
+        "step_duration_s": summary.duration_s,
+        "peak_torque_Nm": summary.peak_torque_Nm,
+        "min_N_over_mg": summary.min_N_over_mg,
+        "max_F_over_N": summary.max_F_over_N,
+        "min_swing_clearance_m": float(traj.swing[mid, 1].min()),
+        "fixed_point": [float(v) for v in x],
+    }
+
+
+def _jacobian(controller: HZDController, model: RabbitModel, x: np.ndarray, h: float):
+    """Central-difference Jacobian of the Poincare map at x, (10, 10)."""
+    J = np.zeros((10, 10))
+    for i in range(10):
+        e = np.zeros(10)
+        e[i] = h
+        J[:, i] = (poincare_map(controller, model, x + e)
+                   - poincare_map(controller, model, x - e)) / (2 * h)
+    return J

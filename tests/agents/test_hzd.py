@@ -1,0 +1,83 @@
+"""The shipped gait and the HZD controller (nominal CLF-QP) on the hybrid model."""
+
+import numpy as np
+import pytest
+
+from agents.gait_design import STANCE, GaitSpec, assemble_gait, evaluate_orbit, initial_guess
+from agents.hzd import HZDConfig, HZDController
+from agents.walking import start_state, step_summaries, verify_gait, walk
+from stepstone_gym import robot
+from stepstone_gym.gait import load_gait
+from stepstone_gym.hybrid import HybridSimulator
+from stepstone_gym.model import RabbitModel
+
+
+@pytest.fixture(scope="module")
+def gait():
+    return load_gait()
+
+
+def test_impact_invariance_by_construction():
+    """Any decision vector gives a gait whose impact maps the zero dynamics into itself."""
+    model = RabbitModel()
+    spec = GaitSpec()
+    rng = np.random.default_rng(0)
+    x = initial_guess(spec.degree) + rng.normal(0, 0.02, initial_guess(spec.degree).shape)
+    gait = assemble_gait(x, spec.degree, model)
+    q = gait.configuration(gait.theta_minus, STANCE)
+    qd = gait.velocity(gait.theta_minus, 1.3, STANCE)
+    q, qd = model.pin(q, qd, STANCE, (0.0, 0.0))
+    imp = model.impact(q, qd, STANCE.other)
+    y, y_dot, *_ = gait.outputs(q, imp.qd_plus, STANCE.other)
+    np.testing.assert_allclose(y, 0.0, atol=1e-12)
+    np.testing.assert_allclose(y_dot, 0.0, atol=1e-9)
+
+
+def test_shipped_gait_meets_the_design(gait):
+    ev = evaluate_orbit(gait, RabbitModel(), GaitSpec().grid)
+    assert 0.35 <= ev.step_length <= 0.45
+    assert 0.5 <= ev.speed <= 1.0
+    assert np.abs(ev.u).max() <= 100.0
+    mg = 32.0 * 9.81
+    assert ev.N.min() >= 0.2 * mg
+    assert np.max(np.abs(ev.F / ev.N)) <= 0.6 + 1e-6
+    assert 0.0 < ev.poincare < 1.0
+
+
+def test_shipped_gait_verifies_in_closed_loop(gait):
+    r = verify_gait(gait, warmup_steps=25)
+    assert r["fixed_point_residual"] < 1e-6
+    assert r["poincare_eig_max"] < 1.0
+    assert 0.35 <= r["step_length_m"] <= 0.45
+    assert 0.5 <= r["speed_mps"] <= 1.0
+    assert r["peak_torque_Nm"] <= 100.0
+    assert r["min_N_over_mg"] >= 0.2
+    assert r["max_F_over_N"] <= 0.6
+    assert r["min_swing_clearance_m"] > 0.02
+
+
+def test_walks_twenty_steps_and_converges(gait):
+    model = RabbitModel()
+    ctrl = HZDController(gait=gait)
+    sim = HybridSimulator(model)
+    sim.reset(*start_state(gait, model))
+    res = walk(ctrl, sim, 20)
+    tr = res.trajectory
+    assert tr.failure is None and len(tr.steps) == 20
+    last = [np.concatenate([e.q_minus[2:], e.qd_plus[2:]]) for e in tr.steps[-3:]]
+    # Period-2 in leg-fixed coordinates (legs alternate): compare every other step.
+    np.testing.assert_allclose(last[0], last[2], atol=1e-6)
+    assert not res.qp_failed.any()
+    summary = step_summaries(res)
+    assert all(s.min_N_over_mg > 0.1 and s.max_F_over_N < 0.8 for s in summary)
+
+
+def test_controller_honours_torque_limits(gait):
+    model = RabbitModel()
+    ctrl = HZDController(HZDConfig(u_max=20.0), gait=gait)
+    sim = HybridSimulator(RabbitModel(payload_mass=5.0))
+    sim.reset(*start_state(gait, model))
+    res = walk(ctrl, sim, 3)
+    assert len(res.trajectory.u) > 100
+    assert np.abs(res.trajectory.u).max() <= 20.0 + 1e-6
+    assert robot.U_MAX == 150.0
