@@ -1,0 +1,63 @@
+"""Robust time-varying CBF-CLF-QP safety filter.
+
+The QP core is robot-agnostic: each control tick it takes affine constraint rows in a
+virtual input ``mu`` and returns a typed :class:`QPResult`.
+
+- :mod:`safety_filter.qp`: pluggable dense QP backends (DAQP, OSQP, quadprog).
+- :mod:`safety_filter.ecbf`: rows of time-varying exponential CBFs of relative degree 2.
+- :mod:`safety_filter.robust_qp`: the unified robust CBF-CLF-QP with infeasibility policy.
+- :mod:`safety_filter.exceptions`: the package's exceptions.
+"""
+
+from safety_filter.ecbf import ECBFRow, tv_ecbf_row
+from safety_filter.exceptions import (
+    InfeasibleQPError,
+    InvalidInputError,
+    SafetyFilterError,
+    SolverError,
+)
+from safety_filter.qp import (
+    BACKENDS,
+    DEFAULT_BACKEND,
+    DAQPBackend,
+    OSQPBackend,
+    QPBackend,
+    QPSolution,
+    QPStatus,
+    QuadprogBackend,
+    available_backends,
+    make_backend,
+)
+from safety_filter.robust_qp import (
+    ConstraintGroup,
+    FilterStatus,
+    QPResult,
+    RobustCBFCLFQP,
+    RobustQPConfig,
+    Uncertainty,
+)
+
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_BACKEND",
+    "ConstraintGroup",
+    "DAQPBackend",
+    "ECBFRow",
+    "FilterStatus",
+    "InfeasibleQPError",
+    "InvalidInputError",
+    "OSQPBackend",
+    "QPBackend",
+    "QPResult",
+    "QPSolution",
+    "QPStatus",
+    "QuadprogBackend",
+    "RobustCBFCLFQP",
+    "RobustQPConfig",
+    "SafetyFilterError",
+    "SolverError",
+    "Uncertainty",
+    "available_backends",
+    "make_backend",
+    "tv_ecbf_row",
+]

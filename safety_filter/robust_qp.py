@@ -1,0 +1,815 @@
+r"""Unified robust time-varying CBF-CLF-QP (paper eq. 18, 26, 31 and 36).
+
+The filter knows nothing about any robot. Each control tick the caller hands it affine
+constraint rows in the virtual input ``mu`` (m_in,) and the map to the physical input,
+``u = u0 + U @ mu`` (for input-output linearisation ``u0 = u*`` and ``U = (Lg Lf y)^-1``,
+eq. 5-6), and the filter solves
+
+    minimize    1/2 mu' H mu + f . mu + p delta^2  (+ slack penalties, see below)
+    subject to  robust CLF:         max_Delta V_dot + lambda V <= delta
+                robust constraints: min_Delta (a_g + b_g . mu) >= 0   for every group g
+                input bounds:       u_min <= u0 + U mu <= u_max
+
+with ``H = 2 I, f = 0`` giving the paper's ``mu' mu + p delta^2``.
+
+Uncertainty model
+-----------------
+A *channel* is a vector quantity ``z`` in R^k that the nominal model predicts affinely in
+``mu`` (the outputs' second derivative, a task acceleration, ...). The true value is::
+
+    z_true(mu) = z_nom(mu) + Delta1 + Delta2 @ mu,
+    |Delta1_i| <= Delta1_max_i,   |Delta2_ij| <= Delta2_max_ij          (box bounds)
+
+which is eq. (29)-(30) (and (35) for the virtual-input constraints) with the unknown
+matrices bounded entry-wise. A constraint row whose uncertain part is ``w . (z_true -
+z_nom)`` reads ``r(mu) = a + b . mu + w . (Delta1 + Delta2 mu) >= 0``. Over the box the
+worst case is attained entry by entry, ``Delta1_i = -sign(w_i) Delta1_max_i`` and
+``Delta2_ij = -sign(w_i mu_j) Delta2_max_ij``::
+
+    min_Delta r(mu) = a + b . mu - |w| . Delta1_max - (|w| @ Delta2_max) . |mu|.
+
+The last term is concave in ``mu``; since its coefficient ``c = |w| @ Delta2_max`` is
+>= 0, introducing auxiliary variables ``s`` (m_in,) with ``s >= mu, s >= -mu`` and
+requiring ``a + b . mu - |w| . Delta1_max - c . s >= 0`` is an exact linear
+representation: for a given ``mu`` such an ``s`` exists iff the robust condition holds
+(take ``s = |mu|``; a larger ``s`` only hurts). So the robust problem is still a QP
+(Remark 2). The variables ``s`` exist only if some channel in use has a nonzero
+``Delta2_max``.
+
+The CLF (eq. 13-17): ``V_dot = Lf_V + Lg_V . (mu + Delta1 + Delta2 mu)`` on the output
+channel (k = m_in), so the condition ``V_dot + lambda V <= delta`` is passed as the row
+``a = -(Lf_V + lambda V)``, ``b = -Lg_V``, ``w = Lg_V``, ``a + b . mu + delta >= 0``.
+The input bounds carry no uncertainty: ``u`` is what we command. The explicit-time terms
+of time-varying barriers carry none either (Remark 3, see :mod:`safety_filter.ecbf`).
+
+Callers always pass rows in this robust-ready ``(a, b, w)`` form; with
+``RobustQPConfig.robust`` False the same rows are enforced nominally (no robust terms).
+
+Infeasibility
+-------------
+With ``infeasible_policy="raise"`` an infeasible QP raises
+:class:`~safety_filter.exceptions.InfeasibleQPError`. With ``"relax"`` (default) the QP
+is solved once more with a nonnegative slack ``sigma`` on every row of every group,
+``a + b . mu - ... + sigma >= 0``, penalised by the exact (L1) penalty ``rho_g sum(sigma)``
+(exact: no slack is used when the original QP is feasible and the weights exceed its
+multipliers). The weights follow the groups' priorities: ``rho_g = relax_weight_base *
+relax_weight_ratio ** rank(priority_g)`` where rank 0 is the lowest distinct priority, so
+a higher-priority group is relaxed only if that is ``relax_weight_ratio`` times cheaper
+per unit of violation; the lowest-priority groups give way first. The input bounds are
+never relaxed (they are physical) and the CLF is already relaxed by ``delta``. If the
+relaxed QP fails too (or the backend errors) the result has status ``FAILED`` and carries
+NaN inputs; the caller must decide what to do.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Literal
+
+import numpy as np
+
+from safety_filter.exceptions import InfeasibleQPError, InvalidInputError, SolverError
+from safety_filter.qp import (
+    DEFAULT_BACKEND,
+    QPBackend,
+    QPSolution,
+    QPStatus,
+    available_backends,
+    make_backend,
+)
+
+#: Margin keys that :class:`QPResult` adds next to the group names.
+RESERVED_NAMES = ("clf", "input")
+
+# ufunc reductions: no Python-level wrapper (hot loop); max/min propagate NaN.
+_max = np.maximum.reduce
+_min = np.minimum.reduce
+_sum = np.add.reduce
+
+
+class FilterStatus(enum.Enum):
+    """Outcome of one filter tick.
+
+    OPTIMAL: the QP was solved as posed. RELAXED: it was not (infeasible or unsolved) and
+    the relaxed QP with penalised slacks was solved; see ``QPResult.slacks``. FAILED: no
+    usable input.
+    """
+
+    OPTIMAL = "optimal"
+    RELAXED = "relaxed"
+    FAILED = "failed"
+
+
+def _frozen_array(name: str, value: object, ndim: int) -> np.ndarray:
+    array = np.array(value, dtype=np.float64)
+    if array.ndim != ndim:
+        raise InvalidInputError(f"{name} must be {ndim}-dimensional, got shape {array.shape}")
+    if not np.isfinite(array).all():
+        raise InvalidInputError(f"{name} must be finite")
+    if (array < 0).any():
+        raise InvalidInputError(f"{name} must be >= 0")
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)  # arrays: identity, not element-wise, equality
+class Uncertainty:
+    """Box bounds on the uncertainty of one channel ``z`` in R^k.
+
+    ``z_true = z_nom + Delta1 + Delta2 @ mu`` with ``|Delta1_i| <= Delta1_max_i`` and
+    ``|Delta2_ij| <= Delta2_max_ij``.
+
+    Attributes:
+        Delta1_max: Bounds on the input-independent error, shape (k,), finite, >= 0.
+        Delta2_max: Bounds on the input-gain error, shape (k, m_in), finite, >= 0.
+    """
+
+    Delta1_max: np.ndarray
+    Delta2_max: np.ndarray
+
+    def __post_init__(self) -> None:
+        Delta1_max = _frozen_array("Delta1_max", self.Delta1_max, 1)
+        Delta2_max = _frozen_array("Delta2_max", self.Delta2_max, 2)
+        if Delta2_max.shape[0] != Delta1_max.shape[0]:
+            raise InvalidInputError(
+                f"Delta2_max must have {Delta1_max.shape[0]} rows like Delta1_max, "
+                f"got shape {Delta2_max.shape}"
+            )
+        object.__setattr__(self, "Delta1_max", Delta1_max)
+        object.__setattr__(self, "Delta2_max", Delta2_max)
+
+    @property
+    def k(self) -> int:
+        """Dimension of the channel."""
+        return self.Delta1_max.shape[0]
+
+
+@dataclass(frozen=True)
+class ConstraintGroup:
+    """A named block of constraint rows ``a + b . mu >= 0``.
+
+    Attributes:
+        name: Unique name, used as key of the per-tick rows, slacks and margins; not one
+            of :data:`RESERVED_NAMES`.
+        n_rows: Number of rows, >= 1, fixed for the filter's lifetime.
+        channel: Name of the uncertainty channel the rows' ``w`` refers to, or None for
+            rows without model uncertainty.
+        priority: Relaxation priority; a higher value is relaxed later (larger weight).
+    """
+
+    name: str
+    n_rows: int
+    channel: str | None = None
+    priority: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise InvalidInputError(f"group name must be a non-empty string, got {self.name!r}")
+        if self.name in RESERVED_NAMES:
+            raise InvalidInputError(f"group name {self.name!r} is reserved {RESERVED_NAMES}")
+        if isinstance(self.n_rows, bool) or not isinstance(self.n_rows, int) or self.n_rows < 1:
+            raise InvalidInputError(f"group {self.name!r}: n_rows must be an int >= 1")
+        if self.channel is not None and (not isinstance(self.channel, str) or not self.channel):
+            raise InvalidInputError(f"group {self.name!r}: channel must be None or a name")
+        if isinstance(self.priority, bool) or not isinstance(self.priority, int):
+            raise InvalidInputError(f"group {self.name!r}: priority must be an int")
+
+
+def _positive(name: str, value: float, minimum: float = 0.0) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > minimum):
+        raise InvalidInputError(f"{name} must be a finite number > {minimum}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class RobustQPConfig:
+    """Structure and parameters of a :class:`RobustCBFCLFQP`, validated at construction.
+
+    Attributes:
+        m_in: Dimension of the virtual input ``mu``.
+        m_u: Dimension of the physical input ``u``.
+        groups: Constraint groups, in row order.
+        uncertainty: Box uncertainty per channel name; each ``Delta2_max`` has m_in
+            columns.
+        use_clf: Include the (relaxed) CLF row and its relaxation variable ``delta``.
+        clf_channel: Channel of the CLF's ``w = Lg_V`` (k = m_in), or None for a CLF
+            without uncertainty. Only allowed with ``use_clf``.
+        clf_penalty: ``p`` of the objective term ``p delta^2``. The default 1e3 makes a
+            unit CLF relaxation cost as much as a virtual input of norm ~30 with ``H =
+            2 I``, so the CLF gives way mainly where constraints or input bounds demand
+            it, while the Hessian stays well conditioned.
+        robust: Add the worst-case terms of the uncertainty (False: nominal QP with the
+            same rows).
+        backend: QP backend name, one of :func:`safety_filter.qp.available_backends`.
+        backend_options: Keyword arguments of the backend constructor.
+        infeasible_policy: ``"relax"`` (re-solve with penalised slacks) or ``"raise"``.
+        relax_weight_base: Exact-penalty weight of the lowest-priority groups.
+        relax_weight_ratio: Factor between consecutive distinct priorities, >= 1.
+        aux_regularization: Quadratic weight on ``s`` and on the slacks. It makes the
+            Hessian positive definite, so every backend (quadprog needs it) solves the
+            same strictly convex QP; since the optimum has ``s = |mu|``, its only effect
+            on ``mu`` is an extra ``aux_regularization / 2 * |mu|^2`` in the objective.
+    """
+
+    m_in: int
+    m_u: int
+    groups: Sequence[ConstraintGroup] = ()
+    uncertainty: Mapping[str, Uncertainty] = field(default_factory=dict)
+    use_clf: bool = True
+    clf_channel: str | None = None
+    clf_penalty: float = 1e3
+    robust: bool = True
+    backend: str = DEFAULT_BACKEND
+    backend_options: Mapping[str, object] = field(default_factory=dict)
+    infeasible_policy: Literal["relax", "raise"] = "relax"
+    relax_weight_base: float = 1e3
+    relax_weight_ratio: float = 1e3
+    aux_regularization: float = 1e-8
+
+    def __post_init__(self) -> None:
+        for name in ("m_in", "m_u"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InvalidInputError(f"{name} must be an int >= 1, got {value!r}")
+        groups = tuple(self.groups)
+        if not all(isinstance(group, ConstraintGroup) for group in groups):
+            raise InvalidInputError("groups must be ConstraintGroup instances")
+        names = [group.name for group in groups]
+        if len(set(names)) != len(names):
+            raise InvalidInputError(f"group names must be unique, got {names}")
+        object.__setattr__(self, "groups", groups)
+        uncertainty = dict(self.uncertainty)
+        for channel, box in uncertainty.items():
+            if not isinstance(box, Uncertainty):
+                raise InvalidInputError(f"uncertainty[{channel!r}] must be an Uncertainty")
+            if box.Delta2_max.shape[1] != self.m_in:
+                raise InvalidInputError(
+                    f"uncertainty[{channel!r}].Delta2_max must have m_in={self.m_in} "
+                    f"columns, got shape {box.Delta2_max.shape}"
+                )
+        object.__setattr__(self, "uncertainty", MappingProxyType(uncertainty))
+        object.__setattr__(self, "backend_options", MappingProxyType(dict(self.backend_options)))
+        if self.clf_channel is not None:
+            if not self.use_clf:
+                raise InvalidInputError("clf_channel is given but use_clf is False")
+            box = uncertainty.get(self.clf_channel)
+            if box is not None and box.k != self.m_in:
+                raise InvalidInputError(
+                    f"the CLF channel {self.clf_channel!r} must have k = m_in = {self.m_in}, "
+                    f"got k = {box.k}"
+                )
+        if self.robust:
+            missing = sorted(set(self.channels_in_use()) - set(uncertainty))
+            if missing:
+                raise InvalidInputError(f"robust QP: no uncertainty given for channels {missing}")
+        _positive("clf_penalty", self.clf_penalty)
+        if self.backend not in available_backends():
+            raise InvalidInputError(
+                f"backend {self.backend!r} is not available; available: {available_backends()}"
+            )
+        if self.infeasible_policy not in ("relax", "raise"):
+            raise InvalidInputError(
+                f"infeasible_policy must be 'relax' or 'raise', got {self.infeasible_policy!r}"
+            )
+        _positive("relax_weight_base", self.relax_weight_base)
+        if not (math.isfinite(self.relax_weight_ratio) and self.relax_weight_ratio >= 1):
+            raise InvalidInputError(
+                f"relax_weight_ratio must be finite and >= 1, got {self.relax_weight_ratio!r}"
+            )
+        _positive("aux_regularization", self.aux_regularization)
+
+    def channels_in_use(self) -> tuple[str, ...]:
+        """Names of the channels referenced by the groups and the CLF.
+
+        Returns:
+            Channel names without repetition, in order of first use.
+        """
+        used = [group.channel for group in self.groups] + [self.clf_channel]
+        return tuple(dict.fromkeys(channel for channel in used if channel is not None))
+
+    @property
+    def relax_weights(self) -> dict[str, float]:
+        """Exact-penalty weight of each group's slacks under the ``"relax"`` policy."""
+        ranks = {p: r for r, p in enumerate(sorted({g.priority for g in self.groups}))}
+        return {
+            g.name: self.relax_weight_base * self.relax_weight_ratio ** ranks[g.priority]
+            for g in self.groups
+        }
+
+
+@dataclass(frozen=True, eq=False)  # arrays: identity, not element-wise, equality
+class QPResult:
+    """Result of one filter tick.
+
+    Attributes:
+        mu: Virtual input, shape (m_in,); NaN when ``status`` is FAILED.
+        u: Physical input ``u0 + U @ mu``, shape (m_u,); NaN when FAILED.
+        delta: CLF relaxation (0.0 without a CLF, NaN when FAILED).
+        status: OPTIMAL, RELAXED (solved by the relaxed QP, see ``slacks``) or FAILED.
+        slacks: Group name -> slack of each row, shape (n_g,); zeros unless RELAXED.
+        margins: Group name -> row values at the solution, shape (n_g,), ``>= 0`` meaning
+            satisfied: worst case over the uncertainty box when ``robust`` (nominal
+            otherwise), without slack. Also ``"clf"`` (shape (1,), the CLF condition
+            without ``delta``: ``-(max V_dot + lambda V)``) when a CLF is used, and
+            ``"input"`` (shape (m_u,), ``min(u - u_min, u_max - u)``).
+        solve_time_s: Wall time of the whole tick (assembly, solves, checks) in seconds.
+        iterations: Backend iterations, summed over both solves when relaxed.
+        backend: Name of the QP backend.
+        qp_status: Status of the last backend solve.
+    """
+
+    mu: np.ndarray
+    u: np.ndarray
+    delta: float
+    status: FilterStatus
+    slacks: Mapping[str, np.ndarray]
+    margins: Mapping[str, np.ndarray]
+    solve_time_s: float
+    iterations: int
+    backend: str
+    qp_status: QPStatus
+
+    @property
+    def ok(self) -> bool:
+        """Whether ``mu`` and ``u`` are usable (status OPTIMAL or RELAXED)."""
+        return self.status is not FilterStatus.FAILED
+
+
+@dataclass
+class _RowBlock:
+    """Position of a block of rows (a group or the CLF) and its robust-term buffers.
+
+    ``k`` is the channel dimension (None without channel or when nominal mode names a
+    channel without bounds). The arrays are None when the block has no robust terms;
+    ``Delta2_max`` and ``c2`` are None when it has no ``|mu|`` terms.
+    """
+
+    name: str
+    label: str  # how error messages name the block's data
+    r0: int
+    r1: int
+    channel: str | None
+    k: int | None
+    Delta1_max: np.ndarray | None = None  # (k,)
+    Delta2_max: np.ndarray | None = None  # (k, m_in)
+    abs_w: np.ndarray | None = None  # (n_g, k): |w|
+    c1: np.ndarray | None = None  # (n_g,): |w| @ Delta1_max
+    c2: np.ndarray | None = None  # (n_g, m_in): |w| @ Delta2_max
+
+
+def _as_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape != shape:
+        raise InvalidInputError(f"{name} must have shape {shape}, got {array.shape}")
+    return array
+
+
+def _unpack(name: str, value: object) -> tuple[object, object, object]:
+    try:
+        a, b, w = value  # type: ignore[misc]
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name} must be a tuple (a, b, w)") from None
+    return a, b, w
+
+
+class RobustCBFCLFQP:
+    """Robust time-varying CBF-CLF-QP safety filter on a fixed problem structure.
+
+    The variable and row layout and the backend(s) are built once; every tick fills the
+    preallocated QP arrays in place. Variables: ``[mu (m_in), delta (1, with a CLF),
+    s (m_in, robust with a nonzero Delta2_max)]``, plus one slack per group row in the
+    relaxed QP. Rows: ``[group rows, CLF row, input rows (m_u), |mu| <= s rows
+    (2 m_in)]``, plus the ``sigma >= 0`` rows in the relaxed QP.
+
+    Attributes:
+        config: The validated configuration.
+        n: Number of QP variables (without slacks).
+        m: Number of QP rows (without slack rows).
+    """
+
+    def __init__(self, config: RobustQPConfig) -> None:
+        """Build the layout, the static parts of the QP arrays and the backend(s).
+
+        Args:
+            config: Filter configuration.
+
+        Raises:
+            InvalidInputError: ``config`` is not a RobustQPConfig or ``backend_options``
+                are invalid.
+        """
+        if not isinstance(config, RobustQPConfig):
+            raise InvalidInputError("config must be a RobustQPConfig")
+        self.config = config
+        m_in = config.m_in
+        channels = config.channels_in_use() if config.robust else ()
+        self._needs_s = any(config.uncertainty[c].Delta2_max.any() for c in channels)
+        self._i_delta = m_in if config.use_clf else -1
+        self._s0 = m_in + int(config.use_clf)
+        self.n = self._s0 + (m_in if self._needs_s else 0)
+
+        row = 0
+        self._blocks: list[_RowBlock] = []
+        for group in config.groups:
+            self._blocks.append(self._row_block(group.name, row, group.n_rows, group.channel))
+            row += group.n_rows
+        self._n_group_rows = row
+        self._clf_block = self._row_block("clf", row, 1, config.clf_channel)
+        row += int(config.use_clf)
+        self._n_margin_rows = row  # group rows and CLF row: the rows with margins
+        self._r_in = slice(row, row + config.m_u)
+        row += config.m_u
+        r_s = row
+        row += 2 * m_in if self._needs_s else 0
+        self.m = row
+
+        n, m = self.n, self.m
+        self._H = np.zeros((n, n))
+        self._f = np.zeros(n)
+        self._A = np.zeros((m, n))
+        self._l = np.full(m, -np.inf)
+        self._u = np.full(m, np.inf)
+        self._z = np.zeros(n)  # [mu, 0, |mu|]: evaluates the margins without delta
+        self._tmp_in = np.empty(config.m_u)
+        if config.use_clf:
+            self._H[self._i_delta, self._i_delta] = 2.0 * config.clf_penalty
+            self._A[self._clf_block.r0, self._i_delta] = 1.0
+            self._l[self._clf_block.r0] = 0.0
+        if self._needs_s:
+            mu = np.arange(m_in)
+            s = self._s0 + mu
+            self._H[s, s] = config.aux_regularization
+            upper = r_s + mu  # mu - s <= 0
+            lower = upper + m_in  # mu + s >= 0
+            self._A[upper, mu] = 1.0
+            self._A[upper, s] = -1.0
+            self._u[upper] = 0.0
+            self._A[lower, mu] = 1.0
+            self._A[lower, s] = 1.0
+            self._l[lower] = 0.0
+
+        self._zero_slacks = {}
+        self._nan_slacks = {}
+        self._nan_margins = {}
+        for block in self._blocks:
+            self._zero_slacks[block.name] = _read_only(np.zeros(block.r1 - block.r0))
+            self._nan_slacks[block.name] = _read_only(np.full(block.r1 - block.r0, np.nan))
+            self._nan_margins[block.name] = self._nan_slacks[block.name]
+        if config.use_clf:
+            self._nan_margins["clf"] = _read_only(np.full(1, np.nan))
+        self._nan_margins["input"] = _read_only(np.full(config.m_u, np.nan))
+
+        self._backend = make_backend(config.backend, n, m, **config.backend_options)
+        self._relaxed: QPBackend | None = None
+        if config.infeasible_policy == "relax" and self._n_group_rows > 0:
+            self._relaxed = self._build_relaxed()
+
+    def _row_block(self, name: str, r0: int, n_rows: int, channel: str | None) -> _RowBlock:
+        config = self.config
+        box = None if channel is None else config.uncertainty.get(channel)
+        label = "clf" if name == "clf" else f"rows[{name!r}]"
+        block = _RowBlock(name, label, r0, r0 + n_rows, channel, None if box is None else box.k)
+        if box is not None and config.robust:
+            block.Delta1_max = box.Delta1_max
+            block.abs_w = np.empty((n_rows, box.k))
+            block.c1 = np.empty(n_rows)
+            if self._needs_s and box.Delta2_max.any():
+                block.Delta2_max = box.Delta2_max
+                block.c2 = np.empty((n_rows, config.m_in))
+        return block
+
+    def _build_relaxed(self) -> QPBackend:
+        """Allocate the relaxed QP: the main QP plus one penalised slack per group row."""
+        config = self.config
+        n, m, n_sigma = self.n, self.m, self._n_group_rows
+        n2, m2 = n + n_sigma, m + n_sigma
+        self._H2 = np.zeros((n2, n2))
+        self._f2 = np.zeros(n2)
+        self._A2 = np.zeros((m2, n2))
+        self._l2 = np.zeros(m2)  # rows m.. are sigma >= 0
+        self._u2 = np.full(m2, np.inf)
+        sigma = np.arange(n, n2)
+        self._H2[sigma, sigma] = config.aux_regularization
+        weights = config.relax_weights
+        for block in self._blocks:
+            self._f2[n + block.r0 : n + block.r1] = weights[block.name]
+        self._A2[np.arange(n_sigma), sigma] = 1.0  # a + b . mu - ... + sigma >= 0
+        self._A2[m + np.arange(n_sigma), sigma] = 1.0  # sigma >= 0
+        return make_backend(config.backend, n2, m2, **config.backend_options)
+
+    def solve(
+        self,
+        H_mu: np.ndarray,
+        f_mu: np.ndarray,
+        u0: np.ndarray,
+        U: np.ndarray,
+        u_min: np.ndarray,
+        u_max: np.ndarray,
+        rows: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray | None]],
+        clf: tuple[float, np.ndarray, np.ndarray | None] | None = None,
+    ) -> QPResult:
+        """Solve one tick of the safety filter.
+
+        Args:
+            H_mu: Hessian of the objective in ``mu``, shape (m_in, m_in), symmetric
+                positive definite (not checked per tick).
+            f_mu: Linear cost in ``mu``, shape (m_in,); ``-H_mu @ mu_des`` tracks a
+                desired ``mu_des``.
+            u0: Physical input at ``mu = 0``, shape (m_u,).
+            U: Physical input per unit ``mu``, shape (m_u, m_in).
+            u_min: Lower input bounds, shape (m_u,); ``-inf`` allowed.
+            u_max: Upper input bounds, shape (m_u,); ``+inf`` allowed.
+            rows: For every configured group and no other key, ``(a, b, w)`` of the rows
+                ``a + b . mu >= 0``: ``a`` (n_g,), ``b`` (n_g, m_in) and ``w`` (n_g, k),
+                the weights of the group's channel uncertainty, or None for a group
+                without channel. ``w`` is ignored in nominal mode.
+            clf: ``(a, b, w)`` of the CLF row ``a + b . mu + delta >= 0``:
+                ``a = -(Lf_V + lambda V)`` (scalar), ``b = -Lg_V`` (m_in,) and
+                ``w = Lg_V`` (m_in,), or None without ``clf_channel``. Required iff
+                ``use_clf``.
+
+        Returns:
+            The filter result; check ``result.ok`` before using ``result.u``.
+
+        Raises:
+            InvalidInputError: Wrong shapes, missing/unknown groups, NaN/inf data or
+                ``u_min > u_max``.
+            InfeasibleQPError: The QP is infeasible and the policy is ``"raise"``.
+            SolverError: The backend failed and the policy is ``"raise"``.
+        """
+        start = time.perf_counter()
+        # Bad data (NaN/inf) is reported by the checks in _assemble, not by NumPy warnings.
+        with np.errstate(invalid="ignore", over="ignore"):
+            u0, U, u_min, u_max = self._assemble(H_mu, f_mu, u0, U, u_min, u_max, rows, clf)
+        config = self.config
+        H, f, A, l, u = self._H, self._f, self._A, self._l, self._u
+
+        try:
+            solution = self._backend.solve(H, f, A, l, u, check=False)
+        except SolverError:
+            if config.infeasible_policy == "raise":
+                raise
+            return self._failed(QPStatus.ERROR, 0, start)
+        if solution.status is QPStatus.SOLVED:
+            return self._result(
+                solution.x,
+                FilterStatus.OPTIMAL,
+                solution.status,
+                solution.iterations,
+                u0,
+                U,
+                u_min,
+                u_max,
+                start,
+            )
+        if config.infeasible_policy == "raise":
+            result = self._failed(solution.status, solution.iterations, start)
+            if solution.status is QPStatus.INFEASIBLE:
+                raise InfeasibleQPError("the safety QP is infeasible", result)
+            raise SolverError(f"backend {config.backend!r} returned {solution.status.value}")
+        return self._solve_relaxed(solution, u0, U, u_min, u_max, start)
+
+    def _assemble(
+        self,
+        H_mu: object,
+        f_mu: object,
+        u0: object,
+        U: object,
+        u_min: object,
+        u_max: object,
+        rows: Mapping[str, tuple[object, object, object]],
+        clf: tuple[object, object, object] | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Validate the tick's data and write it into the preallocated QP arrays.
+
+        Returns:
+            ``u0``, ``U``, ``u_min`` and ``u_max`` as float arrays.
+        """
+        config = self.config
+        m_in, m_u = config.m_in, config.m_u
+        H, f, A, l, u = self._H, self._f, self._A, self._l, self._u
+        H_mu = _as_array("H_mu", H_mu, (m_in, m_in))
+        f_mu = _as_array("f_mu", f_mu, (m_in,))
+        u0 = _as_array("u0", u0, (m_u,))
+        U = _as_array("U", U, (m_u, m_in))
+        u_min = _as_array("u_min", u_min, (m_u,))
+        u_max = _as_array("u_max", u_max, (m_u,))
+        H[:m_in, :m_in] = H_mu
+        f[:m_in] = f_mu
+        r_in = self._r_in
+        A[r_in, :m_in] = U
+        np.subtract(u_min, u0, out=l[r_in])
+        np.subtract(u_max, u0, out=u[r_in])
+
+        if len(rows) != len(self._blocks):
+            self._raise_group_mismatch(rows)
+        for block in self._blocks:
+            try:
+                value = rows[block.name]
+            except KeyError:
+                self._raise_group_mismatch(rows)
+            n_g = block.r1 - block.r0
+            a, b, w = _unpack(block.label, value)
+            a = _as_array(f"{block.label}: a", a, (n_g,))
+            b = _as_array(f"{block.label}: b", b, (n_g, m_in))
+            self._fill(block, a, b, self._weights(block, w, n_g))
+        if config.use_clf:
+            if clf is None:
+                raise InvalidInputError("use_clf is True: pass clf=(a, b, w)")
+            a, b, w = _unpack("clf", clf)
+            a = _as_array("clf: a", a, ()).reshape(1)
+            b = _as_array("clf: b", b, (m_in,)).reshape(1, m_in)
+            if w is not None:
+                w = _as_array("clf: w", w, (m_in,)).reshape(1, m_in)
+            self._fill(self._clf_block, a, b, self._weights(self._clf_block, w, 1))
+        elif clf is not None:
+            raise InvalidInputError("use_clf is False: clf must be None")
+
+        # Aggregated checks of the assembled data: NaN/inf propagate through the sums and
+        # a NaN bound makes the u - l test fail; the diagnosis runs only on failure.
+        np.subtract(u[r_in], l[r_in], out=self._tmp_in)
+        if not (
+            math.isfinite(
+                _sum(H, None) + _sum(f) + _sum(A, None) + _sum(u0) + _sum(l[: self._n_margin_rows])
+            )
+            and _min(self._tmp_in) >= 0.0
+            and _max(l[r_in]) < math.inf
+        ):
+            self._raise_invalid(H_mu, f_mu, u0, U, u_min, u_max, rows, clf)
+        return u0, U, u_min, u_max
+
+    def _weights(self, block: _RowBlock, w: object, n_g: int) -> np.ndarray | None:
+        """Validate a block's uncertainty weights; None when they are not used."""
+        if block.channel is None:
+            if w is not None:
+                raise InvalidInputError(f"{block.label}: no uncertainty channel, w must be None")
+            return None
+        if w is None:
+            if block.abs_w is not None:
+                raise InvalidInputError(f"{block.label}: robust rows need w, got None")
+            return None
+        if block.k is not None:
+            w = _as_array(f"{block.label}: w", w, (n_g, block.k))
+        return w if block.abs_w is not None else None
+
+    def _fill(self, block: _RowBlock, a: np.ndarray, b: np.ndarray, w: np.ndarray | None) -> None:
+        """Write one block of rows, with its robust terms when ``w`` is given."""
+        r0, r1, m_in = block.r0, block.r1, self.config.m_in
+        self._A[r0:r1, :m_in] = b
+        if w is None:
+            np.negative(a, out=self._l[r0:r1])
+            return
+        np.abs(w, out=block.abs_w)
+        np.dot(block.abs_w, block.Delta1_max, out=block.c1)
+        np.subtract(block.c1, a, out=self._l[r0:r1])
+        if block.c2 is not None:
+            np.dot(block.abs_w, block.Delta2_max, out=block.c2)
+            np.negative(block.c2, out=self._A[r0:r1, self._s0 : self._s0 + m_in])
+
+    def _solve_relaxed(
+        self,
+        first: QPSolution,
+        u0: np.ndarray,
+        U: np.ndarray,
+        u_min: np.ndarray,
+        u_max: np.ndarray,
+        start: float,
+    ) -> QPResult:
+        """Second solve with penalised slacks on all group rows ("relax" policy)."""
+        if self._relaxed is None:  # no groups: only the (hard) input bounds can conflict
+            return self._failed(first.status, first.iterations, start)
+        n, m = self.n, self.m
+        self._H2[:n, :n] = self._H
+        self._f2[:n] = self._f
+        self._A2[:m, :n] = self._A
+        self._l2[:m] = self._l
+        self._u2[:m] = self._u
+        try:
+            solution = self._relaxed.solve(
+                self._H2, self._f2, self._A2, self._l2, self._u2, check=False
+            )
+        except SolverError:
+            return self._failed(QPStatus.ERROR, first.iterations, start)
+        iterations = first.iterations + solution.iterations
+        if solution.status is not QPStatus.SOLVED:
+            return self._failed(solution.status, iterations, start)
+        return self._result(
+            solution.x,
+            FilterStatus.RELAXED,
+            solution.status,
+            iterations,
+            u0,
+            U,
+            u_min,
+            u_max,
+            start,
+        )
+
+    def _result(
+        self,
+        x: np.ndarray,
+        status: FilterStatus,
+        qp_status: QPStatus,
+        iterations: int,
+        u0: np.ndarray,
+        U: np.ndarray,
+        u_min: np.ndarray,
+        u_max: np.ndarray,
+        start: float,
+    ) -> QPResult:
+        config = self.config
+        m_in = config.m_in
+        mu = x[:m_in].copy()
+        u_cmd = U @ mu
+        u_cmd += u0
+        z = self._z
+        z[:m_in] = mu
+        if self._needs_s:
+            # Margins use |mu| rather than s: the true worst case at this mu (s >= |mu|).
+            np.abs(mu, out=z[self._s0 : self._s0 + m_in])
+        values = self._A[: self._n_margin_rows] @ z
+        values -= self._l[: self._n_margin_rows]
+        margins = {block.name: values[block.r0 : block.r1] for block in self._blocks}
+        if config.use_clf:
+            r_clf = self._clf_block.r0
+            margins["clf"] = values[r_clf : r_clf + 1]
+        margins["input"] = np.minimum(u_cmd - u_min, u_max - u_cmd)
+        if status is FilterStatus.RELAXED:
+            sigma = x[self.n :]
+            slacks = {block.name: sigma[block.r0 : block.r1].copy() for block in self._blocks}
+        else:
+            slacks = dict(self._zero_slacks)
+        return QPResult(
+            mu=mu,
+            u=u_cmd,
+            delta=float(x[self._i_delta]) if config.use_clf else 0.0,
+            status=status,
+            slacks=slacks,
+            margins=margins,
+            solve_time_s=time.perf_counter() - start,
+            iterations=iterations,
+            backend=config.backend,
+            qp_status=qp_status,
+        )
+
+    def _failed(self, qp_status: QPStatus, iterations: int, start: float) -> QPResult:
+        config = self.config
+        return QPResult(
+            mu=np.full(config.m_in, np.nan),
+            u=np.full(config.m_u, np.nan),
+            delta=math.nan,
+            status=FilterStatus.FAILED,
+            slacks=dict(self._nan_slacks),
+            margins=dict(self._nan_margins),
+            solve_time_s=time.perf_counter() - start,
+            iterations=iterations,
+            backend=config.backend,
+            qp_status=qp_status,
+        )
+
+    def _raise_group_mismatch(self, rows: Mapping[str, object]) -> None:
+        expected = {block.name for block in self._blocks}
+        given = set(rows)
+        raise InvalidInputError(
+            f"rows must have exactly the groups {sorted(expected)}; "
+            f"missing {sorted(expected - given)}, unknown {sorted(given - expected)}"
+        )
+
+    def _raise_invalid(
+        self,
+        H_mu: np.ndarray,
+        f_mu: np.ndarray,
+        u0: np.ndarray,
+        U: np.ndarray,
+        u_min: np.ndarray,
+        u_max: np.ndarray,
+        rows: Mapping[str, tuple[object, object, object]],
+        clf: tuple[object, object, object] | None,
+    ) -> None:
+        """Name the argument that failed the aggregated check of :meth:`solve`."""
+        named = [("H_mu", H_mu), ("f_mu", f_mu), ("u0", u0), ("U", U)]
+        for block in self._blocks:
+            a, b, w = rows[block.name]
+            named += [(f"{block.label}: a", a), (f"{block.label}: b", b)]
+            if block.abs_w is not None:
+                named.append((f"{block.label}: w", w))
+        if clf is not None:
+            named += [("clf: a", clf[0]), ("clf: b", clf[1])]
+            if self._clf_block.abs_w is not None:
+                named.append(("clf: w", clf[2]))
+        for name, value in named:
+            if not np.isfinite(np.asarray(value, dtype=np.float64)).all():
+                raise InvalidInputError(f"{name} contains NaN or inf")
+        if np.isnan(u_min).any() or np.isnan(u_max).any():
+            raise InvalidInputError("u_min and u_max must not contain NaN")
+        if (u_min > u_max).any() or (u_min == np.inf).any() or (u_max == -np.inf).any():
+            raise InvalidInputError("input bounds must satisfy -inf <= u_min <= u_max <= inf")
+        raise InvalidInputError("QP data is not finite (entries too large?)")
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
