@@ -54,7 +54,10 @@ def cmd_walk(args: argparse.Namespace) -> int:
     controller = HZDController(HZDConfig(backend=args.backend), gait=gait)
     sim = HybridSimulator(RabbitModel(payload_mass=args.payload))
     q, qd, stance, foot_x = start_state(gait, controller.model)
-    x_star = post_impact_coordinates(q, qd, stance)
+    # The closed-loop fixed point found by `stepstone gait verify` (1 kHz ZOH control
+    # settles slightly off the ideal HZD orbit); the HZD one if the gait has none.
+    verified = gait.info.get("verification", {}).get("fixed_point")
+    x_star = np.asarray(verified) if verified else post_impact_coordinates(q, qd, stance)
     sim.reset(q, qd, stance, foot_x)
     result = walk(controller, sim, args.steps, progress=not args.quiet)
     steps = step_summaries(result)

@@ -126,7 +126,8 @@ def assemble_gait(x: np.ndarray, degree: int, model: RabbitModel) -> Gait:
     c_new = robot.phase_row(STANCE.other)
     theta_dot_plus = float(c_new @ imp.qd_plus)
     H_new = robot.output_matrix(STANCE.other)
-    alpha[:, 1] = alpha[:, 0] + (theta_minus - theta_plus) / M * (H_new @ imp.qd_plus) / theta_dot_plus
+    slope = (H_new @ imp.qd_plus) / theta_dot_plus  # dh_d/dtheta just after impact
+    alpha[:, 1] = alpha[:, 0] + (theta_minus - theta_plus) / M * slope
     return Gait(alpha=alpha, theta_plus=theta_plus, theta_minus=theta_minus)
 
 

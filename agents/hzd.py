@@ -165,7 +165,8 @@ class HZDController:
         """Torques for the state (q, qd) with the given stance leg.
 
         Args:
-            q: qpos, (7,) (the root x is irrelevant). qd: qvel, (7,).
+            q: qpos, (7,) (the root x is irrelevant).
+            qd: qvel, (7,).
             stance: the stance leg.
             window: the target stone's landing window now (needed with ``footstep``).
         """

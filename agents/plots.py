@@ -1,5 +1,7 @@
-"""Figures of walks: joint angles, torques, contact forces, swing foot (and the paper's
-Fig. 3 / Fig. 4 for stepping stones). Headless (Agg backend)."""
+"""Figures of walks: joint angles, torques, contact forces, swing foot.
+
+Also the paper's Fig. 3 / Fig. 4 for stepping stones. Headless (Agg backend).
+"""
 
 from __future__ import annotations
 
@@ -50,7 +52,9 @@ def plot_walk(result: WalkResult, out_dir: str | Path) -> list[Path]:
     paths.append(plot_contact(result, out / "contact_forces.png"))
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(tr.swing[:, 0], tr.swing[:, 1], lw=0.8)
+    idx = tr.step_index
+    for k in np.unique(idx):  # one line per step: no jump across the relabeling
+        ax.plot(tr.swing[idx == k, 0], tr.swing[idx == k, 1], lw=0.8, color="tab:blue")
     ax.set(xlabel="l_f: swing foot ahead of stance foot (m)",
            ylabel="h_f: swing foot height (m)", title="swing-foot trajectory, every step")
     paths.append(_save(fig, out / "foot_trajectory.png"))

@@ -207,8 +207,9 @@ def verify_gait(
 
     1. Walk ``warmup_steps`` from the HZD fixed point: the post-impact state converges to
        the closed-loop fixed point x* (1 kHz ZOH control differs slightly from the ideal
-       zero dynamics). Plain iteration keeps every iterate on the impact surface. ``fixed_point_residual`` = ||P(x*) - x*||;
-       ``hzd_fixed_point_residual`` is the same for the designed HZD fixed point.
+       zero dynamics). Plain iteration keeps every iterate on the impact surface.
+       ``fixed_point_residual`` = ||P(x*) - x*||; ``hzd_fixed_point_residual`` is the
+       same for the designed HZD fixed point.
     2. Jacobian of P at x* by central differences in the 10 Westervelt coordinates;
        its eigenvalue magnitudes (one is ~0: the impact surface is 9-dimensional).
     3. Figures of the step from x*: step length, speed, duration, peak |u|,

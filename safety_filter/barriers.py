@@ -72,7 +72,9 @@ class TwoCircleBarrier:
 
         Args:
             p: swing foot (l_f, h_f), (2,), m.
-            l_max, l_max_dot, l_max_ddot: window upper edge, m, m/s, m/s^2.
+            l_max: window upper edge, m.
+            l_max_dot: its rate, m/s.
+            l_max_ddot: its second derivative, m/s^2.
         """
         v = np.array([self.R1 + p[0], p[1]])
         rho = math.hypot(v[0], v[1])
@@ -90,7 +92,9 @@ class TwoCircleBarrier:
 
         Args:
             p: swing foot (l_f, h_f), (2,), m.
-            l_min, l_min_dot, l_min_ddot: window lower edge, m, m/s, m/s^2.
+            l_min: window lower edge, m.
+            l_min_dot: its rate, m/s.
+            l_min_ddot: its second derivative, m/s^2.
         """
         a, a_dot, a_ddot = 0.5 * l_min, 0.5 * l_min_dot, 0.5 * l_min_ddot
         w = np.array([p[0] - a, self.R2 + p[1]])

@@ -69,7 +69,8 @@ class RESCLF:
         """Evaluate the CLF.
 
         Args:
-            y: outputs, (m,). y_dot: their rates, (m,).
+            y: outputs, (m,).
+            y_dot: their rates, (m,).
         """
         eta = np.concatenate([y, y_dot])
         P_eta = self.P_eps @ eta

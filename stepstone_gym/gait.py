@@ -77,7 +77,24 @@ class Gait:
         if not self.theta_minus > self.theta_plus:
             raise ValueError("theta_minus must exceed theta_plus (monotone phase)")
         object.__setattr__(self, "alpha", alpha)
-        object.__setattr__(self, "_basis_cache", {})
+        # Power-basis coefficients of h_d and its theta-derivatives, computed once: the
+        # controller evaluates them every tick.
+        M = alpha.shape[1] - 1
+        to_power = np.array(
+            [[comb(M, k) * comb(M - k, j - k) * (-1) ** (j - k) if j >= k else 0.0
+              for k in range(M + 1)] for j in range(M + 1)]
+        )
+        C0 = alpha @ to_power.T  # h_d(s) = C0 @ s**arange(M+1)
+        powers = np.arange(M + 1)
+        C1 = (C0 * powers)[:, 1:] / self.dtheta
+        C2 = (C1 * powers[:-1])[:, 1:] / self.dtheta
+        object.__setattr__(self, "_C", (C0, C1, C2))
+        object.__setattr__(self, "_pow", powers.astype(float))
+        object.__setattr__(
+            self, "_stance_maps",
+            tuple((robot.actuated_qpos(leg), robot.phase_row(leg), robot.output_matrix(leg))
+                  for leg in Leg),
+        )
 
     @property
     def degree(self) -> int:
@@ -95,13 +112,9 @@ class Gait:
 
     def desired(self, theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """h_d, dh_d/dtheta, d2h_d/dtheta2 at theta, each (4,)."""
-        s = self.phase(theta)
-        M, A, dth = self.degree, self.alpha, self.dtheta
-        return (
-            A @ bezier_basis(s, M),
-            A @ bezier_basis(s, M, 1) / dth,
-            A @ bezier_basis(s, M, 2) / dth**2,
-        )
+        sp = self.phase(theta) ** self._pow
+        C0, C1, C2 = self._C
+        return C0 @ sp, C1 @ sp[:-1], C2 @ sp[:-2]
 
     def outputs(
         self, q: np.ndarray, qd: np.ndarray, stance: Leg
@@ -109,19 +122,19 @@ class Gait:
         """Outputs and their Jacobian.
 
         Args:
-            q: qpos, (7,). qd: qvel, (7,). stance: the stance leg.
+            q: qpos, (7,).
+            qd: qvel, (7,).
+            stance: the stance leg.
 
         Returns:
             y (4,) rad, y_dot (4,) rad/s, J_y (4, 7) with y_dot = J_y qd, the second
             derivative of h_d along theta times theta_dot^2 (4,), and theta (rad).
         """
-        idx = robot.actuated_qpos(stance)
-        c = robot.phase_row(stance)
+        idx, c, H0 = self._stance_maps[stance]
         theta = float(c @ q)
         theta_dot = float(c @ qd)
         h, dh, ddh = self.desired(theta)
-        J_y = -np.outer(dh, c)
-        J_y[np.arange(robot.NU), idx] += 1.0
+        J_y = H0 - np.outer(dh, c)
         y = q[idx] - h
         return y, J_y @ qd, J_y, ddh * theta_dot**2, theta
 
@@ -132,7 +145,8 @@ class Gait:
 
         Args:
             sd: stance dynamics at (q, qd).
-            q: qpos, (7,). qd: qvel, (7,).
+            q: qpos, (7,).
+            qd: qvel, (7,).
 
         Returns:
             y (4,), y_dot (4,), Lf2_y (4,) in rad/s^2, LgLf_y (4, 4) in rad/s^2 per N m.

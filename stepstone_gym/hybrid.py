@@ -144,7 +144,9 @@ class HybridSimulator:
         """Start from a state; it is projected onto the stance manifold.
 
         Args:
-            q: qpos, (7,). qd: qvel, (7,). stance: the stance leg.
+            q: qpos, (7,).
+            qd: qvel, (7,).
+            stance: the stance leg.
             foot_x: world x of the stance foot, m.
         """
         q = np.asarray(q, dtype=float)

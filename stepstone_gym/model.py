@@ -174,8 +174,12 @@ class RabbitModel:
         """Affine stance dynamics, contact force and swing-foot motion at (q, qd).
 
         Args:
-            q: qpos, (7,). qd: qvel, (7,). stance: the pinned leg.
+            q: qpos, (7,), m and rad.
+            qd: qvel, (7,), m/s and rad/s.
+            stance: the pinned leg.
 
+        Returns:
+            The affine forms at this state.
         """
         self._set_state(q, qd)
         m, d = self.mj_model, self.mj_data

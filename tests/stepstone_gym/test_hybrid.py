@@ -34,8 +34,9 @@ def test_rk4_converges_with_substeps(setup):
     q, qd, stance, fx = start_state(gait, model)
     finals = []
     for n in (1, 8):
-        sim = HybridSimulator(model, HybridConfig(substeps=n, scuff_tolerance=1.0, friction_coefficient=1e6,
-                                                  min_step_time=1.0))
+        cfg = HybridConfig(substeps=n, scuff_tolerance=1.0, friction_coefficient=1e6,
+                           min_step_time=1.0)
+        sim = HybridSimulator(model, cfg)
         sim.reset(q, qd, stance, fx)
         u = np.zeros(4)
         for _ in range(200):

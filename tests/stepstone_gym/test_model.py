@@ -164,3 +164,18 @@ def test_westervelt_coordinates_round_trip():
         assert theta == pytest.approx(robot.phase_row(stance) @ q)
         back = robot.from_westervelt(qW, stance, (0.1, 0.8))
         np.testing.assert_allclose(back, q)
+
+
+def test_gait_power_basis_matches_bernstein_definition():
+    from stepstone_gym.gait import bezier_basis
+
+    gait = load_gait()
+    M = gait.degree
+    for theta in np.linspace(gait.theta_plus - 0.05, gait.theta_minus + 0.05, 9):
+        s = gait.phase(theta)
+        h, dh, ddh = gait.desired(theta)
+        np.testing.assert_allclose(h, gait.alpha @ bezier_basis(s, M), atol=1e-12)
+        np.testing.assert_allclose(dh, gait.alpha @ bezier_basis(s, M, 1) / gait.dtheta,
+                                   atol=1e-11)
+        np.testing.assert_allclose(ddh, gait.alpha @ bezier_basis(s, M, 2) / gait.dtheta**2,
+                                   atol=1e-10)
