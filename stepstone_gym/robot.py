@@ -104,7 +104,7 @@ def output_matrix(stance: Leg) -> np.ndarray:
 
 
 def phase_row(stance: Leg) -> np.ndarray:
-    """c such that theta = c @ qpos (stance foot to hip angle, rad), shape (7,)."""
+    """C such that theta = c @ qpos (stance foot to hip angle, rad), shape (7,)."""
     c = np.zeros(NQ)
     c[PITCH] = 1.0
     c[HIP_QPOS[stance]] = 1.0
