@@ -140,6 +140,68 @@ def cmd_gait_verify(args: argparse.Namespace) -> int:
     return 0 if report["poincare_eig_max"] < 1.0 else 1
 
 
+REPRODUCE_COLUMNS = [
+    ("index", "step", "d"), ("l_min", "l_min m", ".3f"), ("l_max", "l_max m", ".3f"),
+    ("landing_m", "landing m", ".3f"), ("margin_m", "margin m", ".4f"),
+    ("min_N_over_mg", "min N/mg", ".3f"), ("max_F_over_N", "max|F/N|", ".3f"),
+    ("max_torque_Nm", "max|u| Nm", ".1f"), ("infeasible_ticks", "infeas.", "d"),
+]
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """The paper's Section 6 experiment on the hybrid model."""
+    from agents.reproduce import ReproduceSettings, make_controller, reproduce
+    from safety_filter.rabbit import RabbitUncertainty
+    from stepstone_gym.stones import StoneSequence, paper_stones
+
+    if args.physics != "hybrid":
+        print("reproduce: only --physics hybrid is available in this version", file=sys.stderr)
+        return 2
+    stones = StoneSequence.load(args.stones) if args.stones else paper_stones()
+    settings = ReproduceSettings(controller=args.controller, payload_kg=args.payload,
+                                 steps=args.steps)
+    unc = RabbitUncertainty.load(args.uncertainty) if args.uncertainty else None
+    controller = make_controller(args.controller, unc, backend=args.backend)
+    result, report = reproduce(settings, stones, controller, progress=not args.quiet)
+    rows = [dict(st, l_min=st["window_m"][0], l_max=st["window_m"][1]) for st in report["steps"]]
+    print(_table(rows, REPRODUCE_COLUMNS))
+    v = report["violations"]
+    print(f"\n{args.controller} controller, payload {args.payload} kg: "
+          f"{report['steps_completed']}/{args.steps} steps, failure {report['failure']}, "
+          f"landings inside {report['landings_inside']}/{report['steps_completed']}")
+    print("violating ticks: " + ", ".join(f"{k} {n}" for k, n in v.items())
+          + f"; infeasible (relaxed) QP ticks {report['infeasible_ticks']}")
+    _write_json(args.json, report)
+    if args.figures:
+        from agents.plots import plot_contact, plot_stones
+
+        out = Path(args.figures)
+        out.mkdir(parents=True, exist_ok=True)
+        tag = f"{args.controller}_{args.payload:g}kg"
+        for p in (plot_stones(result, out / f"fig3_stones_{tag}.png"),
+                  plot_contact(result, out / f"fig4_contact_{tag}.png")):
+            print(f"wrote {p}")
+    return 0 if report["total_violations"] == 0 and report["failure"] is None else 1
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Calibrate the uncertainty bounds over a payload range."""
+    from safety_filter.rabbit import calibrate
+
+    unc = calibrate(payload_range=(args.payload_min, args.payload_max),
+                    payload_x_range=(-args.payload_x, args.payload_x), n_states=args.samples,
+                    margin=args.margin, seed=args.seed)
+    env = unc.envelope()
+    for name, b in env.items():
+        r = b.radius()
+        print(f"{name:>8}: |Delta1| <= {np.abs(np.r_[b.Delta1_lo, b.Delta1_hi]).max():9.3g}   "
+              f"max Delta2 radius {r.Delta2_max.max():.3g}   (envelope over {len(unc.bins)} "
+              "phase bins)")
+    unc.save(args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Run the benchmarks, print a table and write JSON."""
     from agents.bench import run_benchmarks
@@ -178,6 +240,31 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--warmup", type=int, default=30, help="steps to the closed-loop fixed point")
     v.add_argument("--json", default=None)
     v.set_defaults(func=cmd_gait_verify)
+
+    r = sub.add_parser("reproduce", help="the paper's Section 6 experiment")
+    r.add_argument("--controller", choices=["robust", "nominal"], default="robust")
+    r.add_argument("--payload", type=float, default=15.0, help="torso payload, kg")
+    r.add_argument("--steps", type=int, default=10)
+    r.add_argument("--stones", default=None, help="stone profiles JSON (default: the paper's)")
+    r.add_argument("--uncertainty", default=None,
+                   help="uncertainty bounds JSON (default: the shipped 0-15 kg calibration)")
+    r.add_argument("--physics", choices=["hybrid", "mujoco"], default="hybrid")
+    r.add_argument("--backend", default=None, help="QP backend (default: daqp)")
+    r.add_argument("--json", default=None)
+    r.add_argument("--figures", default=None, help="write Fig. 3 / Fig. 4 here")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=cmd_reproduce)
+
+    c = sub.add_parser("calibrate", help="uncertainty bounds from the model")
+    c.add_argument("--payload-min", type=float, default=0.0)
+    c.add_argument("--payload-max", type=float, default=15.0)
+    c.add_argument("--payload-x", type=float, default=0.0,
+                   help="payload x offset range +/- this, m")
+    c.add_argument("--samples", type=int, default=8000)
+    c.add_argument("--margin", type=float, default=0.1)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--out", default="rabbit_uncertainty.json")
+    c.set_defaults(func=cmd_calibrate)
 
     b = sub.add_parser("bench", help="benchmarks: a table on screen, JSON on disk")
     b.add_argument("--json", default="benchmarks/results.json")

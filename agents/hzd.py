@@ -24,17 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safety_filter.barriers import TwoCircleBarrier
 from safety_filter.clf import RESCLF
-from safety_filter.ecbf import tv_ecbf_row
 from safety_filter.qp import DEFAULT_BACKEND
-from safety_filter.robust_qp import (
-    ConstraintGroup,
-    QPResult,
-    RobustCBFCLFQP,
-    RobustQPConfig,
-    Uncertainty,
-)
+from safety_filter.rabbit import ConstraintSettings, RabbitConstraints, RabbitUncertainty, io_map
+from safety_filter.robust_qp import ConstraintGroup, QPResult, RobustCBFCLFQP, RobustQPConfig
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.model import GRAVITY, RabbitModel
@@ -68,8 +61,8 @@ class HZDConfig:
     contact: bool = False
     torque: bool = True
     robust: bool = False
-    gamma1: float = 15.0
-    gamma: float = 15.0
+    gamma1: float = 100.0
+    gamma: float = 100.0
     R1: float = 1.0
     R2: float = 0.5
     delta_N_ratio: float = 0.1
@@ -117,8 +110,8 @@ class HZDController:
         config: controller settings.
         gait: the periodic gait; default the packaged one.
         model: the controller's nominal model; default RABBIT without payload.
-        uncertainty: channel -> box bounds (needed when ``config.robust``).
-        payload_max: the declared payload upper bound, kg (for delta_N).
+        uncertainty: calibrated bounds (needed when ``config.robust``); their payload
+            range also sets delta_N (heaviest declared robot).
     """
 
     def __init__(
@@ -126,15 +119,22 @@ class HZDController:
         config: HZDConfig | None = None,
         gait: Gait | None = None,
         model: RabbitModel | None = None,
-        uncertainty: dict[str, Uncertainty] | None = None,
-        payload_max: float = 0.0,
+        uncertainty: RabbitUncertainty | None = None,
     ) -> None:
         self.config = cfg = config or HZDConfig()
         self.gait = gait or load_gait()
         self.model = model or RabbitModel()
         self.clf = RESCLF(robot.NU, cfg.epsilon)
-        self.barrier = TwoCircleBarrier(cfg.R1, cfg.R2)
+        self.uncertainty = uncertainty
+        if cfg.robust and uncertainty is None:
+            raise ValueError("a robust controller needs uncertainty bounds")
+        payload_max = uncertainty.payload_range[1] if uncertainty is not None else 0.0
         self.delta_N = cfg.delta_N_ratio * (self.model.mass + payload_max) * GRAVITY
+        self.constraints = RabbitConstraints(
+            ConstraintSettings(gamma1=cfg.gamma1, gamma=cfg.gamma, R1=cfg.R1, R2=cfg.R2,
+                               delta_N=self.delta_N, k_f=cfg.k_f),
+            uncertainty if cfg.robust else None,
+        )
         groups = []
         if cfg.footstep:
             groups.append(ConstraintGroup("footstep", 2, channel="swing", priority=1))
@@ -143,7 +143,7 @@ class HZDController:
         self.qp = RobustCBFCLFQP(
             RobustQPConfig(
                 m_in=robot.NU, m_u=robot.NU, groups=groups,
-                uncertainty=uncertainty or {}, use_clf=cfg.use_clf,
+                uncertainty=uncertainty.cores() if cfg.robust else {}, use_clf=cfg.use_clf,
                 clf_channel="output" if cfg.use_clf and cfg.robust else None,
                 clf_penalty=cfg.clf_penalty, robust=cfg.robust, backend=cfg.backend,
                 infeasible_policy=cfg.infeasible_policy,
@@ -154,10 +154,6 @@ class HZDController:
         lim = cfg.u_max if cfg.torque else np.inf
         self._u_min = np.full(robot.NU, -lim)
         self._u_max = np.full(robot.NU, lim)
-        kf = cfg.k_f
-        # Contact rows on lam = (F, N): N - delta_N >= 0, k_f N - F >= 0, k_f N + F >= 0.
-        self._W_contact = np.array([[0.0, 1.0], [-1.0, kf], [1.0, kf]])
-        self._c_contact = np.array([-self.delta_N, 0.0, 0.0])
 
     def control(
         self, q: np.ndarray, qd: np.ndarray, stance: Leg, window: StoneWindow | None = None
@@ -172,45 +168,27 @@ class HZDController:
         """
         cfg = self.config
         sd = self.model.stance_dynamics(q, qd, stance)
-        y, y_dot, Lf2, LgLf = self.gait.io_linearization(sd, q, qd)
-        U = np.linalg.inv(LgLf)
-        u_star = -U @ Lf2
+        y, y_dot, u_star, U = io_map(sd, self.gait, q, qd)
+        phase = self.gait.phase(float(robot.phase_row(stance) @ q))
+        for channel, box in self.constraints.set_phase(phase).items():
+            self.qp.update_uncertainty(channel, box)
         rows = {}
         barriers = None
         if cfg.footstep:
             if window is None:
                 raise ValueError("the footstep constraints need the stone window")
-            pdd0 = sd.e + sd.E @ u_star
-            Pdd = sd.E @ U
-            rows_fs = []
-            for part in (
-                self.barrier.upper(sd.p_sw, window.l_max, window.l_max_dot, window.l_max_ddot),
-                self.barrier.lower(sd.p_sw, window.l_min, window.l_min_dot, window.l_min_ddot),
-            ):
-                rows_fs.append(
-                    tv_ecbf_row(part.h, part.h_t, part.h_tt, part.h_p, part.h_pt, part.h_pp,
-                                sd.v_sw, pdd0, Pdd, cfg.gamma1, cfg.gamma)
-                )
-            rows["footstep"] = (
-                np.array([r.a for r in rows_fs]),
-                np.vstack([r.b for r in rows_fs]),
-                np.vstack([r.w for r in rows_fs]),
-            )
-            barriers = (rows_fs[0].h, rows_fs[1].h, rows_fs[0].B, rows_fs[1].B)
+            rows["footstep"], barriers = self.constraints.footstep(sd, u_star, U, window)
         if cfg.contact:
-            lam0 = sd.c + sd.d @ u_star
-            Lam = sd.d @ U
-            W = self._W_contact
-            rows["contact"] = (W @ lam0 + self._c_contact, W @ Lam, W)
+            rows["contact"] = self.constraints.contact(sd, u_star, U)
         clf_row = None
         V = 0.0
         if cfg.use_clf:
             cv = self.clf(y, y_dot)
             V = cv.V
-            clf_row = (-(cv.Lf_V + cv.lam * cv.V), -cv.Lg_V, cv.Lg_V if cfg.robust else None)
+            a, b, w = self.constraints.clf(cv.Lf_V, cv.Lg_V, cv.V, cv.lam)
+            clf_row = (a, b, w if cfg.robust else None)
         res = self.qp.solve(self._H, self._f, u_star, U, self._u_min, self._u_max, rows, clf_row)
         fallback = not res.ok
         u = np.clip(u_star, self._u_min, self._u_max) if fallback else res.u
-        theta = float(robot.phase_row(stance) @ q)
-        return HZDOutput(u=u, qp=res, y=y, y_dot=y_dot, V=V, s=self.gait.phase(theta),
+        return HZDOutput(u=u, qp=res, y=y, y_dot=y_dot, V=V, s=phase,
                          fallback=fallback, barriers=barriers)

@@ -69,7 +69,7 @@ class WalkResult:
     qp_failed: np.ndarray  # (n,) bool: fallback torque applied
     solve_time_s: np.ndarray  # (n,)
     V: np.ndarray  # (n,)
-    barriers: np.ndarray | None  # (n, 4): h1, h2, B1, B2
+    barriers: np.ndarray | None  # (n, 4): h1, h2, B1, B2 (footstep constraints on)
     windows: np.ndarray | None  # (n, 2): l_min, l_max relative to the stance foot
     mass: float  # of the simulated robot, kg
 
@@ -122,6 +122,7 @@ def walk(
         log["V"].append(out.V)
         if out.barriers is not None:
             log["bar"].append(out.barriers)
+        if window is not None:
             log["win"].append((window.l_min, window.l_max))
         if on_tick is not None:
             on_tick(out)

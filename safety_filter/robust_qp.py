@@ -481,6 +481,39 @@ class RobustCBFCLFQP:
                 block.c2 = np.empty((n_rows, config.m_in))
         return block
 
+    def update_uncertainty(self, channel: str, box: Uncertainty) -> None:
+        """Replace one channel's bounds for the following ticks (state-dependent bounds).
+
+        The problem structure stays fixed: the new box must have the configured shape,
+        and a channel configured without ``|mu|`` terms (zero ``Delta2_max``) must keep
+        a zero ``Delta2_max``.
+
+        Args:
+            channel: a configured channel name.
+            box: its bounds from now on.
+
+        Raises:
+            InvalidInputError: unknown channel, wrong shape, or a structure change.
+        """
+        old = self.config.uncertainty.get(channel)
+        if old is None or not isinstance(box, Uncertainty):
+            raise InvalidInputError(f"no configured uncertainty channel {channel!r}")
+        if box.Delta2_max.shape != old.Delta2_max.shape:
+            raise InvalidInputError(
+                f"uncertainty[{channel!r}] must keep shape {old.Delta2_max.shape}, "
+                f"got {box.Delta2_max.shape}"
+            )
+        for block in (*self._blocks, self._clf_block):
+            if block.channel != channel or block.Delta1_max is None:
+                continue
+            if block.Delta2_max is None and box.Delta2_max.any():
+                raise InvalidInputError(
+                    f"uncertainty[{channel!r}] was configured without Delta2 terms"
+                )
+            block.Delta1_max = box.Delta1_max
+            if block.Delta2_max is not None:
+                block.Delta2_max = box.Delta2_max
+
     def _build_relaxed(self) -> QPBackend:
         """Allocate the relaxed QP: the main QP plus one penalised slack per group row."""
         config = self.config

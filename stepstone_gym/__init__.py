@@ -7,3 +7,24 @@ hybrid simulator), :mod:`~stepstone_gym.gait` (HZD virtual constraints),
 """
 
 __version__ = "0.1.0"
+
+ENV_ID = "stepstone_gym/RabbitStones-v0"
+
+
+def register_envs() -> None:
+    """Register ``"stepstone_gym/RabbitStones-v0"`` with Gymnasium (idempotent).
+
+    Called on ``import stepstone_gym`` and by Gymnasium's ``gymnasium.envs`` entry point.
+    """
+    import gymnasium
+
+    if ENV_ID in gymnasium.registry:
+        return
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="stepstone_gym.envs.rabbit_stones:RabbitStonesEnv",
+        max_episode_steps=20000,
+    )
+
+
+register_envs()

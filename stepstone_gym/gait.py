@@ -111,10 +111,21 @@ class Gait:
         return (theta - self.theta_plus) / self.dtheta
 
     def desired(self, theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """h_d, dh_d/dtheta, d2h_d/dtheta2 at theta, each (4,)."""
-        sp = self.phase(theta) ** self._pow
+        """h_d, dh_d/dtheta, d2h_d/dtheta2 at theta, each (4,).
+
+        Linear extrapolation along the end tangents outside s in [0, 1].
+        """
+        s = self.phase(theta)
+        # Outside [0, 1] (a step shortened or stretched by the footstep constraints) the
+        # constraints continue along their end tangent instead of the polynomial, whose
+        # extrapolation bends away fast.
+        s_in = min(max(s, 0.0), 1.0)
+        sp = s_in**self._pow
         C0, C1, C2 = self._C
-        return C0 @ sp, C1 @ sp[:-1], C2 @ sp[:-2]
+        h, dh = C0 @ sp, C1 @ sp[:-1]
+        if s_in != s:
+            return h + dh * (theta - self.theta_plus - s_in * self.dtheta), dh, 0.0 * dh
+        return h, dh, C2 @ sp[:-2]
 
     def outputs(
         self, q: np.ndarray, qd: np.ndarray, stance: Leg

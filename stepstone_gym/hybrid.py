@@ -207,7 +207,8 @@ class HybridSimulator:
         F, N = lam
         if N < 0.0:
             return self._fail(Failure.LIFTOFF, lam)
-        if abs(F) > cfg.friction_coefficient * N:
+        # A controller that holds |F/N| exactly at the limit must not read as a slip.
+        if abs(F) > cfg.friction_coefficient * N * (1.0 + 1e-7) + 1e-9:
             return self._fail(Failure.SLIP, lam)
         q1, qd1 = self._flow(self.q, self.qd, u, cfg.dt, self.stance)
         h1, l1 = self._swing_height(q1)

@@ -171,7 +171,7 @@ def test_gait_power_basis_matches_bernstein_definition():
 
     gait = load_gait()
     M = gait.degree
-    for theta in np.linspace(gait.theta_plus - 0.05, gait.theta_minus + 0.05, 9):
+    for theta in np.linspace(gait.theta_plus, gait.theta_minus, 9):
         s = gait.phase(theta)
         h, dh, ddh = gait.desired(theta)
         np.testing.assert_allclose(h, gait.alpha @ bezier_basis(s, M), atol=1e-12)
@@ -179,3 +179,16 @@ def test_gait_power_basis_matches_bernstein_definition():
                                    atol=1e-11)
         np.testing.assert_allclose(ddh, gait.alpha @ bezier_basis(s, M, 2) / gait.dtheta**2,
                                    atol=1e-10)
+
+
+def test_gait_extrapolates_linearly_outside_the_step():
+    gait = load_gait()
+    h1, dh1, _ = gait.desired(gait.theta_minus)
+    for extra in (0.01, 0.1):
+        h, dh, ddh = gait.desired(gait.theta_minus + extra)
+        np.testing.assert_allclose(h, h1 + dh1 * extra, atol=1e-12)
+        np.testing.assert_allclose(dh, dh1)
+        np.testing.assert_allclose(ddh, 0.0)
+    h0, dh0, _ = gait.desired(gait.theta_plus)
+    h, _, _ = gait.desired(gait.theta_plus - 0.05)
+    np.testing.assert_allclose(h, h0 - 0.05 * dh0, atol=1e-12)

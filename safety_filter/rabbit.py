@@ -1,0 +1,443 @@
+"""RABBIT's constraint set and its model-uncertainty bounds, for the robust QP core.
+
+This is the one place where the (robot-agnostic) QP core meets RABBIT: the controller
+(``agents.hzd``) and the safety-filter wrapper build their rows here.
+
+Virtual input and channels. With the nominal model's IO linearization
+``u = u* + U mu`` (``U = (LgLf_y)^-1``), three vector quantities are affine in ``mu``,
+nominally and truly:
+
+============  ====  =========================================  ==========
+channel       k     quantity                                   unit
+============  ====  =========================================  ==========
+``output``    4     ``y_ddot`` of the virtual constraints        rad/s^2
+``swing``     2     swing-foot acceleration ``(l_f, h_f)_ddot``  m/s^2
+``contact``   3     contact rows ``(N, k_f N - F, k_f N + F)``   N
+============  ====  =========================================  ==========
+
+The contact channel is the three constraint rows themselves (as the paper's per-
+constraint virtual inputs ``mu_c``), not ``(F, N)``: F and N errors are strongly
+correlated (both scale with the payload), and a box on the rows keeps that.
+
+For each, ``z_true(mu) = z_nom(mu) + Delta1 + Delta2 mu`` (paper eq. 29-30, and their
+analogues for the CBF and contact constraints, eq. 35-36). For the outputs
+``z_nom = mu``, so ``Delta1 = Lf2_y,true + LgLf_y,true u*`` and
+``Delta2 = LgLf_y,true U - I`` exactly as in eq. (30).
+
+Bounds. :func:`calibrate` evaluates ``Delta1, Delta2`` between the true robot (payload
+sampled over the declared range, and its position if randomized) and the nominal model
+on states sampled in a tube around the gait, and stores for every entry the box
+``[lo, hi]`` widened by a relative margin. A box is split into a centre ``c`` (a known
+bias, added to the nominal rows exactly) and a radius ``r`` (handed to the QP core as a
+symmetric :class:`~safety_filter.robust_qp.Uncertainty`). The worst case over the box is
+then still enforced exactly: ``min_{|xi|<=1} w.(c + r xi) = w.c - |w|.r``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safety_filter.barriers import TwoCircleBarrier
+from safety_filter.ecbf import tv_ecbf_row
+from safety_filter.robust_qp import Uncertainty
+from stepstone_gym import robot
+from stepstone_gym.gait import Gait, load_gait
+from stepstone_gym.model import RabbitModel, StanceDynamics, apply_robot_options
+from stepstone_gym.robot import Leg
+from stepstone_gym.stones import StoneWindow
+
+CHANNELS = {"output": robot.NU, "swing": 2, "contact": 3}
+K_F = 0.8  # friction coefficient of the contact rows (paper sec. 6)
+
+
+def contact_rows_matrix(k_f: float = K_F) -> np.ndarray:
+    """W such that W (F, N) = (N, k_f N - F, k_f N + F), the contact rows, (3, 2)."""
+    return np.array([[0.0, 1.0], [-1.0, k_f], [1.0, k_f]])
+UNCERTAINTY_FILE = "rabbit_uncertainty.json"
+
+
+@dataclass(frozen=True)
+class ChannelBounds:
+    """Box bounds of one channel, entry by entry.
+
+    Delta1 in [Delta1_lo, Delta1_hi] (k,), Delta2 in [Delta2_lo, Delta2_hi] (k, 4).
+    """
+
+    Delta1_lo: np.ndarray
+    Delta1_hi: np.ndarray
+    Delta2_lo: np.ndarray
+    Delta2_hi: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("Delta1_lo", "Delta1_hi", "Delta2_lo", "Delta2_hi"):
+            arr = np.array(getattr(self, name), dtype=float)
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name} must be finite")
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        if np.any(self.Delta1_lo > self.Delta1_hi) or np.any(self.Delta2_lo > self.Delta2_hi):
+            raise ValueError("lower bounds must not exceed upper bounds")
+
+    @property
+    def Delta1_center(self) -> np.ndarray:
+        """Centre of the Delta1 box, (k,)."""
+        return 0.5 * (self.Delta1_lo + self.Delta1_hi)
+
+    @property
+    def Delta2_center(self) -> np.ndarray:
+        """Centre of the Delta2 box, (k, 4)."""
+        return 0.5 * (self.Delta2_lo + self.Delta2_hi)
+
+    def radius(self) -> Uncertainty:
+        """The symmetric part, for the QP core."""
+        return Uncertainty(
+            Delta1_max=0.5 * (self.Delta1_hi - self.Delta1_lo),
+            Delta2_max=0.5 * (self.Delta2_hi - self.Delta2_lo),
+        )
+
+
+@dataclass(frozen=True)
+class RabbitUncertainty:
+    """Calibrated uncertainty of RABBIT's channels for a declared payload set.
+
+    The boxes depend on the gait phase s: ``bins[i][channel]`` holds for states with
+    ``s_edges[i] <= s < s_edges[i + 1]`` (the end bins extend to +/- infinity), which is
+    much tighter than one box for a whole step (the errors vary along the step).
+
+    Attributes:
+        s_edges: phase bin edges, (n_bins + 1,), increasing.
+        bins: per bin, channel name -> bounds.
+        payload_range: declared payload mass range, kg.
+        payload_x_range: declared payload x offset range in the torso frame, m.
+        margin: relative widening applied to the sampled boxes.
+        info: how the bounds were obtained (samples, tube, seed).
+    """
+
+    s_edges: np.ndarray
+    bins: Sequence[Mapping[str, ChannelBounds]]
+    payload_range: tuple[float, float]
+    payload_x_range: tuple[float, float] = (0.0, 0.0)
+    margin: float = 0.1
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        edges = np.asarray(self.s_edges, dtype=float)
+        if edges.ndim != 1 or len(edges) != len(self.bins) + 1 or np.any(np.diff(edges) <= 0):
+            raise ValueError("s_edges must be increasing with one more entry than bins")
+        for i, b in enumerate(self.bins):
+            missing = set(CHANNELS) - set(b)
+            if missing:
+                raise ValueError(f"bin {i} lacks channels {sorted(missing)}")
+        object.__setattr__(self, "s_edges", edges)
+        object.__setattr__(self, "bins", tuple(dict(b) for b in self.bins))
+
+    def bin_index(self, s: float) -> int:
+        """Bin of phase s (clipped to the end bins)."""
+        i = int(np.searchsorted(self.s_edges, s, side="right")) - 1
+        return min(max(i, 0), len(self.bins) - 1)
+
+    def envelope(self) -> dict[str, ChannelBounds]:
+        """Channel -> the union of all bins' boxes (phase-independent bounds)."""
+        out = {}
+        for name in CHANNELS:
+            bs = [b[name] for b in self.bins]
+            out[name] = ChannelBounds(
+                np.min([b.Delta1_lo for b in bs], 0), np.max([b.Delta1_hi for b in bs], 0),
+                np.min([b.Delta2_lo for b in bs], 0), np.max([b.Delta2_hi for b in bs], 0))
+        return out
+
+    def cores(self) -> dict[str, Uncertainty]:
+        """Channel -> the envelope's symmetric radius box (configures the QP core)."""
+        return {name: b.radius() for name, b in self.envelope().items()}
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary."""
+        keys = ("Delta1_lo", "Delta1_hi", "Delta2_lo", "Delta2_hi")
+        return {
+            "payload_range_kg": list(self.payload_range),
+            "payload_x_range_m": list(self.payload_x_range),
+            "margin": self.margin,
+            "s_edges": self.s_edges.tolist(),
+            "bins": [{name: {k: getattr(b, k).tolist() for k in keys}
+                      for name, b in bin_.items()} for bin_ in self.bins],
+            "info": self.info,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RabbitUncertainty:
+        """Inverse of :meth:`to_dict`; raises ValueError on malformed data."""
+        try:
+            bins = [{name: ChannelBounds(**{k: np.asarray(v) for k, v in b.items()})
+                     for name, b in bin_.items()} for bin_ in data["bins"]]
+            return cls(s_edges=np.asarray(data["s_edges"]), bins=bins,
+                       payload_range=tuple(data["payload_range_kg"]),
+                       payload_x_range=tuple(data.get("payload_x_range_m", (0.0, 0.0))),
+                       margin=float(data["margin"]), info=dict(data.get("info", {})))
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"malformed uncertainty data: {err}") from err
+
+    def save(self, path: str | Path) -> None:
+        """Write JSON."""
+        Path(path).write_text(json.dumps(self.to_dict()) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> RabbitUncertainty:
+        """Load a calibration; default the shipped one (payload 0 to 15 kg)."""
+        if path is None:
+            text = (resources.files("safety_filter") / "data" / UNCERTAINTY_FILE).read_text()
+        else:
+            text = Path(path).read_text()
+        return cls.from_dict(json.loads(text))
+
+
+# ------------------------------------------------------------------ channel errors
+def io_map(sd: StanceDynamics, gait: Gait, q: np.ndarray, qd: np.ndarray):
+    """Nominal IO linearization: y, y_dot, u* (4,) and U = (LgLf_y)^-1 (4, 4)."""
+    y, y_dot, Lf2, LgLf = gait.io_linearization(sd, q, qd)
+    U = np.linalg.inv(LgLf)
+    return y, y_dot, -U @ Lf2, U
+
+
+def channel_errors(
+    nominal: RabbitModel, true: RabbitModel, gait: Gait, q: np.ndarray, qd: np.ndarray,
+    stance: Leg,
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Delta1 (k,), Delta2 (k, 4) of every channel at one state (eq. 30 and analogues)."""
+    sn = nominal.stance_dynamics(q, qd, stance)
+    st = true.stance_dynamics(q, qd, stance)
+    _, _, u_star, U = io_map(sn, gait, q, qd)
+    _, _, Lf2_t, LgLf_t = gait.io_linearization(st, q, qd)
+    out = {"output": (Lf2_t + LgLf_t @ u_star, LgLf_t @ U - np.eye(robot.NU))}
+    W = contact_rows_matrix()
+    for name, (z0_n, Z_n, z0_t, Z_t) in {
+        "swing": (sn.e, sn.E, st.e, st.E),
+        "contact": (W @ sn.c, W @ sn.d, W @ st.c, W @ st.d),
+    }.items():
+        dZ = Z_t - Z_n
+        out[name] = (z0_t - z0_n + dZ @ u_star, dZ @ U)
+    return out
+
+
+@dataclass(frozen=True)
+class Tube:
+    """States sampled around the gait's orbit (stance: left leg).
+
+    Attributes:
+        angle_noise: uniform noise on the five angles, rad.
+        rate_noise: uniform noise on the five angular rates, rad/s.
+        speed_scale: range of the factor on the orbit's theta_dot.
+        phase_range: range of the phase s sampled.
+    """
+
+    angle_noise: float = 0.1
+    rate_noise: float = 1.0
+    speed_scale: tuple[float, float] = (0.7, 1.3)
+    phase_range: tuple[float, float] = (-0.15, 1.15)
+
+    def sample(self, gait: Gait, model: RabbitModel, rng: np.random.Generator, n: int):
+        """Yield n pinned states (q, qd), (7,) each."""
+        theta_dot_minus = np.sqrt(2.0 * float(gait.info["zeta_minus"]))
+        for _ in range(n):
+            s = rng.uniform(*self.phase_range)
+            theta = gait.theta_plus + s * gait.dtheta
+            q = gait.configuration(theta, Leg.LEFT)
+            qd = gait.velocity(theta, theta_dot_minus * rng.uniform(*self.speed_scale), Leg.LEFT)
+            q[2:] += rng.uniform(-self.angle_noise, self.angle_noise, robot.NQ - 2)
+            qd[2:] += rng.uniform(-self.rate_noise, self.rate_noise, robot.NQ - 2)
+            yield model.pin(q, qd, Leg.LEFT, (0.0, 0.0))
+
+
+def calibrate(
+    payload_range: tuple[float, float] = (0.0, 15.0),
+    payload_x_range: tuple[float, float] = (0.0, 0.0),
+    n_states: int = 8000,
+    n_bins: int = 13,
+    margin: float = 0.1,
+    seed: int = 0,
+    tube: Tube | None = None,
+    gait: Gait | None = None,
+) -> RabbitUncertainty:
+    """Calibrate the channels' uncertainty boxes over a payload set, per phase bin.
+
+    Args:
+        payload_range: payload mass range, kg (the upper end is sampled for a third of
+            the states: the errors grow with the mass).
+        payload_x_range: payload x offset range in the torso frame, m.
+        n_states: number of sampled (state, payload) pairs.
+        n_bins: number of phase bins over ``tube.phase_range``.
+        margin: relative widening of each box about its centre.
+        seed: random seed.
+        tube: the sampled state set; default :class:`Tube`.
+        gait: the gait whose tube is sampled; default the shipped gait.
+    """
+    lo_m, hi_m = payload_range
+    if not (0.0 <= lo_m <= hi_m and np.isfinite(hi_m)):
+        raise ValueError(f"payload_range must satisfy 0 <= low <= high, got {payload_range}")
+    if margin < 0.0 or n_bins < 1 or n_states < 10 * n_bins:
+        raise ValueError("need margin >= 0, n_bins >= 1 and n_states >= 10 n_bins")
+    gait = gait or load_gait()
+    tube = tube or Tube()
+    rng = np.random.default_rng(seed)
+    nominal = RabbitModel()
+    true = RabbitModel()
+    edges = np.linspace(*tube.phase_range, n_bins + 1)
+    phases, samples = [], {c: ([], []) for c in CHANNELS}
+    c_row = robot.phase_row(Leg.LEFT)
+    for i, (q, qd) in enumerate(tube.sample(gait, nominal, rng, n_states)):
+        mass = hi_m if i % 3 == 0 else rng.uniform(lo_m, hi_m)
+        x_off = rng.uniform(*payload_x_range)
+        apply_robot_options(true.mj_model, mass, np.array([x_off, robot.TORSO_COM_HEIGHT]),
+                            False)
+        phases.append(gait.phase(float(c_row @ q)))
+        for name, (d1, d2) in channel_errors(nominal, true, gait, q, qd, Leg.LEFT).items():
+            samples[name][0].append(d1)
+            samples[name][1].append(d2)
+    phases = np.array(phases)
+    idx = np.clip(np.searchsorted(edges, phases, side="right") - 1, 0, n_bins - 1)
+    arrays = {name: (np.array(d1), np.array(d2)) for name, (d1, d2) in samples.items()}
+    bins = []
+    for k in range(n_bins):
+        sel = idx == k
+        bins.append({
+            name: ChannelBounds(*_widen(d1[sel].min(0), d1[sel].max(0), margin),
+                                *_widen(d2[sel].min(0), d2[sel].max(0), margin))
+            for name, (d1, d2) in arrays.items()
+        })
+    return RabbitUncertainty(
+        s_edges=edges, bins=bins, payload_range=(float(lo_m), float(hi_m)),
+        payload_x_range=tuple(float(v) for v in payload_x_range), margin=margin,
+        info={"n_states": n_states, "seed": seed, "tube": asdict(tube),
+              "samples_per_bin": np.bincount(idx, minlength=n_bins).tolist()},
+    )
+
+
+def _widen(lo: np.ndarray, hi: np.ndarray, margin: float):
+    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo) * (1.0 + margin)
+    return c - r, c + r
+
+
+# ------------------------------------------------------------------ constraint rows
+@dataclass(frozen=True)
+class ConstraintSettings:
+    """RABBIT's constraint set (paper sec. 5-6), SI units.
+
+    Attributes:
+        gamma1, gamma: ECBF poles of the footstep barriers, 1/s.
+        R1, R2: two-circle radii, m (see :class:`TwoCircleBarrier`).
+        delta_N: minimum normal force, N.
+        k_f: friction coefficient bound |F/N| <= k_f.
+    """
+
+    gamma1: float = 100.0
+    gamma: float = 100.0
+    R1: float = 1.0
+    R2: float = 0.5
+    delta_N: float = 0.1 * 32.0 * 9.81
+    k_f: float = 0.8
+
+
+class RabbitConstraints:
+    """Builds RABBIT's constraint rows ``a + b mu >= 0`` from a nominal model query.
+
+    Footstep ECBFs, contact and CLF rows, each with its channel weights w.
+
+    Args:
+        settings: the constraint parameters.
+        uncertainty: calibrated bounds; their box centres are added to the rows
+            (robust mode). None: nominal rows.
+    """
+
+    def __init__(self, settings: ConstraintSettings,
+                 uncertainty: RabbitUncertainty | None = None) -> None:
+        self.settings = settings
+        self.barrier = TwoCircleBarrier(settings.R1, settings.R2)
+        self.uncertainty = uncertainty
+        self._bin = 0
+        # Per bin: channel -> (centre of Delta1, centre of Delta2, radius box for the core).
+        self._boxes = [] if uncertainty is None else [
+            {name: (b.Delta1_center, b.Delta2_center, b.radius()) for name, b in bin_.items()}
+            for bin_ in uncertainty.bins
+        ]
+        if uncertainty is not None and settings.k_f != K_F:
+            raise ValueError(f"the calibrated contact channel is for k_f = {K_F}")
+        # Rows on lam = (F, N): N - delta_N >= 0, k_f N - F >= 0, k_f N + F >= 0.
+        self._W_contact = contact_rows_matrix(settings.k_f)
+        self._I3 = np.eye(3)
+        self._a_contact = np.array([-settings.delta_N, 0.0, 0.0])
+
+    def set_phase(self, s: float) -> dict[str, Uncertainty]:
+        """Select the uncertainty bin of phase s.
+
+        Returns:
+            Channel -> the radius box to hand to the QP core for this tick (empty
+            without uncertainty).
+        """
+        if self.uncertainty is None:
+            return {}
+        self._bin = self.uncertainty.bin_index(s)
+        return {name: box[2] for name, box in self._boxes[self._bin].items()}
+
+    def _centre(self, channel: str, a, b, w, sign: float = 1.0):
+        """Add the box centre's known effect to rows.
+
+        For rows whose uncertain part is ``sign * w . Delta``; the core then handles the
+        symmetric radius.
+        """
+        if self.uncertainty is None:
+            return a, b, w
+        c1, c2, _ = self._boxes[self._bin][channel]
+        ws = sign * w
+        return a + ws @ c1, b + ws @ c2, w
+
+    def footstep(self, sd: StanceDynamics, u_star: np.ndarray, U: np.ndarray,
+                 window: StoneWindow):
+        """Rows of the ECBFs B1, B2 (2 rows) and (h1, h2, B1, B2).
+
+        Args:
+            sd: nominal stance dynamics.
+            u_star: IO-linearizing torque, (4,), N m.
+            U: (LgLf_y)^-1, (4, 4).
+            window: landing window relative to the stance foot, with derivatives.
+        """
+        s = self.settings
+        pdd0 = sd.e + sd.E @ u_star
+        Pdd = sd.E @ U
+        r1, r2 = (
+            tv_ecbf_row(p.h, p.h_t, p.h_tt, p.h_p, p.h_pt, p.h_pp, sd.v_sw, pdd0, Pdd,
+                        s.gamma1, s.gamma)
+            for p in (
+                self.barrier.upper(sd.p_sw, window.l_max, window.l_max_dot, window.l_max_ddot),
+                self.barrier.lower(sd.p_sw, window.l_min, window.l_min_dot, window.l_min_ddot),
+            )
+        )
+        rows = self._centre("swing", np.array([r1.a, r2.a]), np.vstack([r1.b, r2.b]),
+                            np.vstack([r1.w, r2.w]))
+        return rows, (r1.h, r2.h, r1.B, r2.B)
+
+    def contact(self, sd: StanceDynamics, u_star: np.ndarray, U: np.ndarray):
+        """Rows of N >= delta_N and |F| <= k_f N (3 rows).
+
+        Args:
+            sd: nominal stance dynamics.
+            u_star: IO-linearizing torque, (4,), N m.
+            U: (LgLf_y)^-1, (4, 4).
+        """
+        W = self._W_contact
+        return self._centre("contact", W @ (sd.c + sd.d @ u_star) + self._a_contact,
+                            W @ (sd.d @ U), self._I3)
+
+    def clf(self, Lf_V: float, Lg_V: np.ndarray, V: float, lam: float):
+        """The CLF row ``-(V_dot + lambda V) + delta >= 0`` with its output-channel weight.
+
+        The row's uncertain part is ``-Lg_V . (Delta1 + Delta2 mu)``.
+        """
+        a, b, w = self._centre("output", np.array([-(Lf_V + lam * V)]), -Lg_V[None, :],
+                               Lg_V[None, :], sign=-1.0)
+        return float(a[0]), b[0], w[0]

@@ -1,0 +1,662 @@
+"""``stepstone_gym/RabbitStones-v0``: RABBIT walking on moving stepping stones."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import gymnasium
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+
+from stepstone_gym import robot
+from stepstone_gym.envs.backends import HybridBackend, MujocoBackend
+from stepstone_gym.envs.world import (
+    N_STONE_MARKERS,
+    PHYSICS_TIMESTEP,
+    World,
+    build_world,
+    place_stone,
+)
+from stepstone_gym.gait import load_gait
+from stepstone_gym.model import GRAVITY, RabbitModel
+from stepstone_gym.observation import JOINT_QPOS, ObservationLayout
+from stepstone_gym.rendering import RENDER_MODES, SceneRenderer
+from stepstone_gym.robot import Leg
+from stepstone_gym.stones import (
+    RandomStoneConfig,
+    StoneSequence,
+    paper_stones,
+    random_stones,
+    static_stones,
+)
+
+PHYSICS = ("mujoco", "hybrid")
+SCENARIOS = ("paper", "random", "static")
+STATIC_HALF_WIDTH = 0.025  # m, as the paper's stones
+START_STONE_HALF_WIDTH = 0.025  # m, the (drawn) stone the robot starts on
+STONE_CHUNK = 16  # an unbounded stone sequence grows by this many stones at a time
+NORMAL_FORCE_RATIO = 0.1  # the contact cost's N >= 0.1 m g, m the true mass
+FRICTION_CONE_TOL = 1e-3  # |F| within 0.1 % of mu N counts as on the cone (sliding)
+START_STANCE = Leg.LEFT
+# The five angles that reset noise perturbs: torso pitch and the four joints.
+_NOISY_QPOS = (robot.PITCH, *JOINT_QPOS)
+_MAX_RESET_DRAWS = 1000
+
+
+class RabbitStonesEnv(gymnasium.Env, EzPickle):
+    """RABBIT, the five-link planar biped, walking on moving stepping stones with a hidden payload.
+
+    ## Description
+    The robot of Nguyen and Sreenath, "Optimal robust time-varying safety-critical
+    control with application to dynamic walking on moving stepping stones" (sec. 5-6):
+    a 32 kg planar biped with point feet and four 150 N m actuators. Each step ``i``
+    must land the swing foot inside the landing window ``[l_min(tau), l_max(tau)]``
+    of stone ``i``, measured from the stance foot, where ``tau`` is the time since the
+    step started and the window moves with a profile of
+    :mod:`stepstone_gym.stones` (the paper's ten profiles by default). The torso
+    carries a payload of unknown mass (0-15 kg by default, 47 % of the robot's mass
+    at the top), sampled at every reset and hidden from the observation.
+
+    Two physics backends give the same observation, action, reward and info:
+
+    * ``physics="mujoco"``: MuJoCo 4 soft contacts (world in
+      :mod:`stepstone_gym.envs.world`): 0.5 ms physics steps, two per control tick,
+      foot contact ``solref = (1 ms, 2)``, ``solimp = (0.95, 0.99, 1 mm)``, condim 3,
+      elliptic cones, friction 0.8. The ground is flat; stones are drawn as moving
+      markers (the paper's stones are landing windows on level ground).
+    * ``physics="hybrid"``: the paper's rigid hybrid model
+      (:class:`~stepstone_gym.hybrid.HybridSimulator`: pinned stance foot, RK4 at
+      1 kHz, rigid plastic impacts).
+
+    Requires ``import stepstone_gym`` before ``gymnasium.make`` (or the id
+    ``"stepstone_gym:stepstone_gym/RabbitStones-v0"``).
+
+    ## Action Space
+    ``Box(-1, 1, (4,), float32)``: torques divided by 150 N m, one control tick
+    (``control_dt``, 1 ms) per step. Values outside [-1, 1] are clipped (and reported
+    in ``info["torque_saturated"]``); a wrong shape, NaN or inf raises ValueError.
+
+    | Num | Action                | Min | Max | Joint      | Unit              |
+    |-----|-----------------------|-----|-----|------------|-------------------|
+    | 0   | left hip torque       | -1  | 1   | left_hip   | torque / 150 N m  |
+    | 1   | left knee torque      | -1  | 1   | left_knee  | torque / 150 N m  |
+    | 2   | right hip torque      | -1  | 1   | right_hip  | torque / 150 N m  |
+    | 3   | right knee torque     | -1  | 1   | right_knee | torque / 150 N m  |
+
+    ## Observation Space
+    ``Box(low, high, (24,) or (25,), float64)``, laid out and decoded by
+    :class:`stepstone_gym.observation.ObservationLayout` (``env.layout.decode(obs)``).
+    Everything is relative to the stance foot; there is no absolute x position.
+
+    | Num   | Observation                                    | Min  | Max  | Unit   |
+    |-------|------------------------------------------------|------|------|--------|
+    | 0-3   | joint angles: left hip, left knee, right hip, right knee | -Inf | Inf | rad |
+    | 4-7   | joint velocities, same order                   | -Inf | Inf  | rad/s  |
+    | 8     | torso pitch (+ leaning forward)                | -Inf | Inf  | rad    |
+    | 9     | pitch rate                                     | -Inf | Inf  | rad/s  |
+    | 10    | hip height above the stance foot               | -Inf | Inf  | m      |
+    | 11-12 | hip horizontal and vertical velocity           | -Inf | Inf  | m/s    |
+    | 13    | stance leg flag (0 left, 1 right)              | 0    | 1    | -      |
+    | 14    | tau, time since the step started               | 0    | Inf  | s      |
+    | 15    | gait phase s (0 at theta_plus, 1 at theta_minus) | -Inf | Inf | -     |
+    | 16-17 | swing foot (l_f, h_f) from the stance foot     | -Inf | Inf  | m      |
+    | 18-19 | target window (l_min, l_max)                   | -Inf | Inf  | m      |
+    | 20-21 | window rates                                   | -Inf | Inf  | m/s    |
+    | 22-23 | window second derivatives                      | -Inf | Inf  | m/s^2  |
+    | 24    | payload (only with ``observe_payload=True``)   | lo   | hi   | kg     |
+
+    (lo, hi) = ``payload_range``.
+
+    After the last stone is reached the window entries keep showing the last stone.
+
+    ## Rewards
+    ``reward`` is the sum of five named terms, each also in ``info``:
+
+    * ``reward_forward = forward_reward_weight * (hip x after - hip x before)``, i.e.
+      the weight times the tick's mean hip x velocity times ``control_dt``;
+    * ``reward_landing`` at touchdown ``landing_reward_weight * (1 - |l_s - center| /
+      half_width)`` (1 at the stone's centre, 0 at its edge), else 0;
+    * ``reward_alive = alive_reward_weight`` on every tick that does not terminate;
+    * ``reward_torque = -torque_cost_weight * ||a||^2`` (the clipped action);
+    * ``reward_constraint = -constraint_cost_weight * cost``.
+
+    ``info["cost"]`` (Safety-Gymnasium style) is 1.0 when any constraint of
+    ``info["cost_breakdown"]`` is violated this tick, else 0.0:
+    ``normal_force`` N < 0.1 m g (m: the true mass, payload included), ``friction``
+    |F| > mu N (within 0.1 %: on MuJoCo's cone = sliding), ``torque`` |a| > 1 before
+    clipping, ``footstep`` a landing outside the window.
+
+    ## Starting State
+    The shipped gait's post-impact fixed point: the pre-impact state on the periodic
+    orbit (``theta_minus``, ``theta_dot^2 / 2 = gait.info["zeta_minus"]``), mapped
+    through the rigid impact (:meth:`~stepstone_gym.model.RabbitModel.impact`), left
+    leg in stance with its foot at x = 0 on a start stone; then uniform noise in
+    ``[-reset_noise_scale, reset_noise_scale]`` on the torso pitch, the four joint
+    angles and their rates (rad, rad/s), redrawn while it would put the swing foot
+    under the ground, and the root re-pinned to the stance foot. All randomness
+    (payload, offset, random stones, noise) comes from ``self.np_random``: the same
+    seed gives the same trajectory bit for bit on both backends.
+
+    ## Episode End
+    Terminated (``info["termination"]`` names why; None otherwise):
+
+    * ``"fall"``: hip lower than 0.45 m above the ground or |pitch| > 1.2 rad;
+    * ``"missed_stone"``: landing position outside the stone's window at touchdown;
+    * ``"slip"``: MuJoCo: the stance foot's contact point slides faster than 0.1 m/s
+      (checked from 10 ms into a step); hybrid: |F/N| above the friction coefficient;
+    * ``"link_contact"`` (MuJoCo): any geom other than a foot touches the ground;
+    * ``"liftoff"``, ``"scuff"``, ``"invalid_impact"`` (hybrid): the required normal
+      force is negative, the swing foot hits the ground mid-step or too close, the
+      impact would not release the old stance foot.
+
+    Truncated when the last stone is reached (``info["success"] = True``); the
+    registered ``TimeLimit`` truncates at 20000 steps (20 s). Stepping an ended
+    episode raises RuntimeError.
+
+    Touchdown (MuJoCo): the swing foot sphere touches the ground while moving down,
+    at least ``min_step_time`` into the step (tested every 0.5 ms physics step); the
+    landing position is ``l_s`` = swing foot x - stance foot x. Hybrid: the simulator's
+    located zero crossing of the swing foot height.
+
+    ## Info
+    ``payload_kg``, ``payload_offset_m``, ``step_index`` (touchdowns so far),
+    ``stone_index`` (index of the target stone, the last one after success),
+    ``window`` (l_min, l_max) now, ``touchdown`` (bool), ``landing_position`` and
+    ``landing_margin`` (min distance to a window edge, negative outside) at touchdown
+    else NaN, ``N``, ``F``, ``F_over_N`` (stance foot contact force, N; NaN when
+    N <= 0; MuJoCo: ``mj_contactForce`` on the stance foot contact at the tick's last
+    physics step; hybrid: at the tick's start), ``torque_saturated``, ``cost``,
+    ``cost_breakdown``, ``termination``, ``success``, the five ``reward_*`` terms.
+    The two-circle barrier values of the paper's eq. (40) are not reported: they
+    depend on a controller's radii; the observation holds the swing foot and the
+    window they are computed from.
+
+    ## Rendering
+    ``render_mode="rgb_array"`` returns (height, width, 3) uint8 frames from a camera
+    tracking the robot, ``"human"`` opens MuJoCo's viewer; both draw the stones
+    (target orange, reached grey). Headless: ``MUJOCO_GL=egl``. The hybrid backend is
+    drawn by writing its state into the MuJoCo world. ``metadata["render_fps"]`` is
+    ``1 / control_dt``; see :func:`stepstone_gym.rendering.write_video`.
+
+    ## Arguments
+    * ``physics`` ("mujoco"): "mujoco" or "hybrid".
+    * ``scenario`` ("paper"): "paper" (the paper's ten stones; ``n_stones`` <= 10
+      takes the first ones), "random" (:func:`~stepstone_gym.stones.random_stones`,
+      redrawn each reset), "static" (motionless stones at the gait's step length,
+      half width 0.025 m).
+    * ``n_stones`` (10): number of stones; None for "random" or "static" = unbounded.
+    * ``stones`` (None): a :class:`~stepstone_gym.stones.StoneSequence` that replaces
+      ``scenario`` and ``n_stones``.
+    * ``random_stone_config`` (None = ``RandomStoneConfig()``): envelope for "random".
+    * ``payload_range`` ((0, 15)): payload mass range, kg, sampled uniformly.
+    * ``payload_offset_range`` ((0, 0)): payload x offset in the torso frame, m,
+      sampled uniformly (height 0.24 m above the hip, the torso's centre of mass).
+    * ``observe_payload`` (False): append the payload mass to the observation.
+    * ``forward_reward_weight`` (1.0, per m), ``landing_reward_weight`` (1.0, per
+      step), ``alive_reward_weight`` (1e-3, per tick), ``torque_cost_weight`` (1e-4),
+      ``constraint_cost_weight`` (1e-2): reward weights, >= 0.
+    * ``reset_noise_scale`` (5e-3): half width of the uniform reset noise, rad and
+      rad/s, in [0, 0.5].
+    * ``friction`` (0.8): foot-ground Coulomb coefficient.
+    * ``control_dt`` (1e-3): control period, s; a multiple of 0.5 ms for "mujoco",
+      at most 0.01 s.
+    * ``min_step_time`` (0.1): no touchdown is accepted earlier in a step, s.
+    * ``render_mode`` (None), ``width`` (480), ``height`` (480).
+
+    ## Version History
+    * v0: initial version (MuJoCo and rigid hybrid backends, paper / random / static
+      stones, hidden payload, Safety-Gymnasium style cost).
+    """
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 1000}
+
+    def __init__(
+        self,
+        physics: str = "mujoco",
+        scenario: str = "paper",
+        n_stones: int | None = 10,
+        stones: StoneSequence | None = None,
+        random_stone_config: RandomStoneConfig | None = None,
+        payload_range: tuple[float, float] = (0.0, 15.0),
+        payload_offset_range: tuple[float, float] = (0.0, 0.0),
+        observe_payload: bool = False,
+        forward_reward_weight: float = 1.0,
+        landing_reward_weight: float = 1.0,
+        alive_reward_weight: float = 1e-3,
+        torque_cost_weight: float = 1e-4,
+        constraint_cost_weight: float = 1e-2,
+        reset_noise_scale: float = 5e-3,
+        friction: float = 0.8,
+        control_dt: float = 1e-3,
+        min_step_time: float = 0.1,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 480,
+    ) -> None:
+        EzPickle.__init__(
+            self, physics=physics, scenario=scenario, n_stones=n_stones, stones=stones,
+            random_stone_config=random_stone_config, payload_range=payload_range,
+            payload_offset_range=payload_offset_range, observe_payload=observe_payload,
+            forward_reward_weight=forward_reward_weight,
+            landing_reward_weight=landing_reward_weight,
+            alive_reward_weight=alive_reward_weight, torque_cost_weight=torque_cost_weight,
+            constraint_cost_weight=constraint_cost_weight,
+            reset_noise_scale=reset_noise_scale, friction=friction, control_dt=control_dt,
+            min_step_time=min_step_time, render_mode=render_mode, width=width, height=height,
+        )
+        _check_choice("physics", physics, PHYSICS)
+        _check_choice("scenario", scenario, SCENARIOS)
+        if stones is not None and not isinstance(stones, StoneSequence):
+            raise ValueError("stones must be a StoneSequence or None, got "
+                             f"{type(stones).__name__}")
+        if n_stones is not None and (isinstance(n_stones, bool)
+                                     or not isinstance(n_stones, (int, np.integer))
+                                     or n_stones < 1):
+            raise ValueError(f"n_stones must be a positive integer or None, got {n_stones!r}")
+        if stones is None and scenario == "paper":
+            n_paper = len(paper_stones())
+            if n_stones is None or n_stones > n_paper:
+                raise ValueError(f"scenario 'paper' has {n_paper} stones: n_stones must be "
+                                 f"1..{n_paper}, got {n_stones!r}")
+        if random_stone_config is not None and not isinstance(random_stone_config,
+                                                              RandomStoneConfig):
+            raise ValueError("random_stone_config must be a RandomStoneConfig or None, got "
+                             f"{type(random_stone_config).__name__}")
+        self.payload_range = _check_range("payload_range", payload_range, minimum=0.0)
+        self.payload_offset_range = _check_range("payload_offset_range", payload_offset_range)
+        if not isinstance(observe_payload, (bool, np.bool_)):
+            raise ValueError(f"observe_payload must be a bool, got {observe_payload!r}")
+        self.weights = {
+            name: _check_number(name, value, minimum=0.0)
+            for name, value in (
+                ("forward_reward_weight", forward_reward_weight),
+                ("landing_reward_weight", landing_reward_weight),
+                ("alive_reward_weight", alive_reward_weight),
+                ("torque_cost_weight", torque_cost_weight),
+                ("constraint_cost_weight", constraint_cost_weight),
+            )
+        }
+        self.reset_noise_scale = _check_number("reset_noise_scale", reset_noise_scale,
+                                               minimum=0.0, maximum=0.5)
+        self.friction = _check_number("friction", friction, minimum=0.0, strict=True)
+        self.control_dt = _check_number("control_dt", control_dt, minimum=0.0, maximum=0.01,
+                                        strict=True)
+        if physics == "mujoco":
+            ratio = self.control_dt / PHYSICS_TIMESTEP
+            if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9:
+                raise ValueError(f"control_dt must be a multiple of the {PHYSICS_TIMESTEP} s "
+                                 f"physics timestep for physics='mujoco', got {control_dt}")
+        self.min_step_time = _check_number("min_step_time", min_step_time, minimum=0.0)
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, "
+                             f"got {render_mode!r}")
+        for name, value in (("width", width), ("height", height)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not (
+                1 <= value <= 4096
+            ):
+                raise ValueError(f"{name} must be an integer in [1, 4096] pixels, got {value!r}")
+
+        self.physics = physics
+        self.scenario = scenario
+        self.n_stones = None if n_stones is None else int(n_stones)
+        self.random_stone_config = random_stone_config or RandomStoneConfig()
+        self._fixed_stones = stones
+        self._unbounded = stones is None and n_stones is None
+        self.observe_payload = bool(observe_payload)
+        self.render_mode = render_mode
+        self.width, self.height = int(width), int(height)
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
+
+        # The starting state: the gait's post-impact fixed point (nominal robot).
+        self.gait = load_gait()
+        self._nominal = RabbitModel()
+        self._q0, self._qd0, self.gait_step_length = _post_impact_fixed_point(
+            self.gait, self._nominal
+        )
+        self._theta_plus = self.gait.theta_plus
+        self._inv_dtheta = 1.0 / self.gait.dtheta
+        self._phase_rows = tuple(robot.phase_row(leg) for leg in Leg)
+
+        if physics == "mujoco":
+            self._backend = MujocoBackend(self.friction, self.control_dt, self.min_step_time,
+                                          self.width, self.height)
+            self._world: World | None = self._backend.world
+            self._render_data = self._backend.data
+        else:
+            self._backend = HybridBackend(self.friction, self.control_dt, self.min_step_time)
+            self._world = None
+            self._render_data = None
+
+        self.layout = ObservationLayout(self.observe_payload, self.payload_range)
+        self.observation_space = spaces.Box(self.layout.low, self.layout.high,
+                                            dtype=np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, (robot.NU,), dtype=np.float32)
+        self._obs = np.zeros(self.layout.size)
+        self._window = (0.0,) * 6
+        self._renderer: SceneRenderer | None = None
+
+        self.payload_kg = 0.0
+        self.payload_offset_m = 0.0
+        self._true_mass = self._nominal.mass
+        self._stones: StoneSequence | None = None
+        self._step_index = 0
+        self._done = True
+        self._reached: deque[tuple[int, float, float]] = deque(maxlen=N_STONE_MARKERS - 1)
+
+    # ------------------------------------------------------------------ episode
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Sample payload, stones and noise; start on the gait's post-impact state.
+
+        Args:
+            seed: seeds ``self.np_random`` (Gymnasium semantics).
+            options: unused.
+        """
+        super().reset(seed=seed)
+        rng = self.np_random
+        self.payload_kg = float(rng.uniform(*self.payload_range))
+        self.payload_offset_m = float(rng.uniform(*self.payload_offset_range))
+        self._true_mass = self._nominal.mass + self.payload_kg
+        self._stones = self._draw_stones(STONE_CHUNK if self._unbounded else self.n_stones)
+        q, qd = self._noisy_start(rng)
+        payload_pos = np.array([self.payload_offset_m, robot.TORSO_COM_HEIGHT])
+        self._backend.reset(q, qd, START_STANCE, self.payload_kg, payload_pos)
+        self._step_index = 0
+        self._done = False
+        self._reached.clear()
+        self._reached.append((0, 0.0, START_STONE_HALF_WIDTH))
+        obs = self._observe()
+        info = self._info(
+            rewards=(0.0, 0.0, 0.0, 0.0, 0.0), touchdown=False, landing=math.nan,
+            margin=math.nan, saturated=False, breakdown=(False, False, False, False),
+            termination=None, success=False,
+        )
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply torques ``action * 150 N m`` for one control tick.
+
+        Raises:
+            ValueError: if the action is not 4 finite numbers.
+            RuntimeError: if the episode has ended (call reset()).
+        """
+        if self._done:
+            raise RuntimeError("the episode has ended (or reset() was never called): "
+                               "call reset() before step()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (robot.NU,):
+            raise ValueError(f"action must have shape ({robot.NU},) (left hip, left knee, "
+                             f"right hip, right knee torques / {robot.U_MAX:g} N m), "
+                             f"got shape {a.shape}")
+        # Python floats from here on: four numbers are cheaper outside NumPy.
+        act = a.tolist()
+        if not all(map(math.isfinite, act)):
+            raise ValueError(f"action must be finite, got {act}")
+        saturated = min(act) < -1.0 or max(act) > 1.0
+        if saturated:
+            act = [min(1.0, max(-1.0, x)) for x in act]
+        torque = [x * robot.U_MAX for x in act]
+
+        be = self._backend
+        x_before = float(be.q[robot.ROOT_X])
+        rep = be.tick(torque)
+        termination = rep.failure
+        success = False
+        landing = margin = math.nan
+        landing_reward = 0.0
+        footstep = False
+        if rep.touchdown:
+            idx = self._step_index
+            profile = self._stones.steps[idx]
+            half_width = self._stones.half_widths[idx]
+            center = profile.value(rep.touchdown_tau)
+            landing = rep.landing
+            margin = min(landing - (center - half_width), center + half_width - landing)
+            footstep = margin < 0.0
+            landing_reward = self.weights["landing_reward_weight"] * (
+                1.0 - abs(landing - center) / half_width
+            )
+            # The stone stays where it was stepped on: old stance foot x + centre.
+            old_stance_x = be.feet_xz()[2 * be.stance] - landing
+            self._reached.append((idx + 1, old_stance_x + center, half_width))
+            self._step_index = idx + 1
+            if termination is None:
+                if footstep:
+                    termination = "missed_stone"
+                elif self._step_index >= len(self._stones):
+                    if self._unbounded:
+                        self._extend_stones()
+                    else:
+                        success = True
+        terminated = termination is not None
+        self._done = terminated or success
+
+        N, F = rep.N, rep.F
+        breakdown = (
+            N < NORMAL_FORCE_RATIO * self._true_mass * GRAVITY,
+            abs(F) > (1.0 - FRICTION_CONE_TOL) * self.friction * N,
+            saturated,
+            footstep,
+        )
+        cost = 1.0 if any(breakdown) else 0.0
+        w = self.weights
+        rewards = (
+            w["forward_reward_weight"] * (float(be.q[robot.ROOT_X]) - x_before),
+            landing_reward,
+            0.0 if terminated else w["alive_reward_weight"],
+            -w["torque_cost_weight"] * sum(x * x for x in act),
+            -w["constraint_cost_weight"] * cost,
+        )
+        obs = self._observe()
+        info = self._info(
+            rewards=rewards, touchdown=rep.touchdown, landing=landing, margin=margin,
+            saturated=saturated, breakdown=breakdown, termination=termination,
+            success=success,
+        )
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(sum(rewards)), terminated, success, info
+
+    # ------------------------------------------------------------------ helpers
+    def _draw_stones(self, n: int) -> StoneSequence:
+        """The episode's stones (``n`` of them unless fixed by the ``stones`` argument)."""
+        if self._fixed_stones is not None:
+            return self._fixed_stones
+        if self.scenario == "random":
+            return random_stones(self.np_random, n, self.random_stone_config)
+        if self.scenario == "static":
+            return static_stones(n, self.gait_step_length, STATIC_HALF_WIDTH)
+        paper = paper_stones()
+        return StoneSequence(steps=paper.steps[:n], half_widths=paper.half_widths[:n])
+
+    def _extend_stones(self) -> None:
+        """Append :data:`STONE_CHUNK` stones to an unbounded sequence."""
+        more = self._draw_stones(STONE_CHUNK)
+        self._stones = StoneSequence(steps=self._stones.steps + more.steps,
+                                     half_widths=self._stones.half_widths + more.half_widths)
+
+    def _noisy_start(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """The fixed point plus uniform noise, the swing foot kept at or above the ground."""
+        scale = self.reset_noise_scale
+        idx = list(_NOISY_QPOS)
+        for _ in range(_MAX_RESET_DRAWS):
+            q = self._q0.copy()
+            qd = self._qd0.copy()
+            q[idx] += rng.uniform(-scale, scale, len(idx))
+            qd[idx] += rng.uniform(-scale, scale, len(idx))
+            q, qd = self._nominal.pin(q, qd, START_STANCE, (0.0, 0.0))
+            if self._nominal.foot_positions(q)[START_STANCE.other, 1] >= 0.0:
+                return q, qd
+        raise RuntimeError(f"no reset noise in {_MAX_RESET_DRAWS} draws kept the swing foot "
+                           "above the ground: lower reset_noise_scale")
+
+    def _observe(self) -> np.ndarray:
+        """Fill the observation buffer from the backend's state; return a copy."""
+        be = self._backend
+        q, qd = be.q.tolist(), be.qd.tolist()
+        x_left, z_left, x_right, z_right = be.feet_xz()
+        st = int(be.stance)
+        if st == Leg.LEFT:
+            x_st, z_st, x_sw, z_sw = x_left, z_left, x_right, z_right
+        else:
+            x_st, z_st, x_sw, z_sw = x_right, z_right, x_left, z_left
+        tau = be.tau
+        phase = (float(self._phase_rows[st] @ be.q) - self._theta_plus) * self._inv_dtheta
+        # The profile's scalar fast path, not StoneSequence.window: no validated
+        # StoneWindow object per tick.
+        idx = min(self._step_index, len(self._stones) - 1)
+        profile = self._stones.steps[idx]
+        half_width = self._stones.half_widths[idx]
+        center = profile.value(tau)
+        rate = profile.rate(tau)
+        accel = profile.accel(tau)
+        self._window = (center - half_width, center + half_width, rate, rate, accel, accel)
+        self.layout.encode(self._obs, q, qd, q[robot.ROOT_Z] - z_st, st, tau, phase,
+                           x_sw - x_st, z_sw - z_st, self._window, self.payload_kg)
+        return self._obs.copy()
+
+    def _info(
+        self, rewards: tuple[float, float, float, float, float], touchdown: bool,
+        landing: float, margin: float, saturated: bool,
+        breakdown: tuple[bool, bool, bool, bool], termination: str | None, success: bool,
+    ) -> dict[str, Any]:
+        rep = self._backend.report
+        N, F = rep.N, rep.F
+        return {
+            "payload_kg": self.payload_kg,
+            "payload_offset_m": self.payload_offset_m,
+            "step_index": self._step_index,
+            "stone_index": min(self._step_index, len(self._stones) - 1),
+            "window": (float(self._window[0]), float(self._window[1])),
+            "touchdown": touchdown,
+            "landing_position": landing,
+            "landing_margin": margin,
+            "N": N,
+            "F": F,
+            "F_over_N": F / N if N > 0.0 else math.nan,
+            "torque_saturated": saturated,
+            "cost": 1.0 if any(breakdown) else 0.0,
+            "cost_breakdown": {
+                "normal_force": float(breakdown[0]),
+                "friction": float(breakdown[1]),
+                "torque": float(breakdown[2]),
+                "footstep": float(breakdown[3]),
+            },
+            "termination": termination,
+            "success": success,
+            "reward_forward": rewards[0],
+            "reward_landing": rewards[1],
+            "reward_alive": rewards[2],
+            "reward_torque": rewards[3],
+            "reward_constraint": rewards[4],
+        }
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> np.ndarray | None:
+        """Draw the current state (see the class docstring); None without render_mode."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode: pass "
+                                  "render_mode='rgb_array' or 'human' to the environment")
+            return None
+        if self._renderer is None:
+            if self._world is None:  # hybrid physics: draw in a world of its own
+                self._world = build_world(self.friction, self.width, self.height)
+                self._render_data = mujoco.MjData(self._world.model)
+            self._renderer = SceneRenderer(self._world.model, self.render_mode, self.width,
+                                           self.height, self._world.camera, self.control_dt)
+        data = self._render_data
+        if self.physics == "hybrid":
+            data.qpos[:] = self._backend.q
+            data.qvel[:] = self._backend.qd
+            mujoco.mj_forward(self._world.model, data)
+        self._place_stones(data)
+        return self._renderer.render(data)
+
+    def _place_stones(self, data: mujoco.MjData) -> None:
+        """Write the stone markers: reached stones frozen, the target on its profile."""
+        world = self._world
+        shown = set()
+        for number, x, half_width in self._reached:
+            slot = number % N_STONE_MARKERS
+            place_stone(world, data, slot, x, half_width)
+            shown.add(slot)
+        target = self._step_index + 1
+        if self._stones is not None and self._step_index < len(self._stones):
+            be = self._backend
+            center = self._stones.steps[self._step_index].value(be.tau)
+            x = be.feet_xz()[2 * be.stance] + center
+            slot = target % N_STONE_MARKERS
+            place_stone(world, data, slot, x, self._stones.half_widths[self._step_index],
+                        target=True)
+            shown.add(slot)
+        for slot in set(range(N_STONE_MARKERS)) - shown:
+            place_stone(world, data, slot, None)
+
+    def close(self) -> None:
+        """Release the renderer."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _post_impact_fixed_point(gait, model: RabbitModel) -> tuple[np.ndarray, np.ndarray, float]:
+    """The gait's post-impact state, left leg in stance at x = 0, and its step length.
+
+    The pre-impact state is the orbit's at ``theta_minus`` with the right leg in
+    stance; the left foot strikes.
+
+    Returns:
+        q (7,), qd (7,) and the step length at impact, m.
+    """
+    theta_dot = math.sqrt(2.0 * gait.info["zeta_minus"])
+    pre = START_STANCE.other
+    q = gait.configuration(gait.theta_minus, pre)
+    qd = gait.velocity(gait.theta_minus, theta_dot, pre)
+    q, qd = model.pin(q, qd, pre, (0.0, 0.0))
+    feet = model.foot_positions(q)
+    step_length = float(feet[START_STANCE, 0] - feet[pre, 0])
+    impact = model.impact(q, qd, START_STANCE)
+    q0, qd0 = model.pin(q, impact.qd_plus, START_STANCE, (0.0, 0.0))
+    return q0, qd0, step_length
+
+
+def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+
+
+def _check_number(
+    name: str, value: Any, minimum: float | None = None, maximum: float | None = None,
+    strict: bool = False,
+) -> float:
+    """``value`` as a finite float within bounds (``strict``: > minimum), else ValueError."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if minimum is not None and (value <= minimum if strict else value < minimum):
+        raise ValueError(f"{name} must be {'>' if strict else '>='} {minimum}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{name} must be <= {maximum}, got {value!r}")
+    return value
+
+
+def _check_range(name: str, value: Any, minimum: float | None = None) -> tuple[float, float]:
+    """A (low, high) pair of finite floats with low <= high (and >= minimum)."""
+    try:
+        low, high = value
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (low, high) pair, got {value!r}") from None
+    low = _check_number(f"{name}[0]", low, minimum=minimum)
+    high = _check_number(f"{name}[1]", high, minimum=minimum)
+    if low > high:
+        raise ValueError(f"{name} must have low <= high, got {value!r}")
+    return low, high

@@ -1,0 +1,92 @@
+"""Throughput of ``RabbitStones-v0`` and of Gymnasium's Walker2d-v5, measured alike.
+
+Both functions run uniformly random actions (seeded) through ``gymnasium.make`` with
+the environment checker off, reset whenever an episode ends, and time the whole loop
+(steps, resets, action sampling) with ``time.perf_counter``. Simulated time is the
+number of steps times the environment's ``dt`` (1 ms for RabbitStones, 8 ms for
+Walker2d-v5: 4 physics steps of 2 ms), so a benchmark run in one process can compare
+``env_vs_walker2d = ours["sim_s_per_wall_s"] / walker["sim_s_per_wall_s"]``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+
+def _run(env: gymnasium.Env, seconds: float, seed: int) -> dict[str, float]:
+    """Step ``env`` with random actions for about ``seconds`` of wall time."""
+    if not (np.isfinite(seconds) and seconds > 0):
+        raise ValueError(f"seconds must be a positive number, got {seconds}")
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    steps = episodes = 0
+    step_time = 0.0
+    start = time.perf_counter()
+    end = start + seconds
+    clock = start
+    while clock < end:
+        action = env.action_space.sample()
+        t0 = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(action)
+        clock = time.perf_counter()
+        step_time += clock - t0
+        steps += 1
+        if terminated or truncated:
+            env.reset()
+            episodes += 1
+            clock = time.perf_counter()
+    wall = clock - start
+    return {"steps": steps, "episodes": episodes, "wall_s": wall,
+            "steps_per_s": steps / wall, "step_only_steps_per_s": steps / step_time}
+
+
+def measure_env_speed(physics: str = "mujoco", seconds: float = 2.0, seed: int = 0,
+                      **kwargs: Any) -> dict[str, Any]:
+    """Control ticks per second of ``RabbitStones-v0`` under random actions.
+
+    Args:
+        physics: "mujoco" or "hybrid".
+        seconds: wall time to run, s.
+        seed: seeds the environment and the action sampler.
+        **kwargs: further environment arguments.
+
+    Returns:
+        ``physics``, ``ticks``, ``episodes``, ``wall_s``, ``ticks_per_s`` (resets
+        included), ``step_only_ticks_per_s`` (time inside ``step`` only), ``dt`` (s)
+        and ``sim_s_per_wall_s`` (simulated seconds per wall second).
+    """
+    import stepstone_gym  # registers the environment
+
+    env = gymnasium.make(stepstone_gym.ENV_ID, physics=physics, disable_env_checker=True,
+                         **kwargs)
+    try:
+        res = _run(env, seconds, seed)
+        dt = env.unwrapped.control_dt
+    finally:
+        env.close()
+    return {
+        "physics": physics, "ticks": res["steps"], "episodes": res["episodes"],
+        "wall_s": res["wall_s"], "ticks_per_s": res["steps_per_s"],
+        "step_only_ticks_per_s": res["step_only_steps_per_s"], "dt": dt,
+        "sim_s_per_wall_s": res["steps_per_s"] * dt,
+    }
+
+
+def measure_walker2d_speed(seconds: float = 2.0, seed: int = 0) -> dict[str, Any]:
+    """Steps per second of Gymnasium's Walker2d-v5 under random actions.
+
+    Returns:
+        ``steps``, ``episodes``, ``wall_s``, ``steps_per_s`` (resets included),
+        ``step_only_steps_per_s``, ``dt`` (s) and ``sim_s_per_wall_s``.
+    """
+    env = gymnasium.make("Walker2d-v5", disable_env_checker=True)
+    try:
+        res = _run(env, seconds, seed)
+        dt = env.unwrapped.dt
+    finally:
+        env.close()
+    return {**res, "dt": dt, "sim_s_per_wall_s": res["steps_per_s"] * dt}
