@@ -56,7 +56,9 @@ multipliers). The weights follow the groups' priorities: ``rho_g = relax_weight_
 relax_weight_ratio ** rank(priority_g)`` where rank 0 is the lowest distinct priority, so
 a higher-priority group is relaxed only if that is ``relax_weight_ratio`` times cheaper
 per unit of violation; the lowest-priority groups give way first. The input bounds are
-never relaxed (they are physical) and the CLF is already relaxed by ``delta``. If the
+never relaxed (they are physical). The CLF yields before any group: in the relaxed QP its
+relaxation ``delta`` costs only ``aux_regularization``, so stability is never bought
+with a safety slack. If the
 relaxed QP fails too (or the backend errors) the result has status ``FAILED`` and carries
 NaN inputs; the caller must decide what to do.
 """
@@ -716,6 +718,10 @@ class RobustCBFCLFQP:
             return self._failed(first.status, first.iterations, start)
         n, m = self.n, self.m
         self._H2[:n, :n] = self._H
+        if self._i_delta >= 0:
+            # Stability yields first: in the relaxed QP the CLF relaxation is (nearly)
+            # free, so no safety slack is ever traded against tracking the gait.
+            self._H2[self._i_delta, self._i_delta] = self.config.aux_regularization
         self._f2[:n] = self._f
         self._A2[:m, :n] = self._A
         self._l2[:m] = self._l
