@@ -57,8 +57,8 @@ relax_weight_ratio ** rank(priority_g)`` where rank 0 is the lowest distinct pri
 a higher-priority group is relaxed only if that is ``relax_weight_ratio`` times cheaper
 per unit of violation; the lowest-priority groups give way first. The input bounds are
 never relaxed (they are physical). The CLF yields before any group: in the relaxed QP its
-relaxation ``delta`` costs only ``aux_regularization``, so stability is never bought
-with a safety slack. If the
+relaxation ``delta`` costs ``1e-6 p delta^2`` (kept positive for conditioning), so
+stability is not bought with a safety slack. If the
 relaxed QP fails too (or the backend errors) the result has status ``FAILED`` and carries
 NaN inputs; the caller must decide what to do.
 """
@@ -721,7 +721,7 @@ class RobustCBFCLFQP:
         if self._i_delta >= 0:
             # Stability yields first: in the relaxed QP the CLF relaxation is (nearly)
             # free, so no safety slack is ever traded against tracking the gait.
-            self._H2[self._i_delta, self._i_delta] = self.config.aux_regularization
+            self._H2[self._i_delta, self._i_delta] = 2e-6 * self.config.clf_penalty
         self._f2[:n] = self._f
         self._A2[:m, :n] = self._A
         self._l2[:m] = self._l
@@ -764,6 +764,9 @@ class RobustCBFCLFQP:
         mu = x[:m_in].copy()
         u_cmd = U @ mu
         u_cmd += u0
+        # The input bounds are hard: remove the solver's round-off (within its feasibility
+        # tolerance, or the solve would not count as solved) instead of passing it on.
+        np.clip(u_cmd, u_min, u_max, out=u_cmd)
         z = self._z
         z[:m_in] = mu
         if self._needs_s:
