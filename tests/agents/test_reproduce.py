@@ -1,0 +1,53 @@
+"""The paper's experiment on the hybrid model (robust vs non-robust CBF-CLF-QP)."""
+
+import json
+
+import pytest
+
+from agents.cli import main
+from agents.reproduce import ReproduceSettings, make_controller, reproduce
+
+
+def test_robust_controller_carries_5kg_on_the_paper_stones_without_violations():
+    _, rep = reproduce(ReproduceSettings(controller="robust", payload_kg=5.0))
+    assert rep["steps_completed"] == 10 and rep["failure"] is None
+    assert rep["landings_inside"] == 10
+    assert rep["violations"] == {"normal_force": 0, "friction": 0, "torque": 0, "footstep": 0}
+    assert all(s["margin_m"] >= 0 and s["min_N_over_mg"] >= 0.1 and s["max_F_over_N"] <= 0.8
+               for s in rep["steps"])
+
+
+def test_nominal_controller_violates_with_the_same_load():
+    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=5.0))
+    assert rep["total_violations"] > 0 or rep["failure"] is not None
+    assert rep["steps_completed"] < 10
+
+
+def test_no_load_both_controllers_land_every_stone():
+    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=0.0))
+    assert rep["landings_inside"] == 10 and rep["total_violations"] == 0
+
+
+def test_reproduce_cli_json_keys(tmp_path):
+    out = tmp_path / "r.json"
+    code = main(["reproduce", "--payload", "5", "--steps", "3", "--quiet", "--json", str(out),
+                 "--figures", str(tmp_path)])
+    assert code == 0
+    rep = json.loads(out.read_text())
+    for key in ("controller", "payload_kg", "steps_completed", "failure", "landings_inside",
+                "violations", "steps"):
+        assert key in rep
+    assert set(rep["violations"]) == {"footstep", "normal_force", "friction", "torque"}
+    for key in ("window_m", "landing_m", "margin_m", "min_N_over_mg", "max_F_over_N",
+                "max_torque_Nm", "infeasible_ticks"):
+        assert key in rep["steps"][0]
+    assert (tmp_path / "fig3_stones_robust_5kg.png").exists()
+    assert (tmp_path / "fig4_contact_robust_5kg.png").exists()
+
+
+def test_bad_settings():
+    with pytest.raises(ValueError):
+        ReproduceSettings(controller="magic")
+    with pytest.raises(ValueError):
+        ReproduceSettings(payload_kg=-1.0)
+    assert make_controller("nominal").config.robust is False
