@@ -23,7 +23,12 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 
 demo: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/stepstone walk --steps 100 --payload 0 --physics hybrid --json demo_out/walk.json --plots demo_out
+	MUJOCO_GL=egl $(BIN)/stepstone walk --steps 100 --payload 0 --physics hybrid --json demo_out/walk.json --plots demo_out/walk
+	# The paper's experiment, robust vs nominal: `reproduce` exits 1 when a run violates a
+	# constraint (the nominal controller does, by design), which must not stop the demo.
+	-MUJOCO_GL=egl $(BIN)/stepstone reproduce --controller robust --payload 15 --json demo_out/reproduce_robust_15kg.json --figures demo_out/figures
+	-MUJOCO_GL=egl $(BIN)/stepstone reproduce --controller nominal --payload 15 --json demo_out/reproduce_nominal_15kg.json --figures demo_out/figures
+	-MUJOCO_GL=egl $(BIN)/stepstone reproduce --controller robust --payload 5 --json demo_out/reproduce_robust_5kg.json --figures demo_out/figures
 
 bench: $(STAMP)
 	$(BIN)/stepstone bench --json benchmarks/results.json
