@@ -192,3 +192,58 @@ class HZDController:
         u = np.clip(u_star, self._u_min, self._u_max) if fallback else res.u
         return HZDOutput(u=u, qp=res, y=y, y_dot=y_dot, V=V, s=phase,
                          fallback=fallback, barriers=barriers)
+
+
+class HZDAgent:
+    """The HZD controller as an agent that reads observations (the paper's controller).
+
+    Same interface as a stable-baselines3 model: ``predict(obs, deterministic=True)``
+    returns ``(action, None)`` with actions normalized to [-1, 1] (= +/-150 N m). It
+    needs no simulator state: the configuration, velocity, stance leg and stone window
+    come from the observation (:mod:`stepstone_gym.observation`).
+
+    Args:
+        config: controller settings; default the paper's unified robust QP
+            (footstep, contact, torque, robust).
+        uncertainty: bounds for the robust QP; default the shipped calibration.
+        observe_payload: whether the environment's observations carry the payload.
+        controller: an existing controller to wrap instead (then config/uncertainty are
+            ignored).
+    """
+
+    def __init__(
+        self,
+        config: HZDConfig | None = None,
+        uncertainty: RabbitUncertainty | None = None,
+        observe_payload: bool = False,
+        controller: HZDController | None = None,
+    ) -> None:
+        from stepstone_gym.observation import ObservationLayout
+
+        if controller is None:
+            config = config or HZDConfig(footstep=True, contact=True, robust=True)
+            if config.robust and uncertainty is None:
+                uncertainty = RabbitUncertainty.load()
+            controller = HZDController(config, uncertainty=uncertainty)
+        self.controller = controller
+        self.layout = ObservationLayout(observe_payload=observe_payload)
+        self.last: HZDOutput | None = None
+
+    def act(self, obs: np.ndarray) -> HZDOutput:
+        """Controller output (torques in N m and diagnostics) for one observation."""
+        d = self.layout.decode(obs)
+        window = d.window if self.controller.config.footstep else None
+        self.last = self.controller.control(d.q, d.qd, d.stance, window)
+        return self.last
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """Normalized torques for an observation (24,) or a batch (n, 24).
+
+        Returns:
+            (action, None): action (4,) or (n, 4), float32, in [-1, 1].
+        """
+        obs = np.asarray(observation, dtype=float)
+        if obs.ndim == 1:
+            return (self.act(obs).u / robot.U_MAX).astype(np.float32), None
+        actions = np.stack([self.act(o).u / robot.U_MAX for o in obs]).astype(np.float32)
+        return actions, None
