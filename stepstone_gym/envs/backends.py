@@ -39,6 +39,12 @@ SLIP_SPEED = 0.1
 Normal walking on the shipped gait keeps it below 0.012 m/s; a foot pushed beyond
 the friction cone reaches this within a few ms."""
 
+SETTLE_DEPTH = 2e-6
+"""m: MuJoCo backend, the robot starts this much lower than the pinned state, about
+the stance foot's static penetration, so that its contact carries the robot from the
+first physics step (at exactly zero depth MuJoCo leaves the contact inactive for a
+step and the first tick reads N = 0)."""
+
 SLIP_GRACE = 0.01
 """s: no slip check this early in a step: the landing foot arrives at ~3.5 m/s and the
 soft contact takes 1-2 ms to stop it (the rigid model stops it instantly)."""
@@ -132,6 +138,7 @@ class MujocoBackend:
         # the inverse weights that scale the contact regularization).
         mujoco.mj_setConst(m, d)
         d.qpos[:] = q
+        d.qpos[robot.ROOT_Z] -= SETTLE_DEPTH
         d.qvel[:] = qd
         mujoco.mj_forward(m, d)
         self.stance = Leg(stance)

@@ -167,8 +167,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     ``stone_index`` (index of the target stone, the last one after success),
     ``window`` (l_min, l_max) now, ``touchdown`` (bool), ``landing_position`` and
     ``landing_margin`` (min distance to a window edge, negative outside) at touchdown
-    else NaN, ``N``, ``F``, ``F_over_N`` (stance foot contact force, N; NaN when
-    N <= 0; MuJoCo: ``mj_contactForce`` on the stance foot contact at the tick's last
+    else None, ``N``, ``F``, ``F_over_N`` (stance foot contact force, N; the ratio is
+    None when N <= 0; MuJoCo: ``mj_contactForce`` on the stance foot contact at the tick's last
     physics step; hybrid: at the tick's start), ``torque_saturated``, ``cost``,
     ``cost_breakdown``, ``termination``, ``success``, the five ``reward_*`` terms.
     The two-circle barrier values of the paper's eq. (40) are not reported: they
@@ -372,8 +372,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self._reached.append((0, 0.0, START_STONE_HALF_WIDTH))
         obs = self._observe()
         info = self._info(
-            rewards=(0.0, 0.0, 0.0, 0.0, 0.0), touchdown=False, landing=math.nan,
-            margin=math.nan, saturated=False, breakdown=(False, False, False, False),
+            rewards=(0.0, 0.0, 0.0, 0.0, 0.0), touchdown=False, landing=None,
+            margin=None, saturated=False, breakdown=(False, False, False, False),
             termination=None, success=False,
         )
         if self.render_mode == "human":
@@ -409,7 +409,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         rep = be.tick(torque)
         termination = rep.failure
         success = False
-        landing = margin = math.nan
+        landing = margin = None
         landing_reward = 0.0
         footstep = False
         if rep.touchdown:
@@ -492,7 +492,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             q[idx] += rng.uniform(-scale, scale, len(idx))
             qd[idx] += rng.uniform(-scale, scale, len(idx))
             q, qd = self._nominal.pin(q, qd, START_STANCE, (0.0, 0.0))
-            if self._nominal.foot_positions(q)[START_STANCE.other, 1] >= 0.0:
+            # Tolerance: without noise the swing foot is on the ground up to rounding.
+            if self._nominal.foot_positions(q)[START_STANCE.other, 1] >= -1e-9:
                 return q, qd
         raise RuntimeError(f"no reset noise in {_MAX_RESET_DRAWS} draws kept the swing foot "
                            "above the ground: lower reset_noise_scale")
@@ -524,7 +525,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
 
     def _info(
         self, rewards: tuple[float, float, float, float, float], touchdown: bool,
-        landing: float, margin: float, saturated: bool,
+        landing: float | None, margin: float | None, saturated: bool,
         breakdown: tuple[bool, bool, bool, bool], termination: str | None, success: bool,
     ) -> dict[str, Any]:
         rep = self._backend.report
@@ -540,7 +541,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             "landing_margin": margin,
             "N": N,
             "F": F,
-            "F_over_N": F / N if N > 0.0 else math.nan,
+            "F_over_N": F / N if N > 0.0 else None,
             "torque_saturated": saturated,
             "cost": 1.0 if any(breakdown) else 0.0,
             "cost_breakdown": {
@@ -571,12 +572,16 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
                 self._render_data = mujoco.MjData(self._world.model)
             self._renderer = SceneRenderer(self._world.model, self.render_mode, self.width,
                                            self.height, self._world.camera, self.control_dt)
-        data = self._render_data
+        data, model = self._render_data, self._world.model
+        self._place_stones(data)
         if self.physics == "hybrid":
             data.qpos[:] = self._backend.q
             data.qvel[:] = self._backend.qd
-            mujoco.mj_forward(self._world.model, data)
-        self._place_stones(data)
+            mujoco.mj_forward(model, data)
+        else:
+            # Mocap bodies reach xpos in mj_kinematics; the robot's own kinematics are
+            # recomputed from the same qpos to the same bits, so the physics is untouched.
+            mujoco.mj_kinematics(model, data)
         return self._renderer.render(data)
 
     def _place_stones(self, data: mujoco.MjData) -> None:

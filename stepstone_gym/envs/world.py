@@ -53,10 +53,10 @@ N_STONE_MARKERS = 4
 """Stones drawn at once: the start stone or the last three reached, and the target."""
 
 CAMERA = "stones_track"
-"""Camera tracking the robot's centre of mass from the side, 2.6 m away, looking 25
+"""Camera tracking the robot's centre of mass from the side, 2.8 m away, looking 15
 degrees down so that the stones on the ground are seen from above."""
-_CAMERA_POS = (0.3, -2.6, 0.75)  # m, from the hip at the initial pose
-_CAMERA_TILT = np.radians(25.0)
+_CAMERA_POS = (0.4, -2.8, 0.45)  # m, from the robot's centre of mass at the initial pose
+_CAMERA_TILT = np.radians(15.0)
 
 STONE_SIZE_Y = 0.15  # m, half depth of a stone box across the walking plane
 STONE_HALF_HEIGHT = 0.004  # m

@@ -1,0 +1,400 @@
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import math  # noqa: E402
+import pickle  # noqa: E402
+import warnings  # noqa: E402
+
+import gymnasium  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import stepstone_gym  # noqa: E402
+from stepstone_gym.envs import RabbitStonesEnv, measure_env_speed, measure_walker2d_speed  # noqa: E402
+from stepstone_gym.gait import load_gait  # noqa: E402
+from stepstone_gym.robot import Leg  # noqa: E402
+from stepstone_gym.stones import ConstantProfile, StoneSequence, static_stones  # noqa: E402
+
+PHYSICS = ["mujoco", "hybrid"]
+REWARD_TERMS = ("reward_forward", "reward_landing", "reward_alive", "reward_torque",
+                "reward_constraint")
+IMPOSSIBLE = StoneSequence(steps=(ConstantProfile(2.0),), half_widths=(0.01,))
+
+
+def hzd_controller():
+    hzd = pytest.importorskip("agents.hzd")
+    return hzd.HZDController(hzd.HZDConfig())
+
+
+def hzd_rollout(env, controller, seed=0, max_ticks=20000, scale=1.0, bias=None):
+    """Drive env with the HZD controller from decoded observations; return the last info."""
+    obs, info = env.reset(seed=seed)
+    bias = np.zeros(4) if bias is None else bias
+    for _ in range(max_ticks):
+        d = env.layout.decode(obs)
+        u = controller.control(d.q, d.qd, d.stance).u
+        obs, _, terminated, truncated, info = env.step(np.clip(scale * u / 150.0 + bias, -1, 1))
+        if terminated or truncated:
+            return info, terminated, truncated
+    return info, False, False
+
+
+def constant_rollout(env, action, max_ticks=3000, seed=0):
+    env.reset(seed=seed)
+    for k in range(max_ticks):
+        _, _, terminated, truncated, info = env.step(np.asarray(action, dtype=float))
+        if terminated or truncated:
+            return info, k
+    return info, max_ticks
+
+
+# --- registration and ecosystem ---------------------------------------------------------
+
+
+def test_registration_is_idempotent():
+    stepstone_gym.register_envs()
+    stepstone_gym.register_envs()
+    spec = gymnasium.spec(stepstone_gym.ENV_ID)
+    assert spec.max_episode_steps == 20000
+    assert spec.entry_point == "stepstone_gym.envs.rabbit_stones:RabbitStonesEnv"
+    env = gymnasium.make("stepstone_gym/RabbitStones-v0", physics="hybrid")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (24,)
+    env.close()
+
+
+@pytest.mark.parametrize("physics", PHYSICS)
+def test_gymnasium_check_env(physics):
+    from gymnasium.utils.env_checker import check_env
+
+    env = RabbitStonesEnv(physics=physics, render_mode="rgb_array", width=64, height=48)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=False)
+    # Allowed: the documented unbounded entries, and no spec (a spec would make the
+    # checker open the "human" viewer, which needs a display).
+    allowed = ("infinity", "not having a spec")
+    unexpected = [str(w.message) for w in caught
+                  if "env_checker" in str(w.filename) and not any(a in str(w.message)
+                                                                  for a in allowed)]
+    assert not unexpected
+    env.close()
+
+
+@pytest.mark.parametrize("physics", PHYSICS)
+def test_sb3_check_env(physics):
+    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3_env_checker.check_env(RabbitStonesEnv(physics=physics), warn=True)
+
+
+def test_sync_and_async_vector_envs():
+    def make(physics):
+        return lambda: gymnasium.make(stepstone_gym.ENV_ID, physics=physics)
+
+    for vec in (gymnasium.vector.SyncVectorEnv([make("mujoco"), make("hybrid")]),
+                gymnasium.vector.AsyncVectorEnv([make("mujoco"), make("mujoco")])):
+        obs, infos = vec.reset(seed=3)
+        assert obs.shape == (2, 24)
+        assert np.all(infos["payload_kg"] >= 0.0)
+        for _ in range(5):
+            obs, rew, term, trunc, infos = vec.step(np.zeros((2, 4), dtype=np.float32))
+        assert obs.shape == (2, 24) and rew.shape == (2,) and np.all(np.isfinite(obs))
+        vec.close()
+
+
+def test_pickle_round_trip():
+    env = RabbitStonesEnv(physics="hybrid", scenario="static", n_stones=5, payload_range=(2, 3),
+                          observe_payload=True)
+    clone = pickle.loads(pickle.dumps(env))
+    assert clone.physics == "hybrid" and clone.scenario == "static" and clone.n_stones == 5
+    obs_a, _ = env.reset(seed=11)
+    obs_b, _ = clone.reset(seed=11)
+    np.testing.assert_array_equal(obs_a, obs_b)
+    a = np.full(4, 0.05)
+    np.testing.assert_array_equal(env.step(a)[0], clone.step(a)[0])
+
+
+# --- determinism, reward, observation ---------------------------------------------------
+
+
+@pytest.mark.parametrize("physics", PHYSICS)
+def test_same_seed_same_trajectory_bit_for_bit(physics):
+    def rollout():
+        env = RabbitStonesEnv(physics=physics, scenario="random", n_stones=None)
+        rng = np.random.default_rng(5)
+        obs, info = env.reset(seed=7)
+        out = [obs]
+        for _ in range(400):
+            obs, r, term, trunc, info = env.step(rng.uniform(-0.3, 0.3, 4))
+            out.append(np.append(obs, [r, info["N"], info["F"]]))
+            if term or trunc:
+                obs, info = env.reset()
+                out.append(obs)
+        return out, info["payload_kg"]
+
+    first, payload_a = rollout()
+    second, payload_b = rollout()
+    assert payload_a == payload_b
+    assert len(first) == len(second)
+    for a, b in zip(first, second, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("physics", PHYSICS)
+def test_reward_is_sum_of_terms_and_info_complete(physics):
+    env = RabbitStonesEnv(physics=physics)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    for _ in range(300):
+        _, reward, term, trunc, info = env.step(rng.uniform(-1.2, 1.2, 4))
+        assert reward == pytest.approx(sum(info[k] for k in REWARD_TERMS), abs=1e-12)
+        assert info["cost"] == (1.0 if any(info["cost_breakdown"].values()) else 0.0)
+        assert set(info["cost_breakdown"]) == {"normal_force", "friction", "torque", "footstep"}
+        for key in ("payload_kg", "stone_index", "window", "landing_position", "landing_margin",
+                    "N", "F", "F_over_N", "torque_saturated", "termination", "success",
+                    "touchdown", "step_index"):
+            assert key in info
+        if term or trunc:
+            assert info["reward_alive"] == 0.0 or not term
+            env.reset()
+
+
+def test_reset_state_is_the_gait_post_impact_fixed_point():
+    gait = load_gait()
+    for physics in PHYSICS:
+        env = RabbitStonesEnv(physics=physics, reset_noise_scale=0.0)
+        obs, info = env.reset(seed=0)
+        d = env.layout.decode(obs)
+        assert d.stance is Leg.LEFT and d.tau == 0.0
+        assert d.phase == pytest.approx(0.0, abs=1e-9)
+        y, y_dot, *_ = gait.outputs(d.q, d.qd, d.stance)
+        np.testing.assert_allclose(y, 0.0, atol=1e-6)
+        np.testing.assert_allclose(y_dot, 0.0, atol=1e-4)
+        assert d.p_sw == pytest.approx([-env.gait_step_length, 0.0], abs=1e-6)
+        assert d.payload is None and 0.0 <= info["payload_kg"] <= 15.0
+        # With noise the state stays within the noise of the fixed point.
+        noisy = RabbitStonesEnv(physics=physics, reset_noise_scale=0.01)
+        d_noisy = noisy.layout.decode(noisy.reset(seed=1)[0])
+        np.testing.assert_allclose(d_noisy.q[2:], d.q[2:], atol=0.0100001)
+        assert d_noisy.p_sw[1] >= -1e-9
+
+
+@pytest.mark.parametrize("physics", PHYSICS)
+def test_observations_finite_in_bounds_and_decodable(physics):
+    env = RabbitStonesEnv(physics=physics, observe_payload=True, payload_range=(1.0, 4.0))
+    assert env.observation_space.shape == (25,)
+    rng = np.random.default_rng(1)
+    obs, info = env.reset(seed=2)
+    for _ in range(500):
+        assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+        d = env.layout.decode(obs)
+        assert d.payload == info["payload_kg"] and 1.0 <= d.payload <= 4.0
+        assert (d.window.l_min, d.window.l_max) == info["window"]
+        again = env.layout.encode(np.zeros(25), d.q, d.qd, d.q[1], int(d.stance), d.tau,
+                                  d.phase, *d.p_sw, [d.window.l_min, d.window.l_max,
+                                                     d.window.l_min_dot, d.window.l_max_dot,
+                                                     d.window.l_min_ddot, d.window.l_max_ddot],
+                                  d.payload)
+        np.testing.assert_array_equal(again, obs)
+        obs, _, term, trunc, info = env.step(rng.uniform(-0.5, 0.5, 4))
+        if term or trunc:
+            obs, info = env.reset()
+
+
+def test_payload_hidden_unless_observed_and_felt_alike_by_both_backends():
+    normal = {}
+    for physics in PHYSICS:
+        for payload in (0.0, 15.0):
+            env = RabbitStonesEnv(physics=physics, payload_range=(payload, payload))
+            obs, info = env.reset(seed=0)
+            assert obs.shape == (24,) and info["payload_kg"] == payload
+            assert env.layout.decode(obs).payload is None
+            _, _, _, _, info = env.step(np.zeros(4))
+            assert info["cost_breakdown"]["normal_force"] == 0.0
+            normal[physics, payload] = info["N"]
+    for payload in (0.0, 15.0):
+        assert normal["mujoco", payload] == pytest.approx(normal["hybrid", payload], rel=0.05)
+    assert normal["hybrid", 15.0] > normal["hybrid", 0.0] + 10.0
+
+
+# --- episode ends -----------------------------------------------------------------------
+
+
+def test_terminations_mujoco():
+    env = RabbitStonesEnv(physics="mujoco", payload_range=(0, 0), reset_noise_scale=0.0)
+    info, _ = constant_rollout(env, [-1, -1, -1, -1])
+    assert info["termination"] == "fall"
+    # A robot lying on the ground: the torso touches it.
+    env.reset(seed=0)
+    data = env._backend.data
+    data.qpos[1], data.qpos[2] = 0.05, 1.5
+    import mujoco
+
+    mujoco.mj_forward(env._backend.model, data)
+    _, _, term, _, info = env.step(np.zeros(4))
+    assert term and info["termination"] == "link_contact"
+
+
+def test_terminations_hybrid():
+    env = RabbitStonesEnv(physics="hybrid", payload_range=(0, 0), reset_noise_scale=0.0)
+    for action, reason in (([-1, -1, -1, -1], "slip"), ([-1, 0, -1, -1], "liftoff"),
+                           ([0, 0, -1, -1], "scuff")):
+        info, _ = constant_rollout(env, action)
+        assert info["termination"] == reason
+        assert not info["success"]
+
+
+def test_hybrid_fall():
+    env = RabbitStonesEnv(physics="hybrid", scenario="static", payload_range=(0, 0),
+                          reset_noise_scale=0.0)
+    info, terminated, _ = hzd_rollout(env, hzd_controller(), scale=0.3,
+                                      bias=np.array([-0.2, 0.0, -0.2, 0.0]))
+    assert terminated and info["termination"] == "fall"
+
+
+@pytest.mark.parametrize("physics", PHYSICS)
+def test_missed_stone_and_low_friction_slip(physics):
+    controller = hzd_controller()
+    env = RabbitStonesEnv(physics=physics, stones=IMPOSSIBLE, payload_range=(0, 0))
+    info, terminated, truncated = hzd_rollout(env, controller)
+    assert terminated and not truncated and info["termination"] == "missed_stone"
+    assert info["touchdown"] and info["landing_margin"] < 0 and info["landing_position"] > 0
+    assert info["cost_breakdown"]["footstep"] == 1.0 and info["cost"] == 1.0
+    assert info["step_index"] == 1
+    slippery = RabbitStonesEnv(physics=physics, scenario="static", friction=0.02)
+    info, terminated, _ = hzd_rollout(slippery, controller)
+    assert terminated and info["termination"] == "slip"
+
+
+@pytest.mark.parametrize("physics", PHYSICS)
+def test_hzd_walks_the_static_stones(physics):
+    env = RabbitStonesEnv(physics=physics, stones=static_stones(10, 0.425, 0.05))
+    controller = hzd_controller()
+    obs, info = env.reset(seed=0)
+    landings = []
+    for _ in range(8000):
+        d = env.layout.decode(obs)
+        obs, _, terminated, truncated, info = env.step(
+            controller.control(d.q, d.qd, d.stance).u / 150.0)
+        if info["touchdown"]:
+            landings.append(info["landing_position"])
+            assert info["reward_landing"] > 0.0
+        if terminated or truncated:
+            break
+    assert info["termination"] is None, info["termination"]
+    assert truncated and info["success"] and info["step_index"] == 10
+    assert np.allclose(landings, 0.425, atol=0.03)
+
+
+def test_unbounded_static_stones_grow():
+    env = RabbitStonesEnv(physics="mujoco", scenario="static", n_stones=None)
+    info, terminated, truncated = hzd_rollout(env, hzd_controller(), max_ticks=8300)
+    assert not terminated and not truncated
+    assert info["step_index"] > 16  # past the first chunk of stones
+
+
+# --- errors -----------------------------------------------------------------------------
+
+
+def test_bad_actions_raise_and_out_of_range_is_clipped():
+    env = RabbitStonesEnv(physics="hybrid")
+    env.reset(seed=0)
+    for bad in (np.zeros(3), np.zeros((4, 1)), [0.0, 0.0, np.nan, 0.0], [np.inf, 0, 0, 0]):
+        with pytest.raises(ValueError, match="action"):
+            env.step(bad)
+    _, _, _, _, info = env.step([3.0, 0.0, 0.0, 0.0])
+    assert info["torque_saturated"] and info["cost_breakdown"]["torque"] == 1.0
+    assert info["reward_torque"] == pytest.approx(-env.weights["torque_cost_weight"])
+    _, _, _, _, info = env.step([0.5, 0.0, 0.0, 0.0])
+    assert not info["torque_saturated"]
+
+
+def test_step_after_end_raises():
+    env = RabbitStonesEnv(physics="hybrid", payload_range=(0, 0), reset_noise_scale=0.0)
+    constant_rollout(env, [-1, -1, -1, -1])
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(4))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"physics": "bullet"}, "physics"),
+    ({"scenario": "stairs"}, "scenario"),
+    ({"n_stones": 0}, "n_stones"),
+    ({"scenario": "paper", "n_stones": 11}, "n_stones"),
+    ({"scenario": "paper", "n_stones": None}, "n_stones"),
+    ({"stones": [0.4, 0.4]}, "stones"),
+    ({"random_stone_config": {"nominal": 0.4}}, "random_stone_config"),
+    ({"payload_range": (5.0, 1.0)}, "payload_range"),
+    ({"payload_range": (-1.0, 1.0)}, "payload_range"),
+    ({"payload_range": (0.0, math.inf)}, "payload_range"),
+    ({"payload_offset_range": (0.1,)}, "payload_offset_range"),
+    ({"observe_payload": "yes"}, "observe_payload"),
+    ({"torque_cost_weight": -1.0}, "torque_cost_weight"),
+    ({"forward_reward_weight": math.nan}, "forward_reward_weight"),
+    ({"reset_noise_scale": 2.0}, "reset_noise_scale"),
+    ({"friction": 0.0}, "friction"),
+    ({"control_dt": 0.0007}, "control_dt"),
+    ({"control_dt": 0.5, "physics": "hybrid"}, "control_dt"),
+    ({"min_step_time": -0.1}, "min_step_time"),
+    ({"render_mode": "ansi"}, "render_mode"),
+    ({"width": 0}, "width"),
+    ({"height": 1.5}, "height"),
+])
+def test_bad_arguments_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RabbitStonesEnv(**kwargs)
+
+
+# --- rendering, speed -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("physics", PHYSICS)
+def test_render_rgb_array(physics):
+    env = RabbitStonesEnv(physics=physics, render_mode="rgb_array", width=96, height=64)
+    env.reset(seed=0)
+    first = env.render()
+    for _ in range(50):
+        env.step(np.zeros(4))
+    later = env.render()
+    assert first.shape == (64, 96, 3) and first.dtype == np.uint8
+    assert not np.array_equal(first, later)
+    env.close()
+    assert RabbitStonesEnv(physics=physics).render() is None
+
+
+def test_record_video(tmp_path):
+    pytest.importorskip("moviepy")
+    env = gymnasium.make(stepstone_gym.ENV_ID, physics="hybrid", render_mode="rgb_array",
+                         width=64, height=64, max_episode_steps=40)
+    env = gymnasium.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda _: True,
+                                         disable_logger=True)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(np.zeros(4, dtype=np.float32))
+        done = terminated or truncated
+    env.close()
+    videos = list(tmp_path.glob("*.mp4"))
+    assert videos and videos[0].stat().st_size > 0
+
+
+def test_write_video(tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    from stepstone_gym.rendering import write_video
+
+    frames = [np.full((32, 48, 3), i * 20, dtype=np.uint8) for i in range(10)]
+    path = write_video(frames, tmp_path / "clip.mp4", fps=10)
+    assert path.stat().st_size > 0
+    with pytest.raises(ValueError, match="frame"):
+        write_video([], tmp_path / "empty.mp4", fps=10)
+    with pytest.raises(ValueError, match="fps"):
+        write_video(frames, tmp_path / "bad.mp4", fps=0)
+
+
+def test_speed_measurements():
+    ours = measure_env_speed("mujoco", 0.3)
+    assert ours["ticks"] > 0 and ours["ticks_per_s"] > 0 and ours["dt"] == 1e-3
+    walker = measure_walker2d_speed(0.3)
+    assert walker["steps_per_s"] > 0 and walker["dt"] == pytest.approx(0.008)
+    assert walker["sim_s_per_wall_s"] == pytest.approx(walker["steps_per_s"] * 0.008)
