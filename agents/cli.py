@@ -40,60 +40,54 @@ STEP_COLUMNS = [
 
 
 def cmd_walk(args: argparse.Namespace) -> int:
-    """Walk on the hybrid model with the HZD controller (nominal CLF-QP)."""
-    from agents.hzd import HZDConfig, HZDController
-    from agents.walking import post_impact_coordinates, start_state, step_summaries, walk
+    """Walk with the HZD controller (nominal CLF-QP) through the environment."""
+    from agents.experiment import make_env, run_episode, step_table
+    from agents.hzd import HZDAgent, HZDConfig, HZDController
+    from agents.walking import post_impact_coordinates
     from stepstone_gym.gait import load_gait
-    from stepstone_gym.hybrid import HybridSimulator
-    from stepstone_gym.model import RabbitModel
+    from stepstone_gym.robot import Leg
+    from stepstone_gym.stones import static_stones
 
-    if args.physics != "hybrid":
-        print("walk: only --physics hybrid is available in this version", file=sys.stderr)
-        return 2
     gait = load_gait(args.gait)
-    controller = HZDController(HZDConfig(backend=args.backend), gait=gait)
-    sim = HybridSimulator(RabbitModel(payload_mass=args.payload))
-    q, qd, stance, foot_x = start_state(gait, controller.model)
-    # The closed-loop fixed point found by `stepstone gait verify` (1 kHz ZOH control
-    # settles slightly off the ideal HZD orbit); the HZD one if the gait has none.
-    verified = gait.info.get("verification", {}).get("fixed_point")
-    x_star = np.asarray(verified) if verified else post_impact_coordinates(q, qd, stance)
-    sim.reset(q, qd, stance, foot_x)
-    result = walk(controller, sim, args.steps, progress=not args.quiet)
-    steps = step_summaries(result)
-    rows = [s.to_dict() for s in steps]
+    agent = HZDAgent(controller=HZDController(HZDConfig(backend=args.backend), gait=gait))
+    # Flat ground: static stones at the gait's step length, windows wide open.
+    stones = static_stones(args.steps, gait.info["verification"]["step_length_m"], 0.3)
+    env = make_env(args.physics, stones, args.payload, max_seconds=3.0 * args.steps)
+    log = run_episode(env, agent, max_steps=args.steps, progress=not args.quiet)
+    env.close()
+    rows = step_table(log)
     print(_table(rows, STEP_COLUMNS))
-    tr = result.trajectory
-    failure = tr.failure.value if tr.failure is not None else None
-    if tr.steps:
-        last = tr.steps[-1]
-        x_last = post_impact_coordinates(last.q_minus, last.qd_plus, last.new_stance)
-        dist = float(np.linalg.norm(x_last - x_star))
-    else:
-        dist = None
+    failure = None if log.success else (log.termination or "timeout")
+    # Post-impact state (first tick of each step) against the closed-loop fixed point.
+    x_star = np.asarray(gait.info["verification"]["fixed_point"])
+    dist = None
+    if log.touchdowns:
+        i = int(np.searchsorted(log.step_index, log.step_index.max(), side="left"))
+        x = post_impact_coordinates(log.q[i], log.qd[i], Leg(int(log.stance[i])))
+        dist = float(np.linalg.norm(x - x_star))
     summary = {
-        "payload_kg": args.payload, "steps_requested": args.steps,
-        "steps_completed": len(tr.steps), "failure": failure,
-        "peak_torque_Nm": float(np.abs(tr.u).max()) if len(tr.u) else None,
-        "min_N_over_mg": min((s.min_N_over_mg for s in steps), default=None),
-        "max_F_over_N": max((s.max_F_over_N for s in steps), default=None),
+        "physics": args.physics, "payload_kg": args.payload, "steps_requested": args.steps,
+        "steps_completed": len(log.touchdowns), "failure": failure,
+        "peak_torque_Nm": float(np.abs(log.u).max()) if len(log.u) else None,
+        "min_N_over_mg": min((r["min_N_over_mg"] for r in rows), default=None),
+        "max_F_over_N": max((r["max_F_over_N"] for r in rows), default=None),
         "post_impact_distance_to_fixed_point": dist,
-        "qp_median_solve_us": float(np.median(result.solve_time_s) * 1e6),
-        "simulated_s": float(tr.t[-1]) if len(tr.t) else 0.0,
+        "simulated_s": float(log.t[-1]) if len(log.t) else 0.0,
         "steps": rows,
     }
     print(f"\nsteps completed: {summary['steps_completed']}/{args.steps}   failure: {failure}")
-    print(f"peak |u| {summary['peak_torque_Nm']:.1f} N m   min N/mg "
-          f"{summary['min_N_over_mg']}   max |F/N| {summary['max_F_over_N']}")
+    if rows:
+        print(f"peak |u| {summary['peak_torque_Nm']:.1f} N m   min N/mg "
+              f"{summary['min_N_over_mg']:.3f}   max |F/N| {summary['max_F_over_N']:.3f}")
     if dist is not None:
-        print(f"last post-impact state: distance to the gait's fixed point {dist:.2e}")
+        print(f"last post-impact state: distance to the closed-loop fixed point {dist:.2e}")
     _write_json(args.json, summary)
     if args.plots:
         from agents.plots import plot_walk
 
-        for p in plot_walk(result, args.plots):
+        for p in plot_walk(log, args.plots):
             print(f"wrote {p}")
-    return 0 if failure is None and len(tr.steps) == args.steps else 1
+    return 0 if failure is None else 1
 
 
 def cmd_gait_optimize(args: argparse.Namespace) -> int:
@@ -150,23 +144,21 @@ REPRODUCE_COLUMNS = [
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """The paper's Section 6 experiment on the hybrid model."""
-    from agents.reproduce import ReproduceSettings, make_controller, reproduce
+    from agents.reproduce import ReproduceSettings, make_agent, reproduce
     from safety_filter.rabbit import RabbitUncertainty
     from stepstone_gym.stones import StoneSequence, paper_stones
 
-    if args.physics != "hybrid":
-        print("reproduce: only --physics hybrid is available in this version", file=sys.stderr)
-        return 2
     stones = StoneSequence.load(args.stones) if args.stones else paper_stones()
     settings = ReproduceSettings(controller=args.controller, payload_kg=args.payload,
                                  steps=args.steps)
     unc = RabbitUncertainty.load(args.uncertainty) if args.uncertainty else None
-    controller = make_controller(args.controller, unc, backend=args.backend)
-    result, report = reproduce(settings, stones, controller, progress=not args.quiet)
+    agent = make_agent(args.controller, unc, backend=args.backend)
+    result, report = reproduce(settings, stones, agent, physics=args.physics,
+                               progress=not args.quiet)
     rows = [dict(st, l_min=st["window_m"][0], l_max=st["window_m"][1]) for st in report["steps"]]
     print(_table(rows, REPRODUCE_COLUMNS))
     v = report["violations"]
-    print(f"\n{args.controller} controller, payload {args.payload} kg: "
+    print(f"\n{args.controller} controller, {args.physics} physics, payload {args.payload} kg: "
           f"{report['steps_completed']}/{args.steps} steps, failure {report['failure']}, "
           f"landings inside {report['landings_inside']}/{report['steps_completed']}")
     print("violating ticks: " + ", ".join(f"{k} {n}" for k, n in v.items())

@@ -13,18 +13,18 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from agents.walking import WalkResult  # noqa: E402
+from agents.experiment import RunLog  # noqa: E402
 from stepstone_gym import robot  # noqa: E402
 from stepstone_gym.model import GRAVITY  # noqa: E402
 
 JOINT_LABELS = ("left hip", "left knee", "right hip", "right knee")
 
 
-def plot_walk(result: WalkResult, out_dir: str | Path) -> list[Path]:
+def plot_walk(log: RunLog, out_dir: str | Path) -> list[Path]:
     """Write joint angles, torques, contact forces and swing-foot plots; return paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tr = result.trajectory
+    tr = log
     t = tr.t
     paths = []
 
@@ -49,7 +49,7 @@ def plot_walk(result: WalkResult, out_dir: str | Path) -> list[Path]:
     ax.legend(ncol=4, fontsize=8)
     paths.append(_save(fig, out / "torques.png"))
 
-    paths.append(plot_contact(result, out / "contact_forces.png"))
+    paths.append(plot_contact(log, out / "contact_forces.png"))
 
     fig, ax = plt.subplots(figsize=(9, 4))
     idx = tr.step_index
@@ -61,11 +61,11 @@ def plot_walk(result: WalkResult, out_dir: str | Path) -> list[Path]:
     return paths
 
 
-def plot_contact(result: WalkResult, path: Path, delta_N_ratio: float = 0.1,
+def plot_contact(log: RunLog, path: Path, delta_N_ratio: float = 0.1,
                  k_f: float = 0.8) -> Path:
-    """N/(m g) and |F/N| against their limits (paper Fig. 4)."""
-    tr = result.trajectory
-    mg = result.mass * GRAVITY
+    """N and |F/N| against their limits (paper Fig. 4); m is the true mass."""
+    tr = log
+    mg = log.mass * GRAVITY
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     ax[0].plot(tr.t, tr.contact[:, 1], label="N")
     ax[0].axhline(delta_N_ratio * mg, color="r", ls="--", label=f"{delta_N_ratio} m g")
@@ -78,13 +78,11 @@ def plot_contact(result: WalkResult, path: Path, delta_N_ratio: float = 0.1,
     return _save(fig, path)
 
 
-def plot_stones(result: WalkResult, path: Path) -> Path:
+def plot_stones(log: RunLog, path: Path) -> Path:
     """Swing-foot horizontal position vs the moving window, per step (paper Fig. 3)."""
-    tr = result.trajectory
-    if result.windows is None:
-        raise ValueError("the walk has no stone windows (footstep constraints off)")
+    tr = log
     idx = tr.step_index
-    n = max(1, len(tr.steps))
+    n = max(1, int(idx.max()) + 1 if len(idx) else 1)
     cols = min(5, n)
     rows = int(np.ceil(n / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 2.6 * rows), squeeze=False)
@@ -92,8 +90,8 @@ def plot_stones(result: WalkResult, path: Path) -> Path:
         ax = axes[k // cols][k % cols]
         sel = idx == k
         ax.plot(tr.tau[sel], tr.swing[sel, 0], color="tab:blue", lw=2, label="l_f")
-        ax.plot(tr.tau[sel], result.windows[sel, 0], color="tab:orange", lw=0.8)
-        ax.plot(tr.tau[sel], result.windows[sel, 1], color="tab:red", lw=0.8)
+        ax.plot(tr.tau[sel], log.windows[sel, 0], color="tab:orange", lw=0.8)
+        ax.plot(tr.tau[sel], log.windows[sel, 1], color="tab:red", lw=0.8)
         ax.set_title(f"step {k + 1}", fontsize=9)
         ax.set_xlabel("tau (s)", fontsize=8)
         if k % cols == 0:

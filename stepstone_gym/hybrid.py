@@ -207,8 +207,9 @@ class HybridSimulator:
         F, N = lam
         if N < 0.0:
             return self._fail(Failure.LIFTOFF, lam)
-        # A controller that holds |F/N| exactly at the limit must not read as a slip.
-        if abs(F) > cfg.friction_coefficient * N * (1.0 + 1e-7) + 1e-9:
+        # A controller that holds |F/N| at the limit (to its QP's 1e-6 feasibility
+        # tolerance) must not read as a slip.
+        if abs(F) > cfg.friction_coefficient * N * (1.0 + 1e-6) + 1e-6:
             return self._fail(Failure.SLIP, lam)
         q1, qd1 = self._flow(self.q, self.qd, u, cfg.dt, self.stance)
         h1, l1 = self._swing_height(q1)

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from agents.cli import main
-from agents.reproduce import ReproduceSettings, make_controller, reproduce
+from agents.reproduce import ReproduceSettings, make_agent, reproduce
 
 
 def test_robust_controller_carries_5kg_on_the_paper_stones_without_violations():
@@ -50,4 +50,4 @@ def test_bad_settings():
         ReproduceSettings(controller="magic")
     with pytest.raises(ValueError):
         ReproduceSettings(payload_kg=-1.0)
-    assert make_controller("nominal").config.robust is False
+    assert make_agent("nominal").controller.config.robust is False

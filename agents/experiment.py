@@ -1,0 +1,168 @@
+"""Experiments through the Gymnasium environment: one code path for every physics.
+
+``stepstone walk`` and ``stepstone reproduce`` run an agent in
+``stepstone_gym/RabbitStones-v0`` (``physics="hybrid"``: the paper's rigid model;
+``"mujoco"``: contact physics) and log each control tick from the observation and
+``info`` only, as a real robot's log would be. :class:`RunLog` carries what the
+per-step tables, the violation counts and the figures read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+from stepstone_gym import robot
+from stepstone_gym.observation import ObservationLayout
+from stepstone_gym.stones import StoneSequence
+
+ENV_ID = "stepstone_gym/RabbitStones-v0"
+
+
+@dataclass
+class Touchdown:
+    """One landing, from the environment's info (SI units)."""
+
+    index: int
+    t: float
+    duration: float
+    landing: float
+    margin: float
+
+
+@dataclass
+class RunLog:
+    """Per-tick log of an episode (state before the tick, torque and contact of it).
+
+    Attributes:
+        t: (n,) s. q, qd: (n, 7) relative to the stance foot. u: (n, 4) N m.
+        contact: (n, 2) stance contact force (F, N), N. swing: (n, 2) (l_f, h_f), m.
+        tau: (n,) s. stance: (n,) int. windows: (n, 2) (l_min, l_max), m.
+        step_index: (n,) step number of each tick. touchdowns: the landings.
+        termination: the env's termination reason, or None. success: reached the end.
+        mass: true robot mass (robot + payload), kg. relaxed: (n,) bool, the agent's
+        QP needed slack (HZD agents only; False otherwise).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    u: np.ndarray
+    contact: np.ndarray
+    swing: np.ndarray
+    tau: np.ndarray
+    stance: np.ndarray
+    windows: np.ndarray
+    step_index: np.ndarray
+    touchdowns: list[Touchdown] = field(default_factory=list)
+    termination: str | None = None
+    success: bool = False
+    mass: float = 32.0
+    relaxed: np.ndarray | None = None
+
+
+def make_env(physics: str, stones: StoneSequence, payload_kg: float,
+             max_seconds: float = 60.0, **kwargs) -> gym.Env:
+    """The environment of an experiment: fixed stones and payload, no reset noise."""
+    env = gym.make(ENV_ID, physics=physics, stones=stones,
+                   payload_range=(payload_kg, payload_kg), reset_noise_scale=0.0,
+                   max_episode_steps=int(max_seconds * 1000) + 1, **kwargs)
+    return env
+
+
+def step_table(log: RunLog, stones: StoneSequence | None = None) -> list[dict]:
+    """Per-step figures of the completed steps (the keys of the JSON outputs)."""
+    mg = log.mass * 9.81
+    rows = []
+    for td in log.touchdowns:
+        sel = log.step_index == td.index
+        N, F = log.contact[sel, 1], log.contact[sel, 0]
+        row = {
+            "index": td.index, "step_length_m": td.landing, "duration_s": td.duration,
+            "peak_torque_Nm": float(np.abs(log.u[sel]).max()),
+            "max_torque_Nm": float(np.abs(log.u[sel]).max()),
+            "min_N_over_mg": float(N.min() / mg),
+            "max_F_over_N": float(np.max(np.abs(F / N))),
+            "infeasible_ticks": int(log.relaxed[sel].sum()) if log.relaxed is not None else 0,
+        }
+        if stones is not None:
+            w = stones.window(td.index, td.duration)
+            row.update(window_m=[w.l_min, w.l_max], landing_m=td.landing, margin_m=td.margin)
+        rows.append(row)
+    return rows
+
+
+def run_episode(
+    env: gym.Env,
+    agent,
+    seed: int = 0,
+    max_steps: int | None = None,
+    max_time: float = 60.0,
+    progress: bool = False,
+    on_tick: Callable[[dict], None] | None = None,
+) -> RunLog:
+    """Run one episode of ``agent`` (SB3-style ``predict``) and log it.
+
+    Args:
+        env: the environment (its stones set the number of steps).
+        agent: anything with ``predict(obs, deterministic=True) -> (action, state)``.
+        seed: reset seed.
+        max_steps: stop after this many touchdowns (default: the env's end).
+        max_time: stop after this much simulated time, s.
+        progress: show a progress bar over the steps.
+        on_tick: called with each tick's info.
+    """
+    base = env.unwrapped
+    layout: ObservationLayout = base.layout
+    dt = base.control_dt
+    obs, info = env.reset(seed=seed)
+    rows: dict[str, list] = {k: [] for k in ("t", "q", "qd", "u", "lam", "swing", "tau",
+                                             "stance", "win", "step", "relaxed")}
+    touchdowns: list[Touchdown] = []
+    total = max_steps if max_steps is not None else len(base._stones)
+    bar = tqdm(total=total, desc="walking", unit="step", disable=not progress)
+    t, step_start, termination, success = 0.0, 0.0, None, False
+    while t < max_time:
+        d = layout.decode(obs)
+        action, _ = agent.predict(obs, deterministic=True)
+        last = getattr(agent, "last", None)
+        rows["relaxed"].append(bool(last is not None and last.qp.status.value != "optimal"))
+        rows["t"].append(t)
+        rows["q"].append(d.q)
+        rows["qd"].append(d.qd)
+        rows["swing"].append(d.p_sw)
+        rows["tau"].append(d.tau)
+        rows["stance"].append(int(d.stance))
+        rows["win"].append((d.window.l_min, d.window.l_max))
+        rows["step"].append(info.get("step_index", 0))
+        obs, _, terminated, truncated, info = env.step(action)
+        rows["u"].append(np.clip(np.asarray(action, dtype=float), -1, 1) * robot.U_MAX)
+        rows["lam"].append((info["F"], info["N"]))
+        t += dt
+        if on_tick is not None:
+            on_tick(info)
+        if info["touchdown"]:
+            touchdowns.append(Touchdown(index=len(touchdowns), t=t, duration=t - step_start,
+                                        landing=info["landing_position"],
+                                        margin=info["landing_margin"]))
+            step_start = t
+            bar.update(1)
+        if terminated or truncated:
+            termination, success = info["termination"], bool(info["success"])
+            break
+        if max_steps is not None and len(touchdowns) >= max_steps:
+            success = True
+            break
+    bar.close()
+    return RunLog(
+        t=np.array(rows["t"]), q=np.array(rows["q"]), qd=np.array(rows["qd"]),
+        u=np.array(rows["u"]), contact=np.array(rows["lam"]), swing=np.array(rows["swing"]),
+        tau=np.array(rows["tau"]), stance=np.array(rows["stance"]),
+        windows=np.array(rows["win"]), step_index=np.array(rows["step"]),
+        touchdowns=touchdowns, termination=termination, success=success,
+        mass=base._true_mass, relaxed=np.array(rows["relaxed"]),
+    )
