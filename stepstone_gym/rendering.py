@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import importlib
 import itertools
+import os
+import sys
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -64,7 +66,13 @@ class SceneRenderer:
             self._renderer.update_scene(data, camera=self.camera)
             return self._renderer.render()
         if self._viewer is None:
-            # The viewer needs a display: import it only when asked.
+            # Without a display MuJoCo's GLFW start-up ends the whole process, not with
+            # an exception: refuse first.
+            if sys.platform.startswith("linux") and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            ):
+                raise RuntimeError("render_mode='human' needs a display (DISPLAY is not set); "
+                                   "use render_mode='rgb_array' with MUJOCO_GL=egl headless")
             viewer = importlib.import_module("mujoco.viewer")
             self._viewer = viewer.launch_passive(
                 self.model, data, show_left_ui=False, show_right_ui=False

@@ -27,6 +27,8 @@ from stepstone_gym.hybrid import HybridConfig, HybridSimulator
 from stepstone_gym.model import RabbitModel, apply_robot_options
 from stepstone_gym.robot import Leg
 
+_SITE = mujoco.mjtObj.mjOBJ_SITE
+
 MIN_HIP_HEIGHT = 0.45
 """m: the robot has fallen when the hip is lower above the ground."""
 
@@ -36,12 +38,12 @@ MAX_PITCH = 1.2
 SLIP_SPEED = 0.1
 """m/s: MuJoCo backend, the stance foot slips when its contact point slides faster.
 
-Normal walking on the shipped gait keeps it below 0.012 m/s; a foot pushed beyond
+Normal walking on the shipped gait keeps it below 1 mm/s; a foot pushed beyond
 the friction cone reaches this within a few ms."""
 
-SETTLE_DEPTH = 2e-6
+SETTLE_DEPTH = 1e-5
 """m: MuJoCo backend, the robot starts this much lower than the pinned state, about
-the stance foot's static penetration, so that its contact carries the robot from the
+the stance foot's static penetration (10 um), so that its contact carries the robot from the
 first physics step (at exactly zero depth MuJoCo leaves the contact inactive for a
 step and the first tick reads N = 0)."""
 
@@ -59,7 +61,10 @@ class TickReport:
         landing: step length l_s at touchdown, swing foot x minus stance foot x, m.
         touchdown_tau: time into the step at touchdown, s.
         F: tangential (+x) force of the ground on the stance foot, N.
-        N: normal force of the ground on the stance foot, N.
+        N: normal force of the ground on the stance foot, N. MuJoCo: the mean over
+            the tick's physics steps (near zero load the stiff contact chatters between
+            touching and not from one 0.5 ms step to the next); hybrid: at the tick's
+            start.
         failure: name of the failure that ends the episode, or None.
     """
 
@@ -152,13 +157,12 @@ class MujocoBackend:
         rep.touchdown = False
         rep.landing = rep.touchdown_tau = math.nan
         rep.failure = None
+        rep.F = rep.N = 0.0
         self._ctrl[:] = u
-        last = self.n_substeps - 1
-        for k in range(self.n_substeps):
+        for _ in range(self.n_substeps):
             mujoco.mj_step2(m, d)
-            if k == last:
-                # Constraint forces exist only between step2 and the next step1.
-                self._read_contacts()
+            # Constraint forces exist only between step2 and the next step1.
+            self._add_contact_forces()
             mujoco.mj_step1(m, d)
             self._substep += 1
             sw_site = w.foot_site[1 - self.stance]
@@ -167,21 +171,22 @@ class MujocoBackend:
                 and self._substep - self._step_start >= self._min_step_substeps
                 and xpos[sw_site, 2] <= w.contact_height
             ):
-                mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, sw_site, self._vel6, 0)
+                mujoco.mj_objectVelocity(m, d, _SITE, sw_site, self._vel6, 0)
                 if self._vel6[5] < 0.0:
                     rep.touchdown = True
                     rep.landing = float(xpos[sw_site, 0] - xpos[w.foot_site[self.stance], 0])
                     rep.touchdown_tau = self.tau
                     self.stance = self.stance.other
                     self._step_start = self._substep
+        rep.F /= self.n_substeps
+        rep.N /= self.n_substeps
         if rep.failure is None:
             rep.failure = self._check_failure()
         return rep
 
-    def _read_contacts(self) -> None:
-        """Stance contact force and link contacts from the current contact list."""
+    def _add_contact_forces(self) -> None:
+        """Add the stance foot's contact force to the report; flag link contacts."""
         d, rep, w = self.data, self.report, self.world
-        rep.F = rep.N = 0.0
         if d.ncon == 0:
             return
         contact = d.contact
@@ -210,7 +215,7 @@ class MujocoBackend:
             and self._site_xpos[st_site, 2] <= self.world.contact_height
         ):
             v = self._vel6
-            mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, st_site, v, 0)
+            mujoco.mj_objectVelocity(self.model, self.data, _SITE, st_site, v, 0)
             # Velocity of the sphere's contact point: the site (its centre) plus the
             # rolling term omega_y x (0, 0, -radius).
             if abs(v[3] - self._foot_radius * v[1]) > SLIP_SPEED:

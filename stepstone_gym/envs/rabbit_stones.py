@@ -65,7 +65,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
 
     * ``physics="mujoco"``: MuJoCo 4 soft contacts (world in
       :mod:`stepstone_gym.envs.world`): 0.5 ms physics steps, two per control tick,
-      foot contact ``solref = (1 ms, 2)``, ``solimp = (0.95, 0.99, 1 mm)``, condim 3,
+      foot contact ``solref = (1 ms, 2)``, ``solimp = (0.9, 0.95, 1 mm)``, condim 3,
       elliptic cones, friction 0.8. The ground is flat; stones are drawn as moving
       markers (the paper's stones are landing windows on level ground).
     * ``physics="hybrid"``: the paper's rigid hybrid model
@@ -168,18 +168,20 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     ``window`` (l_min, l_max) now, ``touchdown`` (bool), ``landing_position`` and
     ``landing_margin`` (min distance to a window edge, negative outside) at touchdown
     else None, ``N``, ``F``, ``F_over_N`` (stance foot contact force, N; the ratio is
-    None when N <= 0; MuJoCo: ``mj_contactForce`` on the stance foot contact at the tick's last
-    physics step; hybrid: at the tick's start), ``torque_saturated``, ``cost``,
-    ``cost_breakdown``, ``termination``, ``success``, the five ``reward_*`` terms.
+    None when N <= 0; MuJoCo: ``mj_contactForce`` on the stance foot's contact,
+    averaged over the tick's physics steps; hybrid: at the tick's start),
+    ``torque_saturated``, ``cost``, ``cost_breakdown``, ``termination``, ``success``,
+    the five ``reward_*`` terms.
     The two-circle barrier values of the paper's eq. (40) are not reported: they
     depend on a controller's radii; the observation holds the swing foot and the
     window they are computed from.
 
     ## Rendering
     ``render_mode="rgb_array"`` returns (height, width, 3) uint8 frames from a camera
-    tracking the robot, ``"human"`` opens MuJoCo's viewer; both draw the stones
-    (target orange, reached grey). Headless: ``MUJOCO_GL=egl``. The hybrid backend is
-    drawn by writing its state into the MuJoCo world. ``metadata["render_fps"]`` is
+    tracking the robot, ``"human"`` opens MuJoCo's viewer (RuntimeError without a
+    display); both draw the stones (target orange, reached grey). Headless:
+    ``MUJOCO_GL=egl``. The hybrid backend is drawn by writing its state into the
+    MuJoCo world. ``metadata["render_fps"]`` is
     ``1 / control_dt``; see :func:`stepstone_gym.rendering.write_video`.
 
     ## Arguments

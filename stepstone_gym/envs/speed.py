@@ -1,8 +1,10 @@
 """Throughput of ``RabbitStones-v0`` and of Gymnasium's Walker2d-v5, measured alike.
 
-Both functions run uniformly random actions (seeded) through ``gymnasium.make`` with
-the environment checker off, reset whenever an episode ends, and time the whole loop
-(steps, resets, action sampling) with ``time.perf_counter``. Simulated time is the
+Both functions run uniformly random actions (a seeded NumPy generator, drawn in
+batches so that sampling stays out of the figure) through ``gymnasium.make`` with the
+environment checker off, reset whenever an episode ends, and time the whole loop
+(steps and resets) with ``time.perf_counter``; ``step_only_*`` counts the time inside
+``step`` alone. Simulated time is the
 number of steps times the environment's ``dt`` (1 ms for RabbitStones, 8 ms for
 Walker2d-v5: 4 physics steps of 2 ms), so a benchmark run in one process can compare
 ``env_vs_walker2d = ours["sim_s_per_wall_s"] / walker["sim_s_per_wall_s"]``.
@@ -16,12 +18,15 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+_ACTION_BATCH = 4096  # random actions drawn at once, so that sampling costs ~nothing
+
 
 def _run(env: gymnasium.Env, seconds: float, seed: int) -> dict[str, float]:
-    """Step ``env`` with random actions for about ``seconds`` of wall time."""
+    """Step ``env`` with uniformly random actions for about ``seconds`` of wall time."""
     if not (np.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds must be a positive number, got {seconds}")
-    env.action_space.seed(seed)
+    space = env.action_space
+    rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     steps = episodes = 0
     step_time = 0.0
@@ -29,16 +34,19 @@ def _run(env: gymnasium.Env, seconds: float, seed: int) -> dict[str, float]:
     end = start + seconds
     clock = start
     while clock < end:
-        action = env.action_space.sample()
-        t0 = time.perf_counter()
-        _, _, terminated, truncated, _ = env.step(action)
-        clock = time.perf_counter()
-        step_time += clock - t0
-        steps += 1
-        if terminated or truncated:
-            env.reset()
-            episodes += 1
+        actions = rng.uniform(space.low, space.high, (_ACTION_BATCH, *space.shape))
+        for action in actions.astype(space.dtype):
+            t0 = time.perf_counter()
+            _, _, terminated, truncated, _ = env.step(action)
             clock = time.perf_counter()
+            step_time += clock - t0
+            steps += 1
+            if terminated or truncated:
+                env.reset()
+                episodes += 1
+                clock = time.perf_counter()
+            if clock >= end:
+                break
     wall = clock - start
     return {"steps": steps, "episodes": episodes, "wall_s": wall,
             "steps_per_s": steps / wall, "step_only_steps_per_s": steps / step_time}

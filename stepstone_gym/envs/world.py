@@ -38,8 +38,11 @@ damping ratio is 2 because the gait's swing foot lands at about 3.5 m/s forward 
 0.2 m/s, at 2 it stays down with no rebound (measured on the gait's impact).
 """
 
-FOOT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
-"""Impedance (dmin, dmax, width m, midpoint, power): stiff from the first 1 mm."""
+FOOT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
+"""Impedance (dmin, dmax, width m, midpoint, power). dmin = 0.9 lets the loaded foot
+settle about 10 um deep; with dmin = 0.95 it hovered below 1 um deep and dropped out
+of contact for whole 0.5 ms steps near the end of a stance (N read 0 while the rigid
+model said 200 N). Stiffer from 1 mm deep (dmax 0.95)."""
 
 FOOT_CONDIM = 3
 """Normal force plus planar friction (no torsional or rolling friction: point feet)."""
@@ -47,7 +50,7 @@ FOOT_CONDIM = 3
 CONE = mujoco.mjtCone.mjCONE_ELLIPTIC
 """Elliptic friction cones: the friction force is bounded by exactly mu N (a pyramidal
 cone approximates it). Noslip iterations were tried and changed nothing measurable
-(the stance foot creeps below 1 cm/s), so they are off."""
+(in stance the foot's contact point moves below 1 mm/s), so they are off."""
 
 N_STONE_MARKERS = 4
 """Stones drawn at once: the start stone or the last three reached, and the target."""

@@ -277,6 +277,7 @@ def test_hzd_walks_the_static_stones(physics):
         d = env.layout.decode(obs)
         obs, _, terminated, truncated, info = env.step(
             controller.control(d.q, d.qd, d.stance).u / 150.0)
+        assert info["cost"] == 0.0, info["cost_breakdown"]
         if info["touchdown"]:
             landings.append(info["landing_position"])
             assert info["reward_landing"] > 0.0
@@ -361,6 +362,14 @@ def test_render_rgb_array(physics):
     assert not np.array_equal(first, later)
     env.close()
     assert RabbitStonesEnv(physics=physics).render() is None
+
+
+def test_human_mode_without_display_raises(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    env = RabbitStonesEnv(physics="hybrid", render_mode="human")
+    with pytest.raises(RuntimeError, match="display"):
+        env.reset(seed=0)
 
 
 def test_record_video(tmp_path):
