@@ -86,7 +86,8 @@ def step_table(log: RunLog, stones: StoneSequence | None = None) -> list[dict]:
             "peak_torque_Nm": float(np.abs(log.u[sel]).max()),
             "max_torque_Nm": float(np.abs(log.u[sel]).max()),
             "min_N_over_mg": float(N.min() / mg),
-            "max_F_over_N": float(np.max(np.abs(F / N))),
+            # Ticks without stance contact (MuJoCo's impact transients) have no ratio.
+            "max_F_over_N": float(np.max(np.abs(F[N > 0] / N[N > 0]), initial=0.0)),
             "infeasible_ticks": int(log.relaxed[sel].sum()) if log.relaxed is not None else 0,
         }
         if stones is not None:

@@ -151,6 +151,7 @@ class HZDController:
         )
         self._H = 2.0 * np.eye(robot.NU)
         self._f = np.zeros(robot.NU)
+        self._phase_rows = tuple(robot.phase_row(leg) for leg in Leg)
         lim = cfg.u_max if cfg.torque else np.inf
         self._u_min = np.full(robot.NU, -lim)
         self._u_max = np.full(robot.NU, lim)
@@ -169,7 +170,7 @@ class HZDController:
         cfg = self.config
         sd = self.model.stance_dynamics(q, qd, stance)
         y, y_dot, u_star, U = io_map(sd, self.gait, q, qd)
-        phase = self.gait.phase(float(robot.phase_row(stance) @ q))
+        phase = self.gait.phase(float(self._phase_rows[stance] @ q))
         for channel, box in self.constraints.set_phase(phase).items():
             self.qp.update_uncertainty(channel, box)
         rows = {}

@@ -111,3 +111,62 @@ class TwoCircleBarrier:
             h_pt=dhp_da * a_dot,
             h_pp=np.eye(2) / rho - np.outer(w, w) / rho**3,
         )
+
+    def ecbf_rows(
+        self,
+        p: np.ndarray,
+        p_dot: np.ndarray,
+        pdd0: np.ndarray,
+        Pdd: np.ndarray,
+        window: tuple[float, float, float, float, float, float],
+        gamma1: float,
+        gamma: float,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float, float, float]]:
+        """Both ECBF rows ``a + b mu >= 0`` in one pass (the 1 kHz path).
+
+        The same chain rule as :func:`safety_filter.ecbf.tv_ecbf_row` applied to
+        :meth:`upper` and :meth:`lower` (a test checks they agree), in scalar
+        arithmetic: two barriers do not amortize numpy's per-call overhead.
+
+        Args:
+            p: swing foot (l_f, h_f), (2,), m.
+            p_dot: its velocity, (2,), m/s.
+            pdd0: its acceleration at mu = 0, (2,), m/s^2.
+            Pdd: its acceleration per unit mu, (2, m).
+            window: (l_min, l_max, l_min_dot, l_max_dot, l_min_ddot, l_max_ddot), SI.
+            gamma1: ECBF pole of h, 1/s.
+            gamma: ECBF pole of B, 1/s.
+
+        Returns:
+            a (2,), b (2, m), w = grad_p h (2, 2) and (h1, h2, B1, B2).
+        """
+        l_f, h_f = float(p[0]), float(p[1])
+        vx, vz = float(p_dot[0]), float(p_dot[1])
+        l_min, l_max, l_min_dot, l_max_dot, l_min_ddot, l_max_ddot = window
+        v2 = vx * vx + vz * vz
+        gg, g_sum = gamma * gamma1, gamma + gamma1
+        # h1: inside O1.
+        ux, uz = self.R1 + l_f, h_f
+        rho1 = math.hypot(ux, uz)
+        h1 = self.R1 + l_max - rho1
+        g1x, g1z = -ux / rho1, -uz / rho1
+        uv = ux * vx + uz * vz
+        h1_dot = l_max_dot + g1x * vx + g1z * vz
+        a1 = l_max_ddot - (v2 / rho1 - uv * uv / rho1**3) + (g_sum * h1_dot + gg * h1)
+        # h2: outside O2 (centre l_min/2 ahead, R2 below the ground).
+        half, half_dot, half_ddot = 0.5 * l_min, 0.5 * l_min_dot, 0.5 * l_min_ddot
+        wx, wz = l_f - half, self.R2 + h_f
+        rho2 = math.hypot(wx, wz)
+        r0 = math.hypot(self.R2, half)
+        h2 = rho2 - r0
+        g2x, g2z = wx / rho2, wz / rho2
+        dh_da = -g2x - half / r0
+        d2h_da2 = wz * wz / rho2**3 - self.R2**2 / r0**3
+        wv = wx * vx + wz * vz
+        h2_dot = dh_da * half_dot + g2x * vx + g2z * vz
+        mixed = half_dot * (-wz * wz * vx + wz * wx * vz) / rho2**3  # h_pt . p_dot
+        a2 = (d2h_da2 * half_dot**2 + dh_da * half_ddot + 2.0 * mixed
+              + (v2 / rho2 - wv * wv / rho2**3) + (g_sum * h2_dot + gg * h2))
+        w = np.array([[g1x, g1z], [g2x, g2z]])
+        a = np.array([a1, a2]) + w @ pdd0
+        return a, w @ Pdd, w, (h1, h2, h1_dot + gamma1 * h1, h2_dot + gamma1 * h2)

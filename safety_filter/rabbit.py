@@ -45,7 +45,6 @@ from typing import Any
 import numpy as np
 
 from safety_filter.barriers import TwoCircleBarrier
-from safety_filter.ecbf import tv_ecbf_row
 from safety_filter.robust_qp import Uncertainty
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait, load_gait
@@ -359,7 +358,7 @@ class RabbitConstraints:
         self.settings = settings
         self.barrier = TwoCircleBarrier(settings.R1, settings.R2)
         self.uncertainty = uncertainty
-        self._bin = 0
+        self._bin = -1  # none selected yet: the first set_phase returns every box
         # Per bin: channel -> (centre of Delta1, centre of Delta2, radius box for the core).
         self._boxes = [] if uncertainty is None else [
             {name: (b.Delta1_center, b.Delta2_center, b.radius()) for name, b in bin_.items()}
@@ -376,13 +375,16 @@ class RabbitConstraints:
         """Select the uncertainty bin of phase s.
 
         Returns:
-            Channel -> the radius box to hand to the QP core for this tick (empty
-            without uncertainty).
+            Channel -> the radius box to hand to the QP core from this tick on; empty
+            when the bin is unchanged (or without uncertainty).
         """
         if self.uncertainty is None:
             return {}
-        self._bin = self.uncertainty.bin_index(s)
-        return {name: box[2] for name, box in self._boxes[self._bin].items()}
+        k = self.uncertainty.bin_index(s)
+        if k == self._bin:
+            return {}
+        self._bin = k
+        return {name: box[2] for name, box in self._boxes[k].items()}
 
     def _centre(self, channel: str, a, b, w, sign: float = 1.0):
         """Add the box centre's known effect to rows.
@@ -392,6 +394,8 @@ class RabbitConstraints:
         """
         if self.uncertainty is None:
             return a, b, w
+        if self._bin < 0:
+            raise RuntimeError("call set_phase(s) before building robust rows")
         c1, c2, _ = self._boxes[self._bin][channel]
         ws = sign * w
         return a + ws @ c1, b + ws @ c2, w
@@ -407,19 +411,13 @@ class RabbitConstraints:
             window: landing window relative to the stance foot, with derivatives.
         """
         s = self.settings
-        pdd0 = sd.e + sd.E @ u_star
-        Pdd = sd.E @ U
-        r1, r2 = (
-            tv_ecbf_row(p.h, p.h_t, p.h_tt, p.h_p, p.h_pt, p.h_pp, sd.v_sw, pdd0, Pdd,
-                        s.gamma1, s.gamma)
-            for p in (
-                self.barrier.upper(sd.p_sw, window.l_max, window.l_max_dot, window.l_max_ddot),
-                self.barrier.lower(sd.p_sw, window.l_min, window.l_min_dot, window.l_min_ddot),
-            )
+        a, b, w, values = self.barrier.ecbf_rows(
+            sd.p_sw, sd.v_sw, sd.e + sd.E @ u_star, sd.E @ U,
+            (window.l_min, window.l_max, window.l_min_dot, window.l_max_dot,
+             window.l_min_ddot, window.l_max_ddot),
+            s.gamma1, s.gamma,
         )
-        rows = self._centre("swing", np.array([r1.a, r2.a]), np.vstack([r1.b, r2.b]),
-                            np.vstack([r1.w, r2.w]))
-        return rows, (r1.h, r2.h, r1.B, r2.B)
+        return self._centre("swing", a, b, w), values
 
     def contact(self, sd: StanceDynamics, u_star: np.ndarray, U: np.ndarray):
         """Rows of N >= delta_N and |F| <= k_f N (3 rows).

@@ -135,3 +135,27 @@ def test_robust_rows_hold_for_every_sampled_uncertainty(small_calibration):
 def test_constraint_rows_need_matching_friction_for_calibration(small_calibration):
     with pytest.raises(ValueError):
         RabbitConstraints(ConstraintSettings(k_f=0.6), small_calibration)
+
+
+def test_fast_footstep_rows_match_the_generic_ecbf():
+    from safety_filter.barriers import TwoCircleBarrier
+    from safety_filter.ecbf import tv_ecbf_row
+
+    bar = TwoCircleBarrier(1.0, 0.5)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        p = rng.uniform([-0.4, 0.0], [0.5, 0.2])
+        v = rng.normal(0, 1, 2)
+        pdd0 = rng.normal(0, 5, 2)
+        Pdd = rng.normal(0, 1, (2, 4))
+        win = (0.35, 0.40, 0.2, 0.2, -1.0, -1.0)
+        a, b, w, (h1, h2, B1, B2) = bar.ecbf_rows(p, v, pdd0, Pdd, win, 30.0, 50.0)
+        up = bar.upper(p, win[1], win[3], win[5])
+        lo = bar.lower(p, win[0], win[2], win[4])
+        for k, part in enumerate((up, lo)):
+            ref = tv_ecbf_row(part.h, part.h_t, part.h_tt, part.h_p, part.h_pt, part.h_pp,
+                              v, pdd0, Pdd, 30.0, 50.0)
+            assert a[k] == pytest.approx(ref.a, rel=1e-10, abs=1e-10)
+            np.testing.assert_allclose(b[k], ref.b, atol=1e-12)
+            np.testing.assert_allclose(w[k], ref.w, atol=1e-12)
+            assert (h1, h2)[k] == pytest.approx(ref.h) and (B1, B2)[k] == pytest.approx(ref.B)
