@@ -14,8 +14,11 @@ import numpy as np
 
 from agents.hzd import HZDController
 from agents.walking import start_state, walk
+from safety_filter.qp import available_backends
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel
+from stepstone_gym.robot import Leg
+from stepstone_gym.stones import paper_stones
 
 
 def _stats_us(samples: list[float]) -> dict[str, float]:
@@ -63,6 +66,59 @@ def bench_hybrid_realtime(controller: HZDController, steps: int) -> float:
     return float(res.trajectory.t[-1] / wall)
 
 
+def bench_robust_tick(backend: str | None, n_steps: int) -> dict:
+    """Per-tick time of the robust unified QP (model query + build + solve).
+
+    Measured on the states of a reproduction walk (paper stones, 15 kg, hybrid).
+    """
+    from agents.reproduce import ReproduceSettings, make_agent, reproduce
+
+    agent = make_agent("robust", backend=backend)
+    log, _ = reproduce(ReproduceSettings(payload_kg=15.0, steps=n_steps), agent=agent)
+    ctrl = agent.controller
+    stones = paper_stones()
+    samples = []
+    for q, qd, st, k, tau in zip(log.q, log.qd, log.stance, log.step_index, log.tau,
+                                 strict=True):
+        window = stones.window(int(k), float(tau))
+        t0 = time.perf_counter()
+        ctrl.control(q, qd, Leg(int(st)), window)
+        samples.append(time.perf_counter() - t0)
+    return _stats_us(samples)
+
+
+def bench_reproduce_realtime(steps: int) -> float:
+    """Simulated seconds per wall second of ``stepstone reproduce`` (hybrid, 15 kg)."""
+    from agents.reproduce import ReproduceSettings, make_agent, reproduce
+
+    agent = make_agent("robust")
+    t0 = time.perf_counter()
+    log, _ = reproduce(ReproduceSettings(payload_kg=15.0, steps=steps), agent=agent)
+    return float(log.t[-1] / (time.perf_counter() - t0))
+
+
+def bench_env(seconds: float) -> dict:
+    """Env ticks per second per physics backend (random actions), and env_vs_walker2d.
+
+    The ratio is our MuJoCo env's simulated seconds per wall second over Walker2d-v5's,
+    both measured in this process.
+    """
+    from stepstone_gym.envs.speed import measure_env_speed, measure_walker2d_speed
+
+    out = {}
+    ticks = {}
+    for physics in ("hybrid", "mujoco"):
+        r = measure_env_speed(physics, seconds=seconds)
+        ticks[physics] = r["ticks_per_s"]
+        if physics == "mujoco":
+            ours = r["ticks_per_s"] * r["dt"]
+    walker = measure_walker2d_speed(seconds=seconds)
+    out["env_ticks_per_s"] = ticks
+    out["walker2d_steps_per_s"] = walker["steps_per_s"]
+    out["env_vs_walker2d"] = ours / walker["sim_s_per_wall_s"]
+    return out
+
+
 def run_benchmarks(quick: bool = False) -> dict:
     """Run every benchmark, print a table and return the results."""
     steps = 4 if quick else 20
@@ -72,6 +128,19 @@ def run_benchmarks(quick: bool = False) -> dict:
     tick, _ = bench_controller_tick(controller, steps)
     results["clf_qp_tick_us"] = tick
     results["hybrid_realtime_factor"] = bench_hybrid_realtime(controller, steps)
+    n = 3 if quick else 10
+    results["robust_qp_tick_us"] = bench_robust_tick(None, n)
+    results["robust_qp_tick_us_by_backend"] = {
+        b: bench_robust_tick(b, 2 if quick else 4) for b in available_backends()
+    }
+    results["reproduce_realtime_factor"] = bench_reproduce_realtime(n)
+    results.update(bench_env(1.0 if quick else 3.0))
+    try:
+        from safety_filter.wrapper import measure_filtered_speed
+    except ImportError:  # the wrapper is optional in this build
+        measure_filtered_speed = None
+    if measure_filtered_speed is not None:
+        results.update(measure_filtered_speed(seconds=1.0 if quick else 3.0))
     _print(results)
     return results
 
@@ -88,7 +157,7 @@ def _print(results: dict) -> None:
             for sub, v in val.items():
                 if isinstance(v, dict) and "median" in v:
                     print(f"{key + '.' + sub:<34} {v['median']:>10.1f}us {v['p95']:>8.1f}us")
-                else:
+                elif isinstance(v, (int, float)):
                     print(f"{key + '.' + sub:<34} {v:>12.3g}")
-        else:
+        elif isinstance(val, (int, float)):
             print(f"{key:<34} {val:>12.3g}")
