@@ -10,8 +10,11 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
+# torch is pinned first: that CPU wheel is on this machine's disk, while a loose torch
+# requirement (stable-baselines3 asks for one) would pull a multi-GB CUDA build.
 $(STAMP): $(BIN)/python pyproject.toml
-	$(BIN)/pip install -q -e ".[dev]"
+	$(BIN)/pip install -q "torch==2.13.0"
+	$(BIN)/pip install -q -e ".[dev,rl,video,ray]"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -194,6 +194,38 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_render(args: argparse.Namespace) -> int:
+    """Render an episode of an agent to a video file."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from agents.experiment import make_env
+    from agents.reproduce import make_agent
+    from stepstone_gym.rendering import write_video
+    from stepstone_gym.stones import paper_stones
+
+    if args.agent not in ("hzd", "hzd-nominal"):
+        print("render: --agent must be hzd or hzd-nominal", file=sys.stderr)
+        return 2
+    agent = make_agent("robust" if args.agent == "hzd" else "nominal")
+    env = make_env(args.physics, paper_stones(), args.payload, max_seconds=args.seconds,
+                   render_mode="rgb_array", width=args.width, height=args.height)
+    every = max(1, int(round(1000 / args.fps)))  # the env renders at its 1 kHz tick
+    obs, _ = env.reset(seed=args.seed)
+    frames = [env.render()]
+    for k in range(int(args.seconds * 1000)):
+        obs, _, terminated, truncated, info = env.step(agent.predict(obs)[0])
+        if k % every == 0:
+            frames.append(env.render())
+        if terminated or truncated:
+            break
+    env.close()
+    path = write_video(frames, args.out, fps=1000 / every)
+    print(f"wrote {path} ({len(frames)} frames, episode end: "
+          f"{info['termination'] or ('success' if info['success'] else 'time')})")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Run the benchmarks, print a table and write JSON."""
     from agents.bench import run_benchmarks
@@ -257,6 +289,18 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--out", default="rabbit_uncertainty.json")
     c.set_defaults(func=cmd_calibrate)
+
+    v = sub.add_parser("render", help="render an episode to a video file")
+    v.add_argument("--out", default="walk.mp4")
+    v.add_argument("--agent", default="hzd", help="hzd (robust) or hzd-nominal")
+    v.add_argument("--physics", choices=["hybrid", "mujoco"], default="mujoco")
+    v.add_argument("--payload", type=float, default=0.0)
+    v.add_argument("--seconds", type=float, default=5.0)
+    v.add_argument("--fps", type=float, default=30.0)
+    v.add_argument("--width", type=int, default=480)
+    v.add_argument("--height", type=int, default=360)
+    v.add_argument("--seed", type=int, default=0)
+    v.set_defaults(func=cmd_render)
 
     b = sub.add_parser("bench", help="benchmarks: a table on screen, JSON on disk")
     b.add_argument("--json", default="benchmarks/results.json")
