@@ -54,7 +54,7 @@ soft contact takes 1-2 ms to stop it (the rigid model stops it instantly)."""
 
 @dataclass
 class TickReport:
-    """What one control tick did (one object per backend, overwritten every tick).
+    """What one control tick did (one object per episode, overwritten every tick).
 
     Attributes:
         touchdown: the swing foot landed during the tick (the stance leg has flipped).
@@ -108,13 +108,12 @@ class MujocoBackend:
         self.timestep = h
         self._min_step_substeps = int(math.ceil(min_step_time / h - 1e-9))
         self._slip_grace_substeps = int(math.ceil(SLIP_GRACE / h - 1e-9))
-        self._foot_radius = float(self.model.geom_size[self.world.foot_geom[0], 0])
         # Views and buffers resolved once: every attribute access on MjData builds a view.
         self.q, self.qd = self.data.qpos, self.data.qvel
         self._ctrl = self.data.ctrl
         self._site_xpos = self.data.site_xpos
+        self._sensordata = self.data.sensordata
         self._vel6 = np.zeros(6)
-        self._force6 = np.zeros(6)
         self.report = TickReport()
         self.stance = Leg.LEFT
         self._substep = 0
@@ -149,6 +148,7 @@ class MujocoBackend:
         self.stance = Leg(stance)
         self._substep = 0
         self._step_start = 0
+        self.report = TickReport()
 
     def tick(self, u: np.ndarray) -> TickReport:
         """Advance one control period with torques u (4,), N m, in actuator order."""
@@ -186,24 +186,14 @@ class MujocoBackend:
 
     def _add_contact_forces(self) -> None:
         """Add the stance foot's contact force to the report; flag link contacts."""
-        d, rep, w = self.data, self.report, self.world
-        if d.ncon == 0:
-            return
-        contact = d.contact
-        stance_geom = w.foot_geom[self.stance]
-        for i, (g0, g1) in enumerate(contact.geom.tolist()):
-            other = g1 if g0 == w.floor_geom else g0
-            if other == stance_geom:
-                f = self._force6
-                mujoco.mj_contactForce(self.model, d, i, f)
-                # World force from the contact frame (rows: normal, tangent 1, tangent 2);
-                # MuJoCo reports the force on the second geom.
-                fr = contact.frame[i].tolist()
-                sign = 1.0 if g1 == stance_geom else -1.0
-                rep.F += sign * (f[0] * fr[0] + f[1] * fr[3] + f[2] * fr[6])
-                rep.N += sign * (f[0] * fr[2] + f[1] * fr[5] + f[2] * fr[8])
-            elif other not in w.foot_geom:
-                rep.failure = "link_contact"
+        sensors, adr, rep = self._sensordata, self.world.foot_sensor, self.report
+        a = adr[self.stance]
+        rep.F += sensors[a + 1]
+        rep.N += sensors[a + 3]
+        # Only the floor collides with anything: contacts the feet do not account for
+        # are a link's.
+        if self.data.ncon > sensors[adr[0]] + sensors[adr[1]]:
+            rep.failure = "link_contact"
 
     def _check_failure(self) -> str | None:
         q = self.q
@@ -218,7 +208,7 @@ class MujocoBackend:
             mujoco.mj_objectVelocity(self.model, self.data, _SITE, st_site, v, 0)
             # Velocity of the sphere's contact point: the site (its centre) plus the
             # rolling term omega_y x (0, 0, -radius).
-            if abs(v[3] - self._foot_radius * v[1]) > SLIP_SPEED:
+            if abs(v[3] - self.world.foot_radius * v[1]) > SLIP_SPEED:
                 return "slip"
         return None
 
@@ -285,6 +275,7 @@ class HybridBackend:
             model.payload_pos = np.array(payload_pos, dtype=float)
             model.mass = float(np.sum(model.mj_model.body_mass))
         self.sim.reset(q, qd, stance, foot_x=0.0)
+        self.report = TickReport()
 
     def tick(self, u: np.ndarray) -> TickReport:
         """Advance one control period with torques u (4,), N m, in actuator order."""

@@ -119,7 +119,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     * ``reward_forward = forward_reward_weight * (hip x after - hip x before)``, i.e.
       the weight times the tick's mean hip x velocity times ``control_dt``;
     * ``reward_landing`` at touchdown ``landing_reward_weight * (1 - |l_s - center| /
-      half_width)`` (1 at the stone's centre, 0 at its edge), else 0;
+      half_width)`` (1 at the stone's centre, 0 at its edge, negative outside), else 0;
     * ``reward_alive = alive_reward_weight`` on every tick that does not terminate;
     * ``reward_torque = -torque_cost_weight * ||a||^2`` (the clipped action);
     * ``reward_constraint = -constraint_cost_weight * cost``.
@@ -349,6 +349,11 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self._done = True
         self._reached: deque[tuple[int, float, float]] = deque(maxlen=N_STONE_MARKERS - 1)
 
+    @property
+    def dt(self) -> float:
+        """Simulated seconds per step (the control period), s."""
+        return self.control_dt
+
     # ------------------------------------------------------------------ episode
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -375,7 +380,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         obs = self._observe()
         info = self._info(
             rewards=(0.0, 0.0, 0.0, 0.0, 0.0), touchdown=False, landing=None,
-            margin=None, saturated=False, breakdown=(False, False, False, False),
+            margin=None, saturated=False, breakdown=(False, False, False, False), cost=0.0,
             termination=None, success=False,
         )
         if self.render_mode == "human":
@@ -459,7 +464,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         obs = self._observe()
         info = self._info(
             rewards=rewards, touchdown=rep.touchdown, landing=landing, margin=margin,
-            saturated=saturated, breakdown=breakdown, termination=termination,
+            saturated=saturated, breakdown=breakdown, cost=cost, termination=termination,
             success=success,
         )
         if self.render_mode == "human":
@@ -528,8 +533,10 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     def _info(
         self, rewards: tuple[float, float, float, float, float], touchdown: bool,
         landing: float | None, margin: float | None, saturated: bool,
-        breakdown: tuple[bool, bool, bool, bool], termination: str | None, success: bool,
+        breakdown: tuple[bool, bool, bool, bool], cost: float, termination: str | None,
+        success: bool,
     ) -> dict[str, Any]:
+        """The step's info dict (see the class docstring)."""
         rep = self._backend.report
         N, F = rep.N, rep.F
         return {
@@ -545,7 +552,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             "F": F,
             "F_over_N": F / N if N > 0.0 else None,
             "torque_saturated": saturated,
-            "cost": 1.0 if any(breakdown) else 0.0,
+            "cost": cost,
             "cost_breakdown": {
                 "normal_force": float(breakdown[0]),
                 "friction": float(breakdown[1]),

@@ -11,6 +11,9 @@ loaded, never copied) and changed in three ways:
   (``contype = conaffinity = 0``: the physics never touches them). They are placed by
   :func:`place_stone` at render time: the target stone slides with its profile during
   the step and stays where it was once stepped on; the oldest marker is reused.
+* **Foot force sensors.** One MuJoCo contact sensor per foot (floor on foot, net force
+  in the world frame, and the number of contacts): the environment reads the stance
+  force and counts contacts from ``sensordata`` instead of walking the contact list.
 * **Foot contact.** See the constants below. The feet get ``priority = 1`` so that their
   parameters, not a mix with the floor's defaults, define the foot-ground contact:
   MuJoCo averages ``solref`` of the two geoms otherwise, and the floor's default
@@ -61,6 +64,8 @@ degrees down so that the stones on the ground are seen from above."""
 _CAMERA_POS = (0.4, -2.8, 0.45)  # m, from the robot's centre of mass at the initial pose
 _CAMERA_TILT = np.radians(15.0)
 
+_REDUCE_NETFORCE = 3  # contact sensor reduction: one net force in the world frame
+
 STONE_SIZE_Y = 0.15  # m, half depth of a stone box across the walking plane
 STONE_HALF_HEIGHT = 0.004  # m
 STONE_HIDDEN_Z = -1.0  # m, where unused markers wait, under the floor
@@ -74,9 +79,11 @@ class World:
 
     Attributes:
         model: the compiled MuJoCo model.
-        foot_geom: geom id of the left and right foot sphere, indexed by Leg.
         foot_site: site id of the left and right foot point, indexed by Leg.
-        floor_geom: geom id of the ground.
+        foot_sensor: ``sensordata`` address of each foot's contact sensor, indexed by
+            Leg: [adr] = number of foot-ground contacts, [adr + 1 : adr + 4] = the
+            ground's net force on the foot, world (x, y, z), N.
+        foot_radius: radius of the foot spheres, m.
         contact_height: foot-site height at which the foot sphere touches the ground, m.
         stone_mocap: mocap index of each stone marker.
         stone_geom: geom id of each stone marker.
@@ -85,9 +92,9 @@ class World:
     """
 
     model: mujoco.MjModel
-    foot_geom: tuple[int, int]
     foot_site: tuple[int, int]
-    floor_geom: int
+    foot_sensor: tuple[int, int]
+    foot_radius: float
     contact_height: float
     stone_mocap: tuple[int, ...]
     stone_geom: tuple[int, ...]
@@ -113,6 +120,18 @@ def build_world(friction: float = 0.8, width: int = 640, height: int = 480) -> W
         geom.condim = FOOT_CONDIM
         geom.friction = (friction, geom.friction[1], geom.friction[2])
         geom.priority = 1
+    data_fields = (1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)) | (
+        1 << int(mujoco.mjtConDataField.mjCONDATA_FORCE)
+    )
+    for name in robot.FOOT_GEOM:
+        # geom1 = floor, geom2 = foot: the force is the floor's on the foot; "netforce"
+        # sums the foot's contacts in the world frame.
+        spec.add_sensor(
+            name=f"{name}_contact", type=mujoco.mjtSensor.mjSENS_CONTACT,
+            objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=robot.FLOOR_GEOM,
+            reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=name,
+            intprm=(data_fields, _REDUCE_NETFORCE, 1),
+        )
     floor = spec.geom(robot.FLOOR_GEOM)
     floor_top = float(floor.pos[2])
     stone_z = floor_top + STONE_HALF_HEIGHT + 1e-4  # a hair above the floor: no z-fighting
@@ -134,15 +153,18 @@ def build_world(friction: float = 0.8, width: int = 640, height: int = 480) -> W
     def geom_id(name: str) -> int:
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
 
-    foot_geom = tuple(geom_id(n) for n in robot.FOOT_GEOM)
     foot_site = tuple(
         mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in robot.FOOT_SITE
     )
     stone_geom = tuple(geom_id(f"stone{k}") for k in range(N_STONE_MARKERS))
     stone_mocap = tuple(int(model.body_mocapid[model.geom_bodyid[g]]) for g in stone_geom)
-    foot_radius = float(model.geom_size[foot_geom[0], 0])
+    foot_radius = float(model.geom_size[geom_id(robot.FOOT_GEOM[0]), 0])
+    foot_sensor = tuple(
+        int(model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_contact")])
+        for n in robot.FOOT_GEOM
+    )
     return World(
-        model=model, foot_geom=foot_geom, foot_site=foot_site, floor_geom=geom_id(robot.FLOOR_GEOM),
+        model=model, foot_site=foot_site, foot_sensor=foot_sensor, foot_radius=foot_radius,
         contact_height=floor_top + foot_radius, stone_mocap=stone_mocap, stone_geom=stone_geom,
         stone_z=stone_z,
         camera=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA),
