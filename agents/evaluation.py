@@ -1,0 +1,403 @@
+"""Compare agents, with and without the safety filter, on the same seeded episodes.
+
+Every (agent, filter) configuration runs the same episodes: episode ``i`` resets the
+environment with seed ``seeds[i]``, drawn from the master seed by
+``numpy.random.SeedSequence(seed).generate_state(episodes)``, and the environment
+draws the payload, the stones and the reset noise from that seed alone, so that every
+agent meets the same stones with the same payload. Episodes run in parallel
+(``concurrent.futures.ProcessPoolExecutor`` or Ray remote tasks), each in a fresh
+environment with a fresh agent, through :func:`agents.experiment.run_episode` (the
+loop of ``stepstone walk`` and ``reproduce``).
+
+Per episode (all on the true robot, from the observation and ``info`` only):
+
+* ``success``: the last stone was reached; ``steps_completed``: touchdowns;
+* ``landing_errors_m``: ``|l_s - c|`` per landing, the landing position ``l_s`` from
+  the window centre ``c`` at touchdown (``= half width - landing margin``);
+* ``violations_per_1000_ticks``: 1000 x the sum of ``info["cost"]`` (1 per tick with
+  any constraint violated: normal force, friction, torque, footstep) / ticks;
+* ``intervention_rate``: ticks where the filter changed the action / ticks (filter on);
+* ``cost_of_transport``: ``sum_k sum_j |u_jk qd_jk| dt / (m g d)``, with ``u_jk`` the
+  torque APPLIED at tick k on joint j (N m; after the filter), ``qd_jk`` the joint rate
+  at the start of the tick (rad/s), ``dt`` the control period (s), ``m`` the true mass
+  (robot + payload, kg), ``g = 9.81 m/s^2`` and ``d`` the hip's forward displacement
+  (m, the sum of the per-tick displacements behind ``reward_forward``); None when
+  ``d <= 0``. Negative joint work is not recovered;
+* ``speed_mps``: ``d`` / simulated time.
+
+The table gives, per configuration, the mean over episodes of each per-episode value
+(the per-episode mean landing error for ``landing_error_mean_m``; the max over all
+landings for ``landing_error_max_m``) and a 95 % confidence half width
+``1.96 s / sqrt(n)`` over the n episodes that have the value.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from agents.learning import ALGOS, hzd_agent, load_agent, make_env
+from stepstone_gym.envs.rabbit_stones import PHYSICS, SCENARIOS
+from stepstone_gym.model import GRAVITY
+from stepstone_gym.observation import JOINT_SLICE
+
+HZD_SPECS = {"hzd": "robust", "hzd-nominal": "nominal"}
+FILTER_MODES = ("on", "off")
+BACKENDS = ("local", "ray")
+COT_FORMULA = "sum_k sum_j |u_jk * qd_jk| * dt / (m_true * g * hip_displacement)"
+# (key, table header, format): the per-configuration metrics, in table order.
+METRICS = (
+    ("success_rate", "success", ".2f"),
+    ("steps_completed", "steps", ".2f"),
+    ("landing_error_mean_m", "land err mean m", ".4f"),
+    ("landing_error_max_m", "land err max m", ".4f"),
+    ("violations_per_1000_ticks", "viol/1000 ticks", ".1f"),
+    ("intervention_rate", "interv rate", ".3f"),
+    ("cost_of_transport", "CoT", ".3f"),
+    ("speed_mps", "speed m/s", ".3f"),
+)
+# Per-episode value behind each metric (the max is over all landings, not a mean).
+_EPISODE_VALUE = {"success_rate": "success", "landing_error_max_m": "landing_error_max_m"}
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode of one configuration (picklable: sent to the workers).
+
+    Attributes:
+        agent: the agent spec ("hzd", "hzd-nominal", "ppo", "ppo:PATH", "sac:PATH").
+        filter_on: run through the safety filter.
+        episode: the episode's number, 0-based.
+        seed: the environment's reset seed.
+        scenario, physics: the environment's.
+        payload_range: payload mass range, kg.
+        n_stones: stones per episode.
+        max_seconds: episode time limit, simulated s.
+    """
+
+    agent: str
+    filter_on: bool
+    episode: int
+    seed: int
+    scenario: str
+    physics: str
+    payload_range: tuple[float, float]
+    n_stones: int
+    max_seconds: float
+
+    def __post_init__(self) -> None:
+        check_agent_spec(self.agent)
+        if self.scenario not in SCENARIOS or self.physics not in PHYSICS:
+            raise ValueError(f"unknown scenario {self.scenario!r} or physics {self.physics!r}")
+        lo, hi = self.payload_range
+        if not 0.0 <= lo <= hi:
+            raise ValueError(f"payload_range must satisfy 0 <= lo <= hi, got {(lo, hi)!r}")
+        if self.n_stones < 1 or not self.max_seconds > 0.0:
+            raise ValueError("n_stones must be >= 1 and max_seconds > 0")
+
+
+def check_agent_spec(spec: str) -> None:
+    """Raise ValueError unless ``spec`` names an HZD agent or a learned one."""
+    if spec not in HZD_SPECS and spec.partition(":")[0] not in ALGOS:
+        raise ValueError(f"unknown agent {spec!r}: expected one of {sorted(HZD_SPECS)}, "
+                         "'ppo', 'ppo:PATH' or 'sac:PATH'")
+
+
+def make_agent(spec: str):
+    """The agent of a spec: an HZD agent or a :class:`~agents.learning.LearnedAgent`."""
+    check_agent_spec(spec)
+    return hzd_agent(HZD_SPECS[spec]) if spec in HZD_SPECS else load_agent(spec)
+
+
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    """The reset seeds of the episodes, derived from the master ``seed``."""
+    return [int(s) for s in np.random.SeedSequence(seed).generate_state(episodes)]
+
+
+def run_episode(task: EpisodeTask) -> dict[str, Any]:
+    """Run one episode and return its record (see the module docstring)."""
+    from agents.experiment import run_episode as run
+
+    env = make_env(task.physics, task.scenario, task.payload_range, task.n_stones,
+                   task.max_seconds, task.filter_on)
+    agent = make_agent(task.agent)
+    base = env.unwrapped
+    forward_weight = base.weights["forward_reward_weight"]
+    totals = {"cost": 0.0, "distance": 0.0, "interventions": 0}
+    breakdown: dict[str, float] = {}
+    applied = []
+
+    def on_tick(info: dict[str, Any]) -> None:
+        totals["cost"] += info["cost"]
+        totals["distance"] += info["reward_forward"] / forward_weight
+        for key, value in info["cost_breakdown"].items():
+            breakdown[key] = breakdown.get(key, 0.0) + value
+        if task.filter_on:
+            totals["interventions"] += info["filter"]["intervened"]
+            applied.append(env.last_result.u)
+
+    start = time.perf_counter()
+    log = run(env, agent, seed=task.seed, max_time=task.max_seconds, on_tick=on_tick)
+    wall = time.perf_counter() - start
+    env.close()
+    ticks = len(log.u)
+    u = np.array(applied) if task.filter_on else log.u
+    dt = base.control_dt
+    energy = float(np.abs(u * log.qd[:, JOINT_SLICE]).sum() * dt) if ticks else 0.0
+    distance = totals["distance"]
+    errors = []
+    for td in log.touchdowns:
+        l_min, l_max = log.windows[log.step_index == td.index][-1]
+        errors.append(float(0.5 * (l_max - l_min) - td.margin))
+    return {
+        "agent": task.agent, "filter": "on" if task.filter_on else "off",
+        "episode": task.episode, "seed": task.seed, "payload_kg": float(base.payload_kg),
+        "start_window_m": [float(v) for v in log.windows[0]] if ticks else None,
+        "success": bool(log.success),
+        "termination": log.termination or (None if log.success else "timeout"),
+        "steps_completed": len(log.touchdowns), "ticks": ticks, "sim_time_s": ticks * dt,
+        "distance_m": distance, "speed_mps": distance / (ticks * dt) if ticks else 0.0,
+        "violation_ticks": totals["cost"],
+        "violations_per_1000_ticks": 1000.0 * totals["cost"] / ticks if ticks else 0.0,
+        "cost_breakdown_ticks": breakdown,
+        "filter_interventions": totals["interventions"] if task.filter_on else None,
+        "intervention_rate": totals["interventions"] / ticks if task.filter_on and ticks
+        else None,
+        "energy_J": energy,
+        "cost_of_transport": energy / (log.mass * GRAVITY * distance) if distance > 0 else None,
+        "landing_errors_m": errors,
+        "landing_error_mean_m": float(np.mean(errors)) if errors else None,
+        "landing_error_max_m": max(errors) if errors else None,
+        "wall_s": wall,
+    }
+
+
+def _init_worker() -> None:
+    """One torch thread per worker process: the workers already fill the cores."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
+def _run_local(tasks: Sequence[EpisodeTask], workers: int) -> Iterator[dict[str, Any]]:
+    if workers <= 1:
+        yield from map(run_episode, tasks)
+        return
+    # spawn: the workers must not inherit a parent's torch threads or open files.
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_init_worker) as pool:
+        for future in as_completed([pool.submit(run_episode, t) for t in tasks]):
+            yield future.result()
+
+
+def _run_ray(tasks: Sequence[EpisodeTask], workers: int,
+             address: str | None) -> Iterator[dict[str, Any]]:
+    import ray
+
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, num_cpus=None if address else workers,
+                 include_dashboard=False, log_to_driver=False,
+                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+    try:
+        remote = ray.remote(num_cpus=1)(run_episode)
+        pending = [remote.remote(t) for t in tasks]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield from ray.get(done)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _ci95(values: Sequence[float]) -> float | None:
+    """Half width 1.96 s / sqrt(n) of the normal-approximation 95 % interval."""
+    if len(values) < 2:
+        return None
+    return float(1.96 * np.std(values, ddof=1) / math.sqrt(len(values)))
+
+
+def summarize(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per-(agent, filter) rows: each metric's mean over episodes and its 95 % CI."""
+    configs = list(dict.fromkeys((r["agent"], r["filter"]) for r in records))
+    rows = []
+    for agent, mode in configs:
+        eps = [r for r in records if (r["agent"], r["filter"]) == (agent, mode)]
+        row: dict[str, Any] = {"agent": agent, "filter": mode, "episodes": len(eps)}
+        for key, _, _ in METRICS:
+            field = _EPISODE_VALUE.get(key, key)
+            values = [float(r[field]) for r in eps if r[field] is not None]
+            if key == "landing_error_max_m":
+                row[key] = max(values) if values else None
+            else:
+                row[key] = float(np.mean(values)) if values else None
+            row[f"{key}_ci95"] = _ci95(values)
+        rows.append(row)
+    return rows
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """An evaluation's settings, per-episode records and table.
+
+    Attributes:
+        settings: the arguments, the episode seeds, the CoT formula and the wall time.
+        records: one dict per episode (see the module docstring), in configuration
+            then episode order.
+        table: one row per (agent, filter) (:func:`summarize`).
+    """
+
+    settings: dict[str, Any]
+    records: tuple[dict[str, Any], ...]
+    table: tuple[dict[str, Any], ...]
+
+    def format_table(self) -> str:
+        """The table as fixed-width text."""
+        columns = [("agent", "agent", "s"), ("filter", "filter", "s"),
+                   ("episodes", "n", "d"), *METRICS]
+        widths = [max(len(h), 6, *(len(str(r[k])) for r in self.table)) if f == "s"
+                  else max(len(h), 6) for k, h, f in columns]
+        lines = ["  ".join(f"{h:>{w}}" for (_, h, _), w in zip(columns, widths, strict=True))]
+        lines.append("-" * len(lines[0]))
+        for row in self.table:
+            cells = ["-" if row[k] is None else format(row[k], f) for k, _, f in columns]
+            lines.append("  ".join(f"{c:>{w}}" for c, w in zip(cells, widths, strict=True)))
+        return "\n".join(lines)
+
+    def write_json(self, path: str | Path) -> Path:
+        """Write settings, table and records as JSON; return the path."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(asdict(self), indent=2) + "\n")
+        return p
+
+    def write_csv(self, path: str | Path) -> Path:
+        """Write the table as CSV (one row per configuration); return the path."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        with p.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(self.table[0]))
+            writer.writeheader()
+            writer.writerows(self.table)
+        return p
+
+    def plot(self, out_dir: str | Path) -> list[Path]:
+        """Bar charts with 95 % CIs per metric and landing error vs payload; return paths."""
+        from matplotlib.figure import Figure
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        labels = [f"{r['agent']}\nfilter {r['filter']}" for r in self.table]
+        paths = []
+        for key, header, _ in METRICS:
+            means = [np.nan if r[key] is None else r[key] for r in self.table]
+            errs = [0.0 if r[f"{key}_ci95"] is None or key == "landing_error_max_m"
+                    else r[f"{key}_ci95"] for r in self.table]
+            fig = Figure(figsize=(1.6 * len(labels) + 2.0, 3.6))
+            ax = fig.subplots()
+            ax.bar(range(len(labels)), means, yerr=errs, capsize=4, color="tab:blue")
+            ax.set_xticks(range(len(labels)), labels, fontsize=8)
+            ci = "" if key == "landing_error_max_m" else " (mean, 95 % CI)"
+            ax.set(ylabel=header, title=f"{header}{ci}")
+            fig.tight_layout()
+            paths.append(out / f"bar_{key}.png")
+            fig.savefig(paths[-1], dpi=110)
+        fig = Figure(figsize=(7.0, 4.2))
+        ax = fig.subplots()
+        for row in self.table:
+            eps = [r for r in self.records if (r["agent"], r["filter"]) ==
+                   (row["agent"], row["filter"])]
+            x = [r["payload_kg"] for r in eps for _ in r["landing_errors_m"]]
+            y = [e for r in eps for e in r["landing_errors_m"]]
+            ax.scatter(x, y, s=10, alpha=0.6, label=f"{row['agent']} filter {row['filter']}")
+        ax.set(xlabel="payload (kg)", ylabel="|landing - window centre| (m)",
+               title="landing error vs payload")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        paths.append(out / "landing_error_vs_payload.png")
+        fig.savefig(paths[-1], dpi=110)
+        return paths
+
+
+def evaluate(
+    agents: Sequence[str],
+    filter_modes: Sequence[str] = FILTER_MODES,
+    payloads: tuple[float, float] = (0.0, 15.0),
+    episodes: int = 10,
+    scenario: str = "random",
+    seed: int = 0,
+    physics: str = "hybrid",
+    workers: int = 1,
+    backend: str = "local",
+    address: str | None = None,
+    n_stones: int = 10,
+    max_seconds: float = 20.0,
+    progress: bool = True,
+) -> Evaluation:
+    """Run every agent with every filter mode on the same seeded episodes.
+
+    Args:
+        agents: agent specs: "hzd" (robust), "hzd-nominal", "ppo" (the shipped policy),
+            "ppo:PATH", "sac:PATH".
+        filter_modes: "on" and/or "off".
+        payloads: payload mass range, kg, sampled per episode.
+        episodes: episodes per configuration.
+        scenario: "random", "paper" or "static".
+        seed: master seed of the episode seeds.
+        physics: "hybrid" or "mujoco".
+        workers: parallel episodes (1: in this process).
+        backend: "local" (process pool) or "ray" (``ray.init(address)``; a local Ray
+            instance with ``workers`` CPUs when ``address`` is None).
+        address: Ray cluster address.
+        n_stones: stones per episode (at most 10 for "paper").
+        max_seconds: episode time limit, simulated s.
+        progress: show a progress bar over the episodes.
+
+    Returns:
+        The settings, the per-episode records and the table.
+    """
+    if not agents:
+        raise ValueError("give at least one agent")
+    for mode in filter_modes:
+        if mode not in FILTER_MODES:
+            raise ValueError(f"filter modes must be in {FILTER_MODES}, got {mode!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if episodes < 1 or workers < 1:
+        raise ValueError("episodes and workers must be >= 1")
+    for spec in agents:  # fail here, not in a worker: a missing file or package
+        make_agent(spec)
+    seeds = episode_seeds(seed, episodes)
+    configs = [(a, m) for a in agents for m in filter_modes]
+    tasks = [EpisodeTask(agent=a, filter_on=m == "on", episode=i, seed=s, scenario=scenario,
+                         physics=physics, payload_range=(float(payloads[0]), float(payloads[1])),
+                         n_stones=n_stones, max_seconds=float(max_seconds))
+             for i, s in enumerate(seeds) for a, m in configs]
+    start = time.perf_counter()
+    results = (_run_ray(tasks, workers, address) if backend == "ray"
+               else _run_local(tasks, workers))
+    records = []
+    with tqdm(total=len(tasks), desc="evaluate", unit="episode", disable=not progress) as bar:
+        for record in results:
+            records.append(record)
+            bar.update(1)
+    order = {c: k for k, c in enumerate(configs)}
+    records.sort(key=lambda r: (order[(r["agent"], r["filter"])], r["episode"]))
+    settings = {
+        "agents": list(agents), "filter_modes": list(filter_modes),
+        "payload_range_kg": list(payloads), "episodes": episodes, "scenario": scenario,
+        "seed": seed, "episode_seeds": seeds, "physics": physics, "n_stones": n_stones,
+        "max_seconds": max_seconds, "workers": workers, "backend": backend,
+        "cost_of_transport": COT_FORMULA, "wall_s": time.perf_counter() - start,
+    }
+    return Evaluation(settings=settings, records=tuple(records), table=tuple(summarize(records)))

@@ -1,0 +1,174 @@
+"""Learning wrappers, a tiny PPO run, the learned-agent loader and the shipped policy."""
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.learning import (
+    SHIPPED_POLICY,
+    ActionRepeat,
+    LearnedAgent,
+    ResidualHZD,
+    TrainConfig,
+    compose_residual,
+    hzd_agent,
+    make_env,
+)
+
+SEED = 3
+
+
+def _raw_ticks(env, policy, seed):
+    """Step ``env`` tick by tick with ``policy(obs)`` until it ends; return the ticks."""
+    obs, _ = env.reset(seed=seed)
+    ticks = []
+    while True:
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        ticks.append((obs, reward, terminated, truncated, info))
+        if terminated or truncated:
+            return ticks
+
+
+def test_action_repeat_sums_rewards_and_stops_at_termination():
+    zero = np.zeros(4, dtype=np.float32)
+    raw = _raw_ticks(make_env(scenario="random", max_seconds=2.0), lambda obs: zero, SEED)
+    assert raw[-1][2], "zero torques must fall (terminate) within 2 s"
+    env = ActionRepeat(make_env(scenario="random", max_seconds=2.0), repeat=7)
+    env.reset(seed=SEED)
+    steps = []
+    while not steps or not (steps[-1][2] or steps[-1][3]):
+        steps.append(env.step(zero))
+    assert len(steps) == -(-len(raw) // 7)
+    assert [s[4]["ticks"] for s in steps[:-1]] == [7] * (len(steps) - 1)
+    assert steps[-1][4]["ticks"] == len(raw) - 7 * (len(steps) - 1)
+    assert sum(s[1] for s in steps) == pytest.approx(sum(t[1] for t in raw), abs=1e-12)
+    assert sum(s[4]["cost"] for s in steps) == sum(t[4]["cost"] for t in raw)
+    np.testing.assert_array_equal(steps[-1][0], raw[-1][0])
+    assert steps[-1][4]["termination"] == raw[-1][4]["termination"]
+
+
+def test_action_repeat_validates_repeat():
+    with pytest.raises(ValueError, match="repeat"):
+        ActionRepeat(make_env(), repeat=0)
+
+
+def test_residual_with_zero_action_is_the_hzd_agent_and_keeps_touchdowns():
+    hzd = hzd_agent("robust")
+    raw = _raw_ticks(make_env(scenario="random", max_seconds=1.2),
+                     lambda obs: hzd.predict(obs)[0], SEED)
+    raw_touchdowns = [(t[4]["step_index"], t[4]["landing_position"]) for t in raw
+                      if t[4]["touchdown"]]
+    assert raw_touchdowns, "the HZD agent lands at least once in 1.2 s"
+    env = ActionRepeat(ResidualHZD(make_env(scenario="random", max_seconds=1.2)), repeat=10)
+    env.reset(seed=SEED)
+    touchdowns, done = [], False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(np.zeros(4))
+        touchdowns += [(td["step_index"], td["landing_position"]) for td in info["touchdowns"]]
+        done = terminated or truncated
+    np.testing.assert_array_equal(obs, raw[-1][0])
+    assert touchdowns == raw_touchdowns
+
+
+def test_compose_residual_is_bounded():
+    u = np.array([0.95, -0.5, 0.0, 0.2])
+    out = compose_residual(u, np.array([1.0, -7.0, 0.5, 0.0]), 0.1)
+    np.testing.assert_allclose(out, [1.0, -0.6, 0.05, 0.2], rtol=1e-6)
+    assert out.dtype == np.float32
+
+
+def test_train_config_validates():
+    with pytest.raises(ValueError, match="algo"):
+        TrainConfig(algo="dqn")
+    with pytest.raises(ValueError, match="payload_range"):
+        TrainConfig(payload_range=(5.0, 1.0))
+    cfg = TrainConfig(steps=10, payload_range=[0, 15])
+    assert TrainConfig.from_dict({**cfg.__dict__, "wall_s": 1.0}) == cfg
+
+
+@pytest.fixture(scope="module")
+def tiny_policy(tmp_path_factory):
+    pytest.importorskip("stable_baselines3")
+    from agents.learning import train
+
+    out = tmp_path_factory.mktemp("tiny")
+    path = train(out, algo="ppo", mode="residual", filter_on=True, steps=256, n_envs=1,
+                 seed=5, n_steps=128, max_seconds=1.0, checkpoint_every=128, progress=False)
+    return path
+
+
+def test_tiny_ppo_run_saves_model_sidecar_logs_and_checkpoints(tiny_policy):
+    meta = json.loads(tiny_policy.with_suffix(".json").read_text())
+    assert (meta["algo"], meta["mode"], meta["filter_on"]) == ("ppo", "residual", True)
+    assert (meta["steps"], meta["seed"], meta["policy_steps_done"]) == (256, 5, 256)
+    assert list((tiny_policy.parent / "checkpoints").glob("*.zip"))
+    assert list((tiny_policy.parent / "tensorboard").rglob("events.out.tfevents.*"))
+
+
+class _CountingModel:
+    def __init__(self, model):
+        self.model, self.calls = model, 0
+
+    def predict(self, obs, deterministic=True):
+        self.calls += 1
+        return self.model.predict(obs, deterministic=deterministic)
+
+
+def test_loaded_agent_holds_the_policy_output_for_repeat_ticks(tiny_policy):
+    from agents.learning import load_agent
+
+    agent = load_agent(f"ppo:{tiny_policy}")
+    assert isinstance(agent, LearnedAgent) and agent.config.repeat == 10
+    agent.model = counting = _CountingModel(agent.model)
+    env = make_env(scenario="random", max_seconds=1.0)
+    obs, _ = env.reset(seed=SEED)
+    for tick in range(25):
+        action, state = agent.predict(obs, episode_start=tick == 0)
+        assert state is None and action.shape == (4,) and np.all(np.abs(action) <= 1.0)
+        obs, *_ = env.step(action)
+    assert counting.calls == 3  # ticks 0, 10, 20
+    with pytest.raises(ValueError, match="one observation"):
+        agent.predict(np.stack([obs, obs]))
+
+
+def test_loaded_agent_matches_the_training_stack():
+    """The loader's composition and hold equal ResidualHZD + ActionRepeat."""
+    pytest.importorskip("stable_baselines3")
+    from agents.learning import load_agent, make_training_env
+
+    agent = load_agent("ppo")
+    cfg = agent.config
+    train_env = make_training_env(cfg.mode, filter_on=False, repeat=cfg.repeat,
+                                  residual_scale=cfg.residual_scale, hzd=cfg.hzd,
+                                  n_stones=10, max_seconds=1.0)
+    obs, _ = train_env.reset(seed=SEED)
+    for _ in range(30):
+        action, _ = agent.model.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, _ = train_env.step(action)
+        if terminated or truncated:
+            break
+    env = make_env(scenario="random", max_seconds=1.0)
+    raw_obs, _ = env.reset(seed=SEED)
+    for tick in range(30 * cfg.repeat):
+        action, _ = agent.predict(raw_obs, episode_start=tick == 0)
+        raw_obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    np.testing.assert_array_equal(raw_obs, obs)
+
+
+def test_shipped_policy_loads_and_predicts():
+    pytest.importorskip("stable_baselines3")
+    from agents.learning import load_agent
+
+    meta = json.loads(SHIPPED_POLICY.with_suffix(".json").read_text())
+    assert (meta["algo"], meta["mode"], meta["filter_on"]) == ("ppo", "residual", True)
+    assert meta["policy_steps_done"] >= meta["steps"] > 10_000
+    assert SHIPPED_POLICY.stat().st_size < 2 * 1024 * 1024
+    agent = load_agent("ppo")
+    obs, _ = make_env(scenario="paper").reset(seed=0)
+    action, _ = agent.predict(obs, episode_start=True)
+    assert action.shape == (4,) and np.all(np.abs(action) <= 1.0)
+    with pytest.raises(ValueError, match="trained with 'ppo'"):
+        load_agent(f"sac:{SHIPPED_POLICY}")

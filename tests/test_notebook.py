@@ -1,0 +1,21 @@
+"""The tutorial notebook runs from top to bottom (so that it never rots)."""
+
+from pathlib import Path
+
+import pytest
+
+NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "tutorial.ipynb"
+
+
+def test_tutorial_notebook_executes():
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")
+    pytest.importorskip("stable_baselines3")  # the tutorial loads the shipped policy
+    nb = nbformat.read(NOTEBOOK, as_version=4)
+    client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
+                                     resources={"metadata": {"path": str(NOTEBOOK.parent)}})
+    client.execute()
+    outputs = "".join(o.get("text", "") for cell in nb.cells if cell.cell_type == "code"
+                      for o in cell.get("outputs", []))
+    assert "steps completed" in outputs and "hzd-nominal" in outputs
