@@ -48,7 +48,7 @@ from safety_filter.barriers import TwoCircleBarrier
 from safety_filter.robust_qp import Uncertainty
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait, load_gait
-from stepstone_gym.model import RabbitModel, StanceDynamics, apply_robot_options
+from stepstone_gym.model import RabbitModel, StanceDynamics
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneWindow
 
@@ -237,8 +237,10 @@ class Tube:
 
     angle_noise: float = 0.1
     rate_noise: float = 1.0
-    speed_scale: tuple[float, float] = (0.7, 1.3)
-    phase_range: tuple[float, float] = (-0.15, 1.15)
+    # The phase rate varies along a step: this range of theta_dot / theta_dot_minus
+    # covers what the stepping-stone walks visit.
+    speed_scale: tuple[float, float] = (0.2, 1.2)
+    phase_range: tuple[float, float] = (-0.25, 1.15)
 
     def sample(self, gait: Gait, model: RabbitModel, rng: np.random.Generator, n: int):
         """Yield n pinned states (q, qd), (7,) each."""
@@ -257,7 +259,7 @@ def calibrate(
     payload_range: tuple[float, float] = (0.0, 15.0),
     payload_x_range: tuple[float, float] = (0.0, 0.0),
     n_states: int = 8000,
-    n_bins: int = 13,
+    n_bins: int = 14,
     margin: float = 0.1,
     seed: int = 0,
     tube: Tube | None = None,
@@ -292,8 +294,7 @@ def calibrate(
     for i, (q, qd) in enumerate(tube.sample(gait, nominal, rng, n_states)):
         mass = hi_m if i % 3 == 0 else rng.uniform(lo_m, hi_m)
         x_off = rng.uniform(*payload_x_range)
-        apply_robot_options(true.mj_model, mass, np.array([x_off, robot.TORSO_COM_HEIGHT]),
-                            False)
+        true.set_payload(mass, (x_off, robot.TORSO_COM_HEIGHT))
         phases.append(gait.phase(float(c_row @ q)))
         for name, (d1, d2) in channel_errors(nominal, true, gait, q, qd, Leg.LEFT).items():
             samples[name][0].append(d1)

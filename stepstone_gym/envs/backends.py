@@ -266,14 +266,8 @@ class HybridBackend:
         if self.sim is None:
             self.sim = HybridSimulator(RabbitModel(payload_mass, payload_pos), self.config)
         else:
-            # Rebuilding a RabbitModel parses the MJCF (1.7 ms); the payload is two
-            # numbers of the compiled model (contacts are off there: no derived
-            # constants to refresh), so it is set in place.
-            model = self.sim.model
-            apply_robot_options(model.mj_model, payload_mass, payload_pos, rotor_inertia=False)
-            model.payload_mass = float(payload_mass)
-            model.payload_pos = np.array(payload_pos, dtype=float)
-            model.mass = float(np.sum(model.mj_model.body_mass))
+            # Rebuilding a RabbitModel parses the MJCF (1.7 ms): set the payload in place.
+            self.sim.model.set_payload(payload_mass, payload_pos)
         self.sim.reset(q, qd, stance, foot_x=0.0)
         self.report = TickReport()
 
