@@ -302,6 +302,10 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--seed", type=int, default=0)
     v.set_defaults(func=cmd_render)
 
+    from agents.cli_learning import add_subcommands
+
+    add_subcommands(sub)  # train, evaluate
+
     b = sub.add_parser("bench", help="benchmarks: a table on screen, JSON on disk")
     b.add_argument("--json", default="benchmarks/results.json")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
