@@ -61,3 +61,20 @@ __all__ = [
     "make_backend",
     "tv_ecbf_row",
 ]
+
+# The RABBIT safety-filter wrapper, built on the core above (imports the environment).
+from safety_filter.wrapper import (  # noqa: E402
+    FilterConfig,
+    FilterResult,
+    RabbitSafetyFilter,
+    SafetyFilterWrapper,
+    measure_filtered_speed,
+)
+
+__all__ += [
+    "FilterConfig",
+    "FilterResult",
+    "RabbitSafetyFilter",
+    "SafetyFilterWrapper",
+    "measure_filtered_speed",
+]
