@@ -26,7 +26,12 @@ import numpy as np
 
 from safety_filter.clf import RESCLF
 from safety_filter.qp import DEFAULT_BACKEND
-from safety_filter.rabbit import ConstraintSettings, RabbitConstraints, RabbitUncertainty, io_map
+from safety_filter.rabbit import (
+    ConstraintSettings,
+    RabbitConstraints,
+    RabbitUncertainty,
+    assemble_tick,
+)
 from safety_filter.robust_qp import ConstraintGroup, QPResult, RobustCBFCLFQP, RobustQPConfig
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait, load_gait
@@ -169,30 +174,16 @@ class HZDController:
         """
         cfg = self.config
         sd = self.model.stance_dynamics(q, qd, stance)
-        y, y_dot, u_star, U = io_map(sd, self.gait, q, qd)
         phase = self.gait.phase(float(self._phase_rows[stance] @ q))
-        for channel, box in self.constraints.set_phase(phase).items():
-            self.qp.update_uncertainty(channel, box)
-        rows = {}
-        barriers = None
-        if cfg.footstep:
-            if window is None:
-                raise ValueError("the footstep constraints need the stone window")
-            rows["footstep"], barriers = self.constraints.footstep(sd, u_star, U, window)
-        if cfg.contact:
-            rows["contact"] = self.constraints.contact(sd, u_star, U)
-        clf_row = None
-        V = 0.0
-        if cfg.use_clf:
-            cv = self.clf(y, y_dot)
-            V = cv.V
-            a, b, w = self.constraints.clf(cv.Lf_V, cv.Lg_V, cv.V, cv.lam)
-            clf_row = (a, b, w if cfg.robust else None)
-        res = self.qp.solve(self._H, self._f, u_star, U, self._u_min, self._u_max, rows, clf_row)
+        tick = assemble_tick(self.constraints, self.qp, self.gait, sd, q, qd, phase,
+                             window if cfg.footstep else None, cfg.footstep, cfg.contact,
+                             self.clf if cfg.use_clf else None, cfg.robust)
+        res = self.qp.solve(self._H, self._f, tick.u_star, tick.U, self._u_min, self._u_max,
+                            tick.rows, tick.clf_row)
         fallback = not res.ok
-        u = np.clip(u_star, self._u_min, self._u_max) if fallback else res.u
-        return HZDOutput(u=u, qp=res, y=y, y_dot=y_dot, V=V, s=phase,
-                         fallback=fallback, barriers=barriers)
+        u = np.clip(tick.u_star, self._u_min, self._u_max) if fallback else res.u
+        return HZDOutput(u=u, qp=res, y=tick.y, y_dot=tick.y_dot, V=tick.V, s=phase,
+                         fallback=fallback, barriers=tick.barriers)
 
 
 class HZDAgent:

@@ -440,3 +440,70 @@ class RabbitConstraints:
         a, b, w = self._centre("output", np.array([-(Lf_V + lam * V)]), -Lg_V[None, :],
                                Lg_V[None, :], sign=-1.0)
         return float(a[0]), b[0], w[0]
+
+
+@dataclass(frozen=True)
+class TickData:
+    """One tick's QP data in the virtual input mu (shared by controller and filter).
+
+    Attributes:
+        y, y_dot: outputs and rates, (4,) each.
+        u_star: IO-linearizing torque, (4,), N m.
+        U: (LgLf_y)^-1, (4, 4).
+        rows: group name -> (a, b, w) rows for :meth:`RobustCBFCLFQP.solve`.
+        clf_row: (a, b, w) of the CLF, or None without a CLF.
+        V: CLF value (0 without a CLF).
+        barriers: (h1, h2, B1, B2), or None without footstep rows.
+    """
+
+    y: np.ndarray
+    y_dot: np.ndarray
+    u_star: np.ndarray
+    U: np.ndarray
+    rows: dict
+    clf_row: tuple | None
+    V: float
+    barriers: tuple[float, float, float, float] | None
+
+
+def assemble_tick(
+    constraints: RabbitConstraints, qp, gait: Gait, sd: StanceDynamics, q: np.ndarray,
+    qd: np.ndarray, phase: float, window: StoneWindow | None, footstep: bool, contact: bool,
+    clf=None, robust: bool = False,
+) -> TickData:
+    """Build the rows of one tick from a nominal model query and select its uncertainty.
+
+    Args:
+        constraints: the row builder.
+        qp: the :class:`~safety_filter.robust_qp.RobustCBFCLFQP` that will solve the tick
+            (its uncertainty boxes are switched to the phase's bin).
+        gait: the gait whose virtual constraints define mu.
+        sd: nominal stance dynamics at (q, qd).
+        q: qpos, (7,).
+        qd: qvel, (7,).
+        phase: gait phase s.
+        window: the landing window (needed with ``footstep``).
+        footstep: include the footstep ECBF rows.
+        contact: include the contact rows.
+        clf: a :class:`~safety_filter.clf.RESCLF`, or None for no CLF row.
+        robust: pass the CLF's uncertainty weight (robust QP).
+    """
+    y, y_dot, u_star, U = io_map(sd, gait, q, qd)
+    for channel, box in constraints.set_phase(phase).items():
+        qp.update_uncertainty(channel, box)
+    rows = {}
+    barriers = None
+    if footstep:
+        if window is None:
+            raise ValueError("the footstep constraints need the stone window")
+        rows["footstep"], barriers = constraints.footstep(sd, u_star, U, window)
+    if contact:
+        rows["contact"] = constraints.contact(sd, u_star, U)
+    clf_row, V = None, 0.0
+    if clf is not None:
+        cv = clf(y, y_dot)
+        V = cv.V
+        a, b, w = constraints.clf(cv.Lf_V, cv.Lg_V, cv.V, cv.lam)
+        clf_row = (a, b, w if robust else None)
+    return TickData(y=y, y_dot=y_dot, u_star=u_star, U=U, rows=rows, clf_row=clf_row, V=V,
+                    barriers=barriers)

@@ -57,7 +57,12 @@ import numpy as np
 from safety_filter.clf import RESCLF
 from safety_filter.exceptions import InfeasibleQPError, SolverError
 from safety_filter.qp import DEFAULT_BACKEND, QPStatus
-from safety_filter.rabbit import ConstraintSettings, RabbitConstraints, RabbitUncertainty, io_map
+from safety_filter.rabbit import (
+    ConstraintSettings,
+    RabbitConstraints,
+    RabbitUncertainty,
+    assemble_tick,
+)
 from safety_filter.robust_qp import ConstraintGroup, FilterStatus, RobustCBFCLFQP, RobustQPConfig
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait, load_gait
@@ -326,24 +331,14 @@ class RabbitSafetyFilter:
         cfg = self.config
         d = self.layout.decode(obs)
         sd = self.model.stance_dynamics(d.q, d.qd, d.stance)
-        y, y_dot, u_star, U = io_map(sd, self.gait, d.q, d.qd)
-        for channel, box in self.constraints.set_phase(d.phase).items():
-            self.qp.update_uncertainty(channel, box)
-        rows = {}
-        barriers = None
-        if cfg.footstep:
-            rows["footstep"], barriers = self.constraints.footstep(sd, u_star, U, d.window)
-        if cfg.contact:
-            rows["contact"] = self.constraints.contact(sd, u_star, U)
-        clf_row = None
-        if self._clf is not None:
-            cv = self._clf(y, y_dot)
-            a, b, w = self.constraints.clf(cv.Lf_V, cv.Lg_V, cv.V, cv.lam)
-            clf_row = (a, b, w if cfg.robust else None)
+        tick = assemble_tick(self.constraints, self.qp, self.gait, sd, d.q, d.qd, d.phase,
+                             d.window, cfg.footstep, cfg.contact, self._clf, cfg.robust)
+        u_star, U, barriers = tick.u_star, tick.U, tick.barriers
         WU = self._W[:, None] * U
         H_mu = 2.0 * (U.T @ WU)
         f_mu = 2.0 * (WU.T @ (u_star - u_des_nm))
-        res = self.qp.solve(H_mu, f_mu, u_star, U, self._u_min, self._u_max, rows, clf_row)
+        res = self.qp.solve(H_mu, f_mu, u_star, U, self._u_min, self._u_max, tick.rows,
+                            tick.clf_row)
 
         fallback = None
         if res.ok:
