@@ -48,7 +48,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from agents.learning import ALGOS, hzd_agent, load_agent, make_env
+from agents.hzd import HZDAgent
+from agents.learning import ALGOS, LearnedAgent, hzd_agent, load_agent, make_env
 from stepstone_gym.envs.rabbit_stones import PHYSICS, SCENARIOS
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.observation import JOINT_SLICE
@@ -115,7 +116,7 @@ def check_agent_spec(spec: str) -> None:
                          "'ppo', 'ppo:PATH' or 'sac:PATH'")
 
 
-def make_agent(spec: str):
+def make_agent(spec: str) -> HZDAgent | LearnedAgent:
     """The agent of a spec: an HZD agent or a :class:`~agents.learning.LearnedAgent`."""
     check_agent_spec(spec)
     return hzd_agent(HZD_SPECS[spec]) if spec in HZD_SPECS else load_agent(spec)
@@ -220,6 +221,12 @@ def _run_ray(tasks: Sequence[EpisodeTask], workers: int,
             ray.shutdown()
 
 
+def _short(spec: str) -> str:
+    """A plot label for an agent spec: a learned policy's file name without its folder."""
+    algo, sep, path = spec.partition(":")
+    return f"{algo}:{Path(path).name}" if sep else spec
+
+
 def _ci95(values: Sequence[float]) -> float | None:
     """Half width 1.96 s / sqrt(n) of the normal-approximation 95 % interval."""
     if len(values) < 2:
@@ -297,7 +304,7 @@ class Evaluation:
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        labels = [f"{r['agent']}\nfilter {r['filter']}" for r in self.table]
+        labels = [f"{_short(r['agent'])}\nfilter {r['filter']}" for r in self.table]
         paths = []
         for key, header, _ in METRICS:
             means = [np.nan if r[key] is None else r[key] for r in self.table]
@@ -319,7 +326,8 @@ class Evaluation:
                    (row["agent"], row["filter"])]
             x = [r["payload_kg"] for r in eps for _ in r["landing_errors_m"]]
             y = [e for r in eps for e in r["landing_errors_m"]]
-            ax.scatter(x, y, s=10, alpha=0.6, label=f"{row['agent']} filter {row['filter']}")
+            ax.scatter(x, y, s=10, alpha=0.6,
+                       label=f"{_short(row['agent'])} filter {row['filter']}")
         ax.set(xlabel="payload (kg)", ylabel="|landing - window centre| (m)",
                title="landing error vs payload")
         ax.legend(fontsize=8)

@@ -97,7 +97,7 @@ class ActionRepeat(gymnasium.Wrapper):
         super().__init__(env)
         self.repeat = int(repeat)
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply ``action`` for up to ``repeat`` ticks (see the class docstring)."""
         total = 0.0
         sums = {}
@@ -157,13 +157,14 @@ class ResidualHZD(gymnasium.Wrapper):
         self.action_space = spaces.Box(-1.0, 1.0, (robot.NU,), dtype=np.float32)
         self._obs: np.ndarray | None = None
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset the environment and remember the observation for the HZD agent."""
         obs, info = self.env.reset(seed=seed, options=options)
         self._obs = obs
         return obs, info
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One tick with the HZD torque plus the scaled correction ``action``."""
         u_hzd, _ = self.hzd.predict(self._obs)
         obs, reward, terminated, truncated, info = self.env.step(
@@ -328,7 +329,7 @@ def make_training_env(
     return env
 
 
-def _callbacks(config: TrainConfig, log_dir: Path, progress: bool):
+def _callbacks(config: TrainConfig, log_dir: Path, progress: bool) -> list[Any]:
     """SB3 callbacks: safety statistics, checkpoints and a tqdm progress bar."""
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
     from tqdm import tqdm
@@ -480,8 +481,11 @@ class LearnedAgent:
         """Forget the held policy output (a new episode starts)."""
         self._held = None
 
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
         """Normalized torques for one observation (24,).
+
+        ``state`` is unused (SB3 signature); a true ``episode_start`` calls :meth:`reset`.
 
         Returns:
             (action, None): action (4,) float32 in [-1, 1] (x 150 N m).
