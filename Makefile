@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test demo bench lint install clean
+.PHONY: test demo bench lint install clean train evaluate
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -35,6 +35,15 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/stepstone bench --json benchmarks/results.json
+
+# The shipped residual policy (agents/data/ppo_residual.zip) comes from this target.
+train: $(STAMP)
+	$(BIN)/stepstone train --algo ppo --mode residual --filter on --steps 60000 --seed 0 --envs 2 --repeat 10 --out agents/data --logs runs/ppo_residual
+
+# Baseline vs learned on 100 seeded random episodes (the README's table).
+evaluate: $(STAMP)
+	$(BIN)/stepstone evaluate --agents hzd,hzd-nominal,ppo --filter on,off --scenario random --episodes 100 --payloads 0:15 --seed 0 --workers 2 --json runs/eval_random.json --csv runs/eval_random.csv --plots runs/eval_random_plots
+	$(BIN)/stepstone evaluate --agents hzd,hzd-nominal,ppo --filter on,off --scenario paper --episodes 5 --payloads 0:15 --seed 0 --workers 2 --json runs/eval_paper.json --csv runs/eval_paper.csv --plots runs/eval_paper_plots
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache
