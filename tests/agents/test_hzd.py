@@ -81,3 +81,16 @@ def test_controller_honours_torque_limits(gait):
     assert len(res.trajectory.u) > 100
     assert np.abs(res.trajectory.u).max() <= 20.0 + 1e-6
     assert robot.U_MAX == 150.0
+
+
+def test_gait_optimization_meets_the_design():
+    """`stepstone gait optimize` from scratch: a feasible periodic orbit (about 1-2 min)."""
+    from agents.gait_design import optimize_gait
+
+    spec = GaitSpec()
+    gait, ev, ok = optimize_gait(spec)
+    assert ok, gait.info["optimizer"]
+    assert spec.step_length[0] - 1e-6 <= ev.step_length <= spec.step_length[1] + 1e-6
+    assert spec.speed[0] - 1e-6 <= ev.speed <= spec.speed[1] + 1e-6
+    assert 0.0 < ev.poincare < spec.max_poincare
+    assert np.abs(ev.u).max() <= spec.max_torque + 1e-6
