@@ -124,7 +124,7 @@ def run_episode(
     rows: dict[str, list] = {k: [] for k in ("t", "q", "qd", "u", "lam", "swing", "tau",
                                              "stance", "win", "step", "relaxed")}
     touchdowns: list[Touchdown] = []
-    total = max_steps if max_steps is not None else len(base._stones)
+    total = max_steps if max_steps is not None else len(base.stones)
     bar = tqdm(total=total, desc="walking", unit="step", disable=not progress)
     t, step_start, termination, success = 0.0, 0.0, None, False
     while t < max_time:
@@ -165,5 +165,5 @@ def run_episode(
         tau=np.array(rows["tau"]), stance=np.array(rows["stance"]),
         windows=np.array(rows["win"]), step_index=np.array(rows["step"]),
         touchdowns=touchdowns, termination=termination, success=success,
-        mass=base._true_mass, relaxed=np.array(rows["relaxed"]),
+        mass=base.true_mass, relaxed=np.array(rows["relaxed"]),
     )

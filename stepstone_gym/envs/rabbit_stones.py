@@ -354,6 +354,16 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         """Simulated seconds per step (the control period), s."""
         return self.control_dt
 
+    @property
+    def true_mass(self) -> float:
+        """Mass of the simulated robot this episode (robot + payload), kg."""
+        return self._true_mass
+
+    @property
+    def stones(self) -> StoneSequence:
+        """This episode's stone sequence (grows as it goes when unbounded)."""
+        return self._stones
+
     # ------------------------------------------------------------------ episode
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
