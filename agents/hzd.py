@@ -34,6 +34,7 @@ from safety_filter.rabbit import (
 )
 from safety_filter.robust_qp import ConstraintGroup, QPResult, RobustCBFCLFQP, RobustQPConfig
 from stepstone_gym import robot
+from stepstone_gym.footstep import R1_DEFAULT, R2_DEFAULT
 from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.model import GRAVITY, RabbitModel
 from stepstone_gym.robot import Leg
@@ -68,8 +69,8 @@ class HZDConfig:
     robust: bool = False
     gamma1: float = 100.0
     gamma: float = 100.0
-    R1: float = 1.0
-    R2: float = 0.5
+    R1: float = R1_DEFAULT
+    R2: float = R2_DEFAULT
     delta_N_ratio: float = 0.1
     k_f: float = 0.8
     backend: str = DEFAULT_BACKEND

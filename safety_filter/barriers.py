@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safety_filter.exceptions import InvalidInputError
+from stepstone_gym.footstep import R1_DEFAULT, R2_DEFAULT, footstep_barriers
 
 
 @dataclass(frozen=True)
@@ -58,8 +59,8 @@ class TwoCircleBarrier:
         R2: depth of O2's centre below the ground, m (> 0).
     """
 
-    R1: float = 1.0
-    R2: float = 0.5
+    R1: float = R1_DEFAULT
+    R2: float = R2_DEFAULT
 
     def __post_init__(self) -> None:
         for name in ("R1", "R2"):
@@ -79,7 +80,7 @@ class TwoCircleBarrier:
         v = np.array([self.R1 + p[0], p[1]])
         rho = math.hypot(v[0], v[1])
         return BarrierPartials(
-            h=self.R1 + l_max - rho,
+            h=footstep_barriers(p[0], p[1], 0.0, l_max, self.R1, self.R2)[0],
             h_t=l_max_dot,
             h_tt=l_max_ddot,
             h_p=-v / rho,
@@ -104,7 +105,7 @@ class TwoCircleBarrier:
         d2h_da2 = w[1] ** 2 / rho**3 - self.R2**2 / r0**3
         dhp_da = np.array([-(w[1] ** 2), w[1] * w[0]]) / rho**3
         return BarrierPartials(
-            h=rho - r0,
+            h=footstep_barriers(p[0], p[1], l_min, 0.0, self.R1, self.R2)[1],
             h_t=dh_da * a_dot,
             h_tt=d2h_da2 * a_dot**2 + dh_da * a_ddot,
             h_p=w / rho,

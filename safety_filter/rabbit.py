@@ -47,6 +47,7 @@ import numpy as np
 from safety_filter.barriers import TwoCircleBarrier
 from safety_filter.robust_qp import Uncertainty
 from stepstone_gym import robot
+from stepstone_gym.footstep import R1_DEFAULT, R2_DEFAULT
 from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.model import RabbitModel, StanceDynamics
 from stepstone_gym.robot import Leg
@@ -337,8 +338,8 @@ class ConstraintSettings:
 
     gamma1: float = 100.0
     gamma: float = 100.0
-    R1: float = 1.0
-    R2: float = 0.5
+    R1: float = R1_DEFAULT
+    R2: float = R2_DEFAULT
     delta_N: float = 0.1 * 32.0 * 9.81
     k_f: float = 0.8
 

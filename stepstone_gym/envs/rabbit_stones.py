@@ -21,6 +21,7 @@ from stepstone_gym.envs.world import (
     build_world,
     place_stone,
 )
+from stepstone_gym.footstep import footstep_barriers
 from stepstone_gym.gait import load_gait
 from stepstone_gym.model import GRAVITY, RabbitModel
 from stepstone_gym.observation import JOINT_QPOS, ObservationLayout
@@ -171,10 +172,9 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     None when N <= 0; MuJoCo: ``mj_contactForce`` on the stance foot's contact,
     averaged over the tick's physics steps; hybrid: at the tick's start),
     ``torque_saturated``, ``cost``, ``cost_breakdown``, ``termination``, ``success``,
-    the five ``reward_*`` terms.
-    The two-circle barrier values of the paper's eq. (40) are not reported: they
-    depend on a controller's radii; the observation holds the swing foot and the
-    window they are computed from.
+    the five ``reward_*`` terms, and ``barriers`` = {``h1``, ``h2``}: the footstep
+    barriers of the paper's eq. (40) (:func:`stepstone_gym.footstep.footstep_barriers`,
+    default radii R1 = 1 m, R2 = 0.5 m) at the state after the tick, >= 0 inside.
 
     ## Rendering
     ``render_mode="rgb_array"`` returns (height, width, 3) uint8 frames from a camera
@@ -538,6 +538,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self._window = (center - half_width, center + half_width, rate, rate, accel, accel)
         self.layout.encode(self._obs, q, qd, q[robot.ROOT_Z] - z_st, st, tau, phase,
                            x_sw - x_st, z_sw - z_st, self._window, self.payload_kg)
+        self._barriers = footstep_barriers(x_sw - x_st, z_sw - z_st, self._window[0],
+                                           self._window[1])
         return self._obs.copy()
 
     def _info(
@@ -561,6 +563,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             "N": N,
             "F": F,
             "F_over_N": F / N if N > 0.0 else None,
+            # The footstep barriers (paper eq. 40, default R1, R2) after this tick.
+            "barriers": {"h1": self._barriers[0], "h2": self._barriers[1]},
             "torque_saturated": saturated,
             "cost": cost,
             "cost_breakdown": {

@@ -407,3 +407,18 @@ def test_speed_measurements():
     walker = measure_walker2d_speed(0.3)
     assert walker["steps_per_s"] > 0 and walker["dt"] == pytest.approx(0.008)
     assert walker["sim_s_per_wall_s"] == pytest.approx(walker["steps_per_s"] * 0.008)
+
+
+def test_info_reports_the_footstep_barriers():
+    import gymnasium as gym
+
+    from stepstone_gym.footstep import footstep_barriers
+
+    env = gym.make("stepstone_gym/RabbitStones-v0", physics="hybrid", reset_noise_scale=0.0)
+    obs, _ = env.reset(seed=1)
+    obs, *_, info = env.step(np.zeros(4, dtype=np.float32))
+    d = env.unwrapped.layout.decode(obs)
+    h1, h2 = footstep_barriers(d.p_sw[0], d.p_sw[1], d.window.l_min, d.window.l_max)
+    assert info["barriers"]["h1"] == pytest.approx(h1)
+    assert info["barriers"]["h2"] == pytest.approx(h2)
+    assert h1 > 0.0 and h2 > 0.0  # the swing foot starts behind the stance foot
