@@ -128,9 +128,19 @@ def cmd_gait_verify(args: argparse.Namespace) -> int:
     from agents.walking import verify_gait
     from stepstone_gym.gait import load_gait
 
-    report = verify_gait(load_gait(args.gait), warmup_steps=args.warmup)
+    gait = load_gait(args.gait)
+    report = verify_gait(gait, warmup_steps=args.warmup)
     _print_verify(report)
     _write_json(args.json, report)
+    if args.store:
+        from importlib import resources
+
+        from stepstone_gym.gait import GAIT_FILE, Gait
+
+        path = Path(args.gait or resources.files("stepstone_gym") / "data" / GAIT_FILE)
+        Gait(alpha=gait.alpha, theta_plus=gait.theta_plus, theta_minus=gait.theta_minus,
+             info=dict(gait.info, verification=report)).save(path)
+        print(f"stored the verification in {path}")
     return 0 if report["poincare_eig_max"] < 1.0 else 1
 
 
@@ -263,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--gait", default=None, help="gait JSON (default: the shipped gait)")
     v.add_argument("--warmup", type=int, default=30, help="steps to the closed-loop fixed point")
     v.add_argument("--json", default=None)
+    v.add_argument("--store", action="store_true",
+                   help="write the verification (closed-loop fixed point) into the gait file")
     v.set_defaults(func=cmd_gait_verify)
 
     r = sub.add_parser("reproduce", help="the paper's Section 6 experiment")

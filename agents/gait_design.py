@@ -263,13 +263,22 @@ class _Memo:
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         key = x.tobytes()
         if key != self._key:
-            gait = assemble_gait(x, self.spec.degree, self.model)
-            ev = evaluate_orbit(gait, self.model, self.spec.grid)
-            q_minus = gait.configuration(gait.theta_minus, STANCE)
-            p_sw = self.model.foot_positions(q_minus)
-            h_minus = p_sw[STANCE.other, 1] - p_sw[STANCE, 1]
-            self._val = (ev.effort / 1e3, constraint_vector(ev, self.spec, self.mg),
-                         np.array([h_minus * 10]))
+            try:
+                gait = assemble_gait(x, self.spec.degree, self.model)
+                ev = evaluate_orbit(gait, self.model, self.spec.grid)
+            except (ValueError, np.linalg.LinAlgError):
+                # A trial point without a gait (phase not monotone, singular outputs):
+                # report every constraint violated so that the line search backs off.
+                if self._val is None:
+                    raise
+                self._val = (self._val[0] + 1.0, np.full_like(self._val[1], -1.0),
+                             np.ones_like(self._val[2]))
+            else:
+                q_minus = gait.configuration(gait.theta_minus, STANCE)
+                p_sw = self.model.foot_positions(q_minus)
+                h_minus = p_sw[STANCE.other, 1] - p_sw[STANCE, 1]
+                self._val = (ev.effort / 1e3, constraint_vector(ev, self.spec, self.mg),
+                             np.array([h_minus * 10]))
             self._key = key
         return self._val
 
