@@ -61,6 +61,7 @@ class GaitSpec:
     max_poincare: float = 0.85
     min_lift_velocity: float = 0.05  # old stance foot, per unit theta_dot_minus
     max_iter: int = 200
+    initial_step_length: float = 0.40  # of the hand-built initial guess
 
     def __post_init__(self) -> None:
         if self.degree < 4:
@@ -236,10 +237,10 @@ def constraint_vector(ev: OrbitEvaluation, spec: GaitSpec, mg: float) -> np.ndar
     return np.concatenate(g)
 
 
-def initial_guess(degree: int) -> np.ndarray:
-    """A hand-built symmetric walking posture (0.4 m step, 0.3 rad knees, 0.05 rad lean)."""
+def initial_guess(degree: int, step_length: float = 0.40) -> np.ndarray:
+    """A hand-built symmetric walking posture (0.3 rad knees, 0.05 rad lean)."""
     M = degree
-    knee, pitch, L = 0.3, 0.05, 0.40
+    knee, pitch, L = 0.3, 0.05, step_length
     leg = 2 * robot.FEMUR_LENGTH * np.cos(knee / 2)
     th = float(np.arcsin(L / 2 / leg))
     end = np.array([th - pitch - knee / 2, -th - pitch - knee / 2, knee, knee])
@@ -294,7 +295,8 @@ def optimize_gait(
     spec = spec or GaitSpec()
     model = RabbitModel()
     memo = _Memo(spec, model)
-    x0 = initial_guess(spec.degree) if x0 is None else np.asarray(x0, dtype=float)
+    x0 = (initial_guess(spec.degree, spec.initial_step_length) if x0 is None
+          else np.asarray(x0, dtype=float))
     res = minimize(
         lambda x: memo(x)[0], x0, method="SLSQP",
         constraints=[{"type": "ineq", "fun": lambda x: memo(x)[1]},
