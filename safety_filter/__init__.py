@@ -6,7 +6,17 @@ virtual input ``mu`` and returns a typed :class:`QPResult`.
 - :mod:`safety_filter.qp`: pluggable dense QP backends (DAQP, OSQP, quadprog).
 - :mod:`safety_filter.ecbf`: rows of time-varying exponential CBFs of relative degree 2.
 - :mod:`safety_filter.robust_qp`: the unified robust CBF-CLF-QP with infeasibility policy.
+- :mod:`safety_filter.clf`: the RES-CLF; :mod:`safety_filter.barriers`: the two-circle
+  footstep ECBFs.
 - :mod:`safety_filter.exceptions`: the package's exceptions.
+
+RABBIT-specific, on top of the core:
+
+- :mod:`safety_filter.rabbit`: RABBIT's constraint rows and the calibrated, phase-binned
+  uncertainty bounds (``stepstone calibrate``).
+- :mod:`safety_filter.wrapper`: :class:`SafetyFilterWrapper`, the Gymnasium action
+  wrapper that projects any policy's torques onto the robust safe set, and the pure
+  function underneath (:class:`RabbitSafetyFilter`).
 """
 
 from safety_filter.ecbf import ECBFRow, tv_ecbf_row
