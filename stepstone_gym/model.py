@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -37,9 +38,10 @@ GRAVITY = 9.81  # m/s^2, as in the MJCF
 ROTOR_INERTIA = 50.0**2 * 3.32e-4  # kg m^2, reflected through the harmonic drive
 
 
-@dataclass(frozen=True)
-class StanceDynamics:
+class StanceDynamics(NamedTuple):
     """The stance-constrained dynamics of one state, all affine in the torque u (4,).
+
+    A NamedTuple: built every control tick, where a frozen dataclass costs 4x more.
 
     Attributes:
         stance: the stance leg.
