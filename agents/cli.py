@@ -96,8 +96,21 @@ def cmd_gait_optimize(args: argparse.Namespace) -> int:
     from agents.walking import verify_gait
     from stepstone_gym.gait import Gait
 
-    spec = GaitSpec(degree=args.degree, max_iter=args.max_iter)
-    gait, ev, ok = optimize_gait(spec, verbose=not args.quiet)
+    overrides = {k: v for k, v in (("max_F_over_N", args.max_F_over_N),
+                                   ("min_N_over_mg", args.min_N_over_mg),
+                                   ("max_torque", args.max_torque)) if v is not None}
+    for key, value in (("step_length", args.step_length), ("speed", args.speed)):
+        if value is not None:
+            overrides[key] = tuple(float(v) for v in value.split(":"))
+    spec = GaitSpec(degree=args.degree, max_iter=args.max_iter, **overrides)
+    x0 = None
+    if args.start_from:
+        # Continuation from a feasible design: far more reliable than the hand-built
+        # initial guess when the requirements change.
+        from stepstone_gym.gait import load_gait
+
+        x0 = np.asarray(load_gait(args.start_from).info["decision_vector"])
+    gait, ev, ok = optimize_gait(spec, x0=x0, verbose=not args.quiet)
     print(f"optimizer: {gait.info['optimizer']['message']} (constraints met: {ok})")
     if not ok:
         print("gait optimize: the optimum violates the design constraints", file=sys.stderr)
@@ -267,6 +280,13 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--out", default="gait.json")
     o.add_argument("--degree", type=int, default=5)
     o.add_argument("--max-iter", type=int, default=200)
+    o.add_argument("--step-length", default=None, help="LO:HI, m")
+    o.add_argument("--speed", default=None, help="LO:HI, m/s")
+    o.add_argument("--max-F-over-N", dest="max_F_over_N", type=float, default=None)
+    o.add_argument("--min-N-over-mg", dest="min_N_over_mg", type=float, default=None)
+    o.add_argument("--max-torque", type=float, default=None, help="N m")
+    o.add_argument("--start-from", default=None,
+                   help="gait JSON whose decision vector starts the optimization")
     o.add_argument("--quiet", action="store_true")
     o.set_defaults(func=cmd_gait_optimize)
     v = gsub.add_parser("verify", help="closed-loop verification of a gait")
