@@ -94,3 +94,21 @@ def test_gait_optimization_meets_the_design():
     assert spec.speed[0] - 1e-6 <= ev.speed <= spec.speed[1] + 1e-6
     assert 0.0 < ev.poincare < spec.max_poincare
     assert np.abs(ev.u).max() <= spec.max_torque + 1e-6
+
+
+def test_gait_optimize_cli_continues_from_a_feasible_gait(tmp_path):
+    """`stepstone gait optimize --start-from`: overrides parsed, the result verified."""
+    import json
+    from importlib import resources
+
+    from agents.cli import main
+
+    shipped = resources.files("stepstone_gym") / "data" / "gait.json"
+    out = tmp_path / "g.json"
+    code = main(["gait", "optimize", "--quiet", "--speed", "0.88:0.98", "--max-F-over-N",
+                 "0.58", "--start-from", str(shipped), "--out", str(out)])
+    assert code == 0
+    data = json.loads(out.read_text())
+    assert data["info"]["design"]["speed"] == [0.88, 0.98]
+    assert data["info"]["design"]["max_F_over_N"] == 0.58
+    assert data["info"]["verification"]["poincare_eig_max"] < 1.0
