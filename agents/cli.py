@@ -52,7 +52,8 @@ def cmd_walk(args: argparse.Namespace) -> int:
     agent = HZDAgent(controller=HZDController(HZDConfig(backend=args.backend), gait=gait))
     # Flat ground: static stones at the gait's step length, windows wide open.
     stones = static_stones(args.steps, gait.info["verification"]["step_length_m"], 0.3)
-    env = make_env(args.physics, stones, args.payload, max_seconds=3.0 * args.steps)
+    env = make_env(args.physics, stones, args.payload, max_seconds=3.0 * args.steps,
+                   gait=gait)
     log = run_episode(env, agent, max_steps=args.steps, progress=not args.quiet)
     env.close()
     rows = step_table(log)
@@ -169,13 +170,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     """The paper's Section 6 experiment on the hybrid model."""
     from agents.reproduce import ReproduceSettings, make_agent, reproduce
     from safety_filter.rabbit import RabbitUncertainty
+    from stepstone_gym.gait import load_gait
     from stepstone_gym.stones import StoneSequence, paper_stones
 
     stones = StoneSequence.load(args.stones) if args.stones else paper_stones()
     settings = ReproduceSettings(controller=args.controller, payload_kg=args.payload,
                                  steps=args.steps)
     unc = RabbitUncertainty.load(args.uncertainty) if args.uncertainty else None
-    agent = make_agent(args.controller, unc, backend=args.backend)
+    gait = load_gait(args.gait) if args.gait else None
+    agent = make_agent(args.controller, unc, backend=args.backend, gait=gait)
     result, report = reproduce(settings, stones, agent, physics=args.physics,
                                progress=not args.quiet)
     rows = [dict(st, l_min=st["window_m"][0], l_max=st["window_m"][1]) for st in report["steps"]]
@@ -202,10 +205,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """Calibrate the uncertainty bounds over a payload range."""
     from safety_filter.rabbit import calibrate
+    from stepstone_gym.gait import load_gait
 
     unc = calibrate(payload_range=(args.payload_min, args.payload_max),
                     payload_x_range=(-args.payload_x, args.payload_x), n_states=args.samples,
-                    margin=args.margin, seed=args.seed)
+                    margin=args.margin, seed=args.seed,
+                    gait=load_gait(args.gait) if args.gait else None)
     env = unc.envelope()
     for name, b in env.items():
         r = b.radius()
@@ -304,6 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stones", default=None, help="stone profiles JSON (default: the paper's)")
     r.add_argument("--uncertainty", default=None,
                    help="uncertainty bounds JSON (default: the shipped 0-15 kg calibration)")
+    r.add_argument("--gait", default=None,
+                   help="gait JSON (default: the shipped gait; recalibrate for another)")
     r.add_argument("--physics", choices=["hybrid", "mujoco"], default="hybrid")
     r.add_argument("--backend", default=None, help="QP backend (default: daqp)")
     r.add_argument("--json", default=None)
@@ -319,6 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--samples", type=int, default=8000)
     c.add_argument("--margin", type=float, default=0.1)
     c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--gait", default=None, help="gait JSON whose tube is sampled")
     c.add_argument("--out", default="rabbit_uncertainty.json")
     c.set_defaults(func=cmd_calibrate)
 

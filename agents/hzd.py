@@ -200,8 +200,9 @@ class HZDAgent:
             (footstep, contact, torque, robust).
         uncertainty: bounds for the robust QP; default the shipped calibration.
         observe_payload: whether the environment's observations carry the payload.
-        controller: an existing controller to wrap instead (then config/uncertainty are
-            ignored).
+        controller: an existing controller to wrap instead (then config, uncertainty and
+            gait are ignored).
+        gait: the controller's gait; default the shipped one.
     """
 
     def __init__(
@@ -210,6 +211,7 @@ class HZDAgent:
         uncertainty: RabbitUncertainty | None = None,
         observe_payload: bool = False,
         controller: HZDController | None = None,
+        gait: Gait | None = None,
     ) -> None:
         from stepstone_gym.observation import ObservationLayout
 
@@ -217,7 +219,7 @@ class HZDAgent:
             config = config or HZDConfig(footstep=True, contact=True, robust=True)
             if config.robust and uncertainty is None:
                 uncertainty = RabbitUncertainty.load()
-            controller = HZDController(config, uncertainty=uncertainty)
+            controller = HZDController(config, gait=gait, uncertainty=uncertainty)
         self.controller = controller
         self.layout = ObservationLayout(observe_payload=observe_payload)
         self.last: HZDOutput | None = None

@@ -26,6 +26,7 @@ from agents.hzd import HZDAgent, HZDConfig
 from safety_filter.barriers import TwoCircleBarrier
 from safety_filter.rabbit import RabbitUncertainty
 from stepstone_gym import robot
+from stepstone_gym.gait import Gait
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.stones import StoneSequence, paper_stones
 
@@ -52,13 +53,21 @@ class ReproduceSettings:
 
 
 def make_agent(kind: str, uncertainty: RabbitUncertainty | None = None,
-               backend: str | None = None) -> HZDAgent:
-    """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not."""
+               backend: str | None = None, gait: Gait | None = None) -> HZDAgent:
+    """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not.
+
+    Args:
+        kind: "robust" or "nominal".
+        uncertainty: bounds of the robust QP (default: the shipped calibration, which
+            belongs to the shipped gait: recalibrate for another gait).
+        backend: QP backend name (default: DAQP).
+        gait: the controller's gait (default: the shipped one).
+    """
     kw = {} if backend is None else {"backend": backend}
     robust = kind == "robust"
     config = HZDConfig(footstep=True, contact=True, robust=robust, **kw)
     return HZDAgent(config, uncertainty=(uncertainty or RabbitUncertainty.load()) if robust
-                    else None)
+                    else None, gait=gait)
 
 
 def count_violations(log: RunLog, settings: ReproduceSettings,
@@ -94,7 +103,8 @@ def reproduce(
     stones = StoneSequence(steps=stones.steps[: settings.steps],
                            half_widths=stones.half_widths[: settings.steps])
     agent = agent or make_agent(settings.controller)
-    env = make_env(physics, stones, settings.payload_kg)
+    # The episode starts on the controller's own gait orbit.
+    env = make_env(physics, stones, settings.payload_kg, gait=agent.controller.gait)
     log = run_episode(env, agent, max_steps=settings.steps, progress=progress)
     env.close()
     steps = step_table(log, stones)

@@ -22,7 +22,7 @@ from stepstone_gym.envs.world import (
     place_stone,
 )
 from stepstone_gym.footstep import footstep_barriers
-from stepstone_gym.gait import load_gait
+from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.model import GRAVITY, RabbitModel
 from stepstone_gym.observation import JOINT_QPOS, ObservationLayout
 from stepstone_gym.rendering import RENDER_MODES, SceneRenderer
@@ -186,6 +186,9 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
 
     ## Arguments
     * ``physics`` ("mujoco"): "mujoco" or "hybrid".
+    * ``gait`` (None = the shipped gait): the periodic gait whose post-impact fixed
+      point starts each episode and whose phase the observation reports (set it to the
+      gait of the controller under test).
     * ``scenario`` ("paper"): "paper" (the paper's ten stones; ``n_stones`` <= 10
       takes the first ones), "random" (:func:`~stepstone_gym.stones.random_stones`,
       redrawn each reset), "static" (motionless stones at the gait's step length,
@@ -238,9 +241,10 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         render_mode: str | None = None,
         width: int = 480,
         height: int = 480,
+        gait: Gait | None = None,
     ) -> None:
         EzPickle.__init__(
-            self, physics=physics, scenario=scenario, n_stones=n_stones, stones=stones,
+            self, gait=gait, physics=physics, scenario=scenario, n_stones=n_stones, stones=stones,
             random_stone_config=random_stone_config, payload_range=payload_range,
             payload_offset_range=payload_offset_range, observe_payload=observe_payload,
             forward_reward_weight=forward_reward_weight,
@@ -252,6 +256,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         )
         _check_choice("physics", physics, PHYSICS)
         _check_choice("scenario", scenario, SCENARIOS)
+        if gait is not None and not isinstance(gait, Gait):
+            raise ValueError(f"gait must be a Gait or None, got {type(gait).__name__}")
         if stones is not None and not isinstance(stones, StoneSequence):
             raise ValueError("stones must be a StoneSequence or None, got "
                              f"{type(stones).__name__}")
@@ -314,7 +320,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
 
         # The starting state: the gait's post-impact fixed point (nominal robot).
-        self.gait = load_gait()
+        self.gait = gait if gait is not None else load_gait()
         self._nominal = RabbitModel()
         self._q0, self._qd0, self.gait_step_length = _post_impact_fixed_point(
             self.gait, self._nominal

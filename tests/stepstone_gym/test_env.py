@@ -422,3 +422,35 @@ def test_info_reports_the_footstep_barriers():
     assert info["barriers"]["h1"] == pytest.approx(h1)
     assert info["barriers"]["h2"] == pytest.approx(h2)
     assert h1 > 0.0 and h2 > 0.0  # the swing foot starts behind the stance foot
+
+
+def test_custom_gait_starts_the_episode_on_its_orbit():
+    from stepstone_gym.gait import Gait, load_gait
+
+    shipped = load_gait()
+    # A gait with the phase window shifted: the start state's phase follows the gait.
+    other = Gait(alpha=shipped.alpha, theta_plus=shipped.theta_plus - 0.01,
+                 theta_minus=shipped.theta_minus, info=shipped.info)
+    env = RabbitStonesEnv(physics="hybrid", gait=other, reset_noise_scale=0.0)
+    assert env.gait is other
+    obs, _ = env.reset(seed=0)
+    d = env.layout.decode(obs)
+    # The post-impact state of `other`'s pre-impact orbit point (in stance coordinates).
+    from stepstone_gym import robot
+    from stepstone_gym.model import RabbitModel
+
+    m = RabbitModel()
+    pre = d.stance.other
+    q = other.configuration(other.theta_minus, pre)
+    qd = other.velocity(other.theta_minus, np.sqrt(2 * other.info["zeta_minus"]), pre)
+    q, qd = m.pin(q, qd, pre, (0.0, 0.0))
+    qd_plus = m.impact(q, qd, d.stance).qd_plus
+    np.testing.assert_allclose(robot.to_westervelt(d.q, d.stance),
+                               robot.to_westervelt(q, d.stance), atol=1e-9)
+    np.testing.assert_allclose(robot.to_westervelt(d.qd, d.stance),
+                               robot.to_westervelt(qd_plus, d.stance), atol=1e-9)
+    shipped_env = RabbitStonesEnv(physics="hybrid", reset_noise_scale=0.0)
+    obs0, _ = shipped_env.reset(seed=0)
+    assert not np.allclose(obs0, obs)  # a different gait, a different start
+    with pytest.raises(ValueError):
+        RabbitStonesEnv(physics="hybrid", gait="walk fast")
