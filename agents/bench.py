@@ -35,7 +35,7 @@ def _time_calls(fn: Callable[[], object], n: int) -> list[float]:
     return out
 
 
-def bench_controller_tick(controller: HZDController, steps: int) -> tuple[dict, list]:
+def bench_controller_tick(controller: HZDController, steps: int) -> dict:
     """Per-tick time of ``controller.control`` (model query + QP build + solve).
 
     Measured on the states that a walk of ``steps`` steps visits.
@@ -52,7 +52,7 @@ def bench_controller_tick(controller: HZDController, steps: int) -> tuple[dict, 
         t0 = time.perf_counter()
         controller.control(q, qd, stance)
         samples.append(time.perf_counter() - t0)
-    return _stats_us(samples), states
+    return _stats_us(samples)
 
 
 def bench_hybrid_realtime(controller: HZDController, steps: int) -> float:
@@ -125,8 +125,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results: dict = {"machine": {"python": platform.python_version(),
                                  "processor": platform.processor() or platform.machine()}}
     controller = HZDController()
-    tick, _ = bench_controller_tick(controller, steps)
-    results["clf_qp_tick_us"] = tick
+    results["clf_qp_tick_us"] = bench_controller_tick(controller, steps)
     results["hybrid_realtime_factor"] = bench_hybrid_realtime(controller, steps)
     n = 3 if quick else 10
     results["robust_qp_tick_us"] = bench_robust_tick(None, n)

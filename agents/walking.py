@@ -1,27 +1,27 @@
-"""Closed-loop walking on the rigid hybrid model: runs, per-step summaries, Poincare maps.
+"""Closed-loop walking on the rigid hybrid model itself: verification tools.
 
-One code path serves ``stepstone walk``, ``stepstone gait verify`` and the tests:
-:func:`start_state` puts the robot on the gait's post-impact fixed point,
-:func:`walk` runs an :class:`~agents.hzd.HZDController` on a
-:class:`~stepstone_gym.hybrid.HybridSimulator` and logs a
-:class:`~stepstone_gym.hybrid.Trajectory`, :func:`step_summaries` reduces it per step.
+``stepstone walk`` and ``stepstone reproduce`` run through the environment
+(:mod:`agents.experiment`). This module drives a
+:class:`~stepstone_gym.hybrid.HybridSimulator` directly, where exact state restarts
+are needed: :func:`start_state` puts the robot on the gait's post-impact fixed point,
+:func:`walk` runs an :class:`~agents.hzd.HZDController` and logs a
+:class:`~stepstone_gym.hybrid.Trajectory`, :func:`step_summaries` reduces it per step,
+:func:`poincare_map` and :func:`verify_gait` serve ``stepstone gait verify``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from tqdm import tqdm
 
-from agents.hzd import HZDController, HZDOutput
+from agents.hzd import HZDController
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait
 from stepstone_gym.hybrid import HybridSimulator, Trajectory
 from stepstone_gym.model import GRAVITY, RabbitModel
 from stepstone_gym.robot import Leg
-from stepstone_gym.stones import StoneSequence
 
 
 def start_state(gait: Gait, model: RabbitModel) -> tuple[np.ndarray, np.ndarray, Leg, float]:
@@ -50,27 +50,14 @@ class StepSummary:
     peak_torque_Nm: float
     min_N_over_mg: float
     max_F_over_N: float
-    window_m: tuple[float, float] | None = None
-    landing_m: float | None = None
-    margin_m: float | None = None
-    infeasible_ticks: int = 0
-
-    def to_dict(self) -> dict:
-        """JSON-ready dictionary."""
-        return {k: v for k, v in self.__dict__.items()}
 
 
 @dataclass
 class WalkResult:
-    """A logged walk: the trajectory and the controller's per-tick diagnostics."""
+    """A logged walk and whether the controller fell back (QP failed) per tick."""
 
     trajectory: Trajectory
-    qp_relaxed: np.ndarray  # (n,) bool: the QP needed slack (infeasible as posed)
     qp_failed: np.ndarray  # (n,) bool: fallback torque applied
-    solve_time_s: np.ndarray  # (n,)
-    V: np.ndarray  # (n,)
-    barriers: np.ndarray | None  # (n, 4): h1, h2, B1, B2 (footstep constraints on)
-    windows: np.ndarray | None  # (n, 2): l_min, l_max relative to the stance foot
     mass: float  # of the simulated robot, kg
 
 
@@ -78,34 +65,26 @@ def walk(
     controller: HZDController,
     sim: HybridSimulator,
     steps: int,
-    stones: StoneSequence | None = None,
     progress: bool = False,
     max_time: float | None = None,
-    on_tick: Callable[[HZDOutput], None] | None = None,
 ) -> WalkResult:
     """Walk ``steps`` steps (or until a failure) from the simulator's current state.
 
     Args:
-        controller: the controller (its nominal model, gait, QP).
+        controller: the controller (its nominal model, gait, QP), without footstep
+            constraints (there are no stones here).
         sim: the simulated robot, already reset.
         steps: number of touchdowns to walk.
-        stones: stone sequence; its step i window is given to the controller during
-            step i (required when the controller's footstep constraints are on).
         progress: show a progress bar.
         max_time: stop after this much simulated time, s (default 3 s per step).
-        on_tick: optional callback with every controller output.
     """
-    if stones is not None and len(stones) < steps:
-        raise ValueError(f"{steps} steps need {steps} stones, got {len(stones)}")
     max_time = 3.0 * steps if max_time is None else max_time
     log: dict[str, list] = {k: [] for k in
-                            ("t", "q", "qd", "u", "lam", "stance", "swing", "tau", "relaxed",
-                             "failed", "time", "V", "bar", "win")}
+                            ("t", "q", "qd", "u", "lam", "stance", "swing", "tau", "failed")}
     events = []
     bar = tqdm(total=steps, desc="walking", unit="step", disable=not progress)
     while sim.steps < steps and sim.t < max_time:
-        window = stones.window(sim.steps, sim.tau) if stones is not None else None
-        out = controller.control(sim.q, sim.qd, sim.stance, window)
+        out = controller.control(sim.q, sim.qd, sim.stance)
         p_sw, _ = sim.model.swing_foot(sim.q, sim.qd, sim.stance)
         log["t"].append(sim.t)
         log["q"].append(sim.q)
@@ -116,16 +95,7 @@ def walk(
         res = sim.step(out.u)
         log["u"].append(out.u)
         log["lam"].append(res.contact)
-        log["relaxed"].append(out.qp.status.value == "relaxed")
         log["failed"].append(out.fallback)
-        log["time"].append(out.qp.solve_time_s)
-        log["V"].append(out.V)
-        if out.barriers is not None:
-            log["bar"].append(out.barriers)
-        if window is not None:
-            log["win"].append((window.l_min, window.l_max))
-        if on_tick is not None:
-            on_tick(out)
         if res.touchdown is not None:
             events.append(res.touchdown)
             bar.update(1)
@@ -138,15 +108,10 @@ def walk(
         swing=np.array(log["swing"]), tau=np.array(log["tau"]), steps=events,
         failure=sim.failure,
     )
-    return WalkResult(
-        trajectory=traj, qp_relaxed=np.array(log["relaxed"]), qp_failed=np.array(log["failed"]),
-        solve_time_s=np.array(log["time"]), V=np.array(log["V"]),
-        barriers=np.array(log["bar"]) if log["bar"] else None,
-        windows=np.array(log["win"]) if log["win"] else None, mass=sim.model.mass,
-    )
+    return WalkResult(trajectory=traj, qp_failed=np.array(log["failed"]), mass=sim.model.mass)
 
 
-def step_summaries(result: WalkResult, stones: StoneSequence | None = None) -> list[StepSummary]:
+def step_summaries(result: WalkResult) -> list[StepSummary]:
     """Per-step figures of the completed steps of a walk."""
     traj = result.trajectory
     mg = result.mass * GRAVITY
@@ -155,18 +120,10 @@ def step_summaries(result: WalkResult, stones: StoneSequence | None = None) -> l
     for k, ev in enumerate(traj.steps):
         sel = idx == k
         N, F = traj.contact[sel, 1], traj.contact[sel, 0]
-        window = landing = margin = None
-        if stones is not None:
-            w = stones.window(k, ev.duration)
-            window = (w.l_min, w.l_max)
-            landing = ev.step_length
-            margin = min(landing - w.l_min, w.l_max - landing)
         out.append(StepSummary(
             index=k, step_length_m=ev.step_length, duration_s=ev.duration,
             peak_torque_Nm=float(np.abs(traj.u[sel]).max()),
             min_N_over_mg=float(N.min() / mg), max_F_over_N=float(np.max(np.abs(F / N))),
-            window_m=window, landing_m=landing, margin_m=margin,
-            infeasible_ticks=int(result.qp_relaxed[sel].sum() + result.qp_failed[sel].sum()),
         ))
     return out
 
