@@ -213,7 +213,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                     gait=load_gait(args.gait) if args.gait else None)
     env = unc.envelope()
     for name, b in env.items():
-        r = b.radius()
+        r = b.box()
         print(f"{name:>8}: |Delta1| <= {np.abs(np.r_[b.Delta1_lo, b.Delta1_hi]).max():9.3g}   "
               f"max Delta2 radius {r.Delta2_max.max():.3g}   (envelope over {len(unc.bins)} "
               "phase bins)")

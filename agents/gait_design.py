@@ -62,12 +62,15 @@ class GaitSpec:
     min_lift_velocity: float = 0.05  # old stance foot, per unit theta_dot_minus
     max_iter: int = 200
     initial_step_length: float = 0.40  # of the hand-built initial guess
+    restarts: int = 3  # SLSQP restarts after a stalled line search
 
     def __post_init__(self) -> None:
         if self.degree < 4:
             raise ValueError("degree must be >= 4")
         if self.grid < 4:
             raise ValueError("grid must be >= 4")
+        if self.restarts < 0:
+            raise ValueError("restarts must be >= 0")
         for lo, hi in (self.step_length, self.speed):
             if not 0.0 < lo < hi:
                 raise ValueError("ranges must satisfy 0 < low < high")
@@ -260,6 +263,7 @@ class _Memo:
         self.mg = model.mass * GRAVITY
         self._key: bytes | None = None
         self._val: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.best: tuple[float, np.ndarray] | None = None  # best feasible point seen
 
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         key = x.tobytes()
@@ -280,8 +284,15 @@ class _Memo:
                 h_minus = p_sw[STANCE.other, 1] - p_sw[STANCE, 1]
                 self._val = (ev.effort / 1e3, constraint_vector(ev, self.spec, self.mg),
                              np.array([h_minus * 10]))
+                if _feasible(self._val) and (self.best is None or self._val[0] < self.best[0]):
+                    self.best = (self._val[0], x.copy())
             self._key = key
         return self._val
+
+
+def _feasible(val: tuple[float, np.ndarray, np.ndarray]) -> bool:
+    """Whether a memo value meets every design constraint (to 1e-6)."""
+    return bool(np.all(val[1] >= -1e-6) and np.all(np.abs(val[2]) < 1e-6))
 
 
 def optimize_gait(
@@ -297,21 +308,38 @@ def optimize_gait(
     memo = _Memo(spec, model)
     x0 = (initial_guess(spec.degree, spec.initial_step_length) if x0 is None
           else np.asarray(x0, dtype=float))
-    res = minimize(
-        lambda x: memo(x)[0], x0, method="SLSQP",
-        constraints=[{"type": "ineq", "fun": lambda x: memo(x)[1]},
-                     {"type": "eq", "fun": lambda x: memo(x)[2]}],
-        options={"maxiter": spec.max_iter, "ftol": 1e-9, "disp": verbose},
-    )
-    gait = assemble_gait(res.x, spec.degree, model)
+    # The effort of a poor start point can be 1e4 times the optimum's; scaled to 1 there,
+    # the objective no longer swamps the constraints in SLSQP's first line searches.
+    scale = memo(x0)[0]
+    start, iterations = x0, 0
+    for _ in range(spec.restarts + 1):
+        res = minimize(
+            lambda x: memo(x)[0] / scale, start, method="SLSQP",
+            constraints=[{"type": "ineq", "fun": lambda x: memo(x)[1]},
+                         {"type": "eq", "fun": lambda x: memo(x)[2]}],
+            options={"maxiter": spec.max_iter, "ftol": 1e-9, "disp": verbose},
+        )
+        iterations += int(res.nit)
+        # SLSQP's finite-difference line search can stall on round-off (exit mode 8,
+        # "positive directional derivative"); restart it, with a fresh quasi-Newton
+        # matrix, from the best feasible point seen so far.
+        if res.success or res.status != 8:
+            break
+        nxt = res.x if memo.best is None else memo.best[1]
+        if np.array_equal(nxt, start):
+            break
+        start = nxt
+    x = res.x
+    if not _feasible(memo(x)) and memo.best is not None:
+        x = memo.best[1]  # SLSQP ended infeasible: keep the best feasible iterate
+    gait = assemble_gait(x, spec.degree, model)
     ev = evaluate_orbit(gait, model, spec.grid)
-    ok = bool(np.all(constraint_vector(ev, spec, memo.mg) >= -1e-6)
-              and abs(memo(res.x)[2][0]) < 1e-6)
+    ok = _feasible(memo(x))
     info = {
         "design": asdict(spec),
         "optimizer": {"success": bool(res.success), "message": str(res.message),
-                      "iterations": int(res.nit)},
-        "decision_vector": [float(v) for v in res.x],
+                      "iterations": iterations},
+        "decision_vector": [float(v) for v in x],
         "zeta_minus": float(ev.zeta[-1]),
     }
     gait = Gait(alpha=gait.alpha, theta_plus=gait.theta_plus, theta_minus=gait.theta_minus,

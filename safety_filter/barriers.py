@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from safety_filter.exceptions import InvalidInputError
 from stepstone_gym.footstep import R1_DEFAULT, R2_DEFAULT, footstep_barriers
@@ -126,7 +127,7 @@ class TwoCircleBarrier:
         """Both ECBF rows ``a + b mu >= 0`` in one pass (the 1 kHz path).
 
         The same chain rule as :func:`safety_filter.ecbf.tv_ecbf_row` applied to
-        :meth:`upper` and :meth:`lower` (a test checks they agree), in scalar
+        :meth:`upper` and :meth:`lower` (a test checks they agree), as compiled scalar
         arithmetic: two barriers do not amortize numpy's per-call overhead.
 
         Args:
@@ -141,33 +142,46 @@ class TwoCircleBarrier:
         Returns:
             a (2,), b (2, m), w = grad_p h (2, 2) and (h1, h2, B1, B2).
         """
-        l_f, h_f = float(p[0]), float(p[1])
-        vx, vz = float(p_dot[0]), float(p_dot[1])
-        l_min, l_max, l_min_dot, l_max_dot, l_min_ddot, l_max_ddot = window
-        v2 = vx * vx + vz * vz
-        gg, g_sum = gamma * gamma1, gamma + gamma1
-        # h1: inside O1.
-        ux, uz = self.R1 + l_f, h_f
-        rho1 = math.hypot(ux, uz)
-        h1 = self.R1 + l_max - rho1
-        g1x, g1z = -ux / rho1, -uz / rho1
-        uv = ux * vx + uz * vz
-        h1_dot = l_max_dot + g1x * vx + g1z * vz
-        a1 = l_max_ddot - (v2 / rho1 - uv * uv / rho1**3) + (g_sum * h1_dot + gg * h1)
-        # h2: outside O2 (centre l_min/2 ahead, R2 below the ground).
-        half, half_dot, half_ddot = 0.5 * l_min, 0.5 * l_min_dot, 0.5 * l_min_ddot
-        wx, wz = l_f - half, self.R2 + h_f
-        rho2 = math.hypot(wx, wz)
-        r0 = math.hypot(self.R2, half)
-        h2 = rho2 - r0
-        g2x, g2z = wx / rho2, wz / rho2
-        dh_da = -g2x - half / r0
-        d2h_da2 = wz * wz / rho2**3 - self.R2**2 / r0**3
-        wv = wx * vx + wz * vz
-        h2_dot = dh_da * half_dot + g2x * vx + g2z * vz
-        mixed = half_dot * (-wz * wz * vx + wz * wx * vz) / rho2**3  # h_pt . p_dot
-        a2 = (d2h_da2 * half_dot**2 + dh_da * half_ddot + 2.0 * mixed
-              + (v2 / rho2 - wv * wv / rho2**3) + (g_sum * h2_dot + gg * h2))
-        w = np.array([[g1x, g1z], [g2x, g2z]])
-        a = np.array([a1, a2]) + w @ pdd0
-        return a, w @ Pdd, w, (h1, h2, h1_dot + gamma1 * h1, h2_dot + gamma1 * h2)
+        a, b, w, h1, h2, B1, B2 = _ecbf_rows(
+            self.R1, self.R2, p, p_dot, pdd0, Pdd, window, gamma1, gamma)
+        return a, b, w, (h1, h2, B1, B2)
+
+
+@njit(cache=True)
+def _ecbf_rows(R1, R2, p, p_dot, pdd0, Pdd, window, gamma1, gamma):
+    """Kernel of :meth:`TwoCircleBarrier.ecbf_rows`: a, b, w, h1, h2, B1, B2."""
+    l_f, h_f = p[0], p[1]
+    vx, vz = p_dot[0], p_dot[1]
+    l_min, l_max, l_min_dot, l_max_dot, l_min_ddot, l_max_ddot = window
+    v2 = vx * vx + vz * vz
+    gg, g_sum = gamma * gamma1, gamma + gamma1
+    # h1: inside O1.
+    ux, uz = R1 + l_f, h_f
+    rho1 = math.hypot(ux, uz)
+    h1 = R1 + l_max - rho1
+    g1x, g1z = -ux / rho1, -uz / rho1
+    uv = ux * vx + uz * vz
+    h1_dot = l_max_dot + g1x * vx + g1z * vz
+    a1 = l_max_ddot - (v2 / rho1 - uv * uv / rho1**3) + (g_sum * h1_dot + gg * h1)
+    # h2: outside O2 (centre l_min/2 ahead, R2 below the ground).
+    half, half_dot, half_ddot = 0.5 * l_min, 0.5 * l_min_dot, 0.5 * l_min_ddot
+    wx, wz = l_f - half, R2 + h_f
+    rho2 = math.hypot(wx, wz)
+    r0 = math.hypot(R2, half)
+    h2 = rho2 - r0
+    g2x, g2z = wx / rho2, wz / rho2
+    dh_da = -g2x - half / r0
+    d2h_da2 = wz * wz / rho2**3 - R2**2 / r0**3
+    wv = wx * vx + wz * vz
+    h2_dot = dh_da * half_dot + g2x * vx + g2z * vz
+    mixed = half_dot * (-wz * wz * vx + wz * wx * vz) / rho2**3  # h_pt . p_dot
+    a2 = (d2h_da2 * half_dot**2 + dh_da * half_ddot + 2.0 * mixed
+          + (v2 / rho2 - wv * wv / rho2**3) + (g_sum * h2_dot + gg * h2))
+    w = np.array([[g1x, g1z], [g2x, g2z]])
+    a = np.array([a1 + g1x * pdd0[0] + g1z * pdd0[1], a2 + g2x * pdd0[0] + g2z * pdd0[1]])
+    m = Pdd.shape[1]
+    b = np.empty((2, m))
+    for k in range(m):
+        b[0, k] = g1x * Pdd[0, k] + g1z * Pdd[1, k]
+        b[1, k] = g2x * Pdd[0, k] + g2z * Pdd[1, k]
+    return a, b, w, h1, h2, h1_dot + gamma1 * h1, h2_dot + gamma1 * h2

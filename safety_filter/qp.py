@@ -35,6 +35,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from safety_filter import kernels
 from safety_filter.exceptions import InvalidInputError, SolverError
 
 try:
@@ -149,9 +150,7 @@ class QPBackend(abc.ABC):
         # Work buffers reused every call, so the hot path allocates only the solution.
         self._l = np.empty(self.m)
         self._u = np.empty(self.m)
-        self._Ax = np.empty(self.m)
         self._tmp = np.empty(self.m)
-        self._Hx = np.empty(self.n)
 
     def solve(
         self,
@@ -244,8 +243,7 @@ class QPBackend(abc.ABC):
         f: np.ndarray,
         A: np.ndarray,
     ) -> QPSolution:
-        np.dot(H, x, out=self._Hx)
-        objective = 0.5 * float(x.dot(self._Hx)) + float(f.dot(x))
+        objective, max_violation = kernels.residuals(H, f, A, self._l, self._u, x)
         # NaN/inf anywhere in x reaches the objective (0 * nan is nan), so this one
         # scalar test replaces a pass over x.
         if not math.isfinite(objective):
@@ -254,17 +252,12 @@ class QPBackend(abc.ABC):
             max_violation = math.inf
             objective = math.nan
         else:
-            np.dot(A, x, out=self._Ax)
-            np.subtract(self._l, self._Ax, out=self._tmp)
-            below = _max(self._tmp)
-            np.subtract(self._Ax, self._u, out=self._tmp)
-            max_violation = max(below, _max(self._tmp), 0.0)
             # The absolute violation bounds the relative one (scale >= 1), so the scaled
             # test is needed only on the rare ticks where the absolute one fails.
             if (
                 status is QPStatus.SOLVED
                 and max_violation > self.feas_tol
-                and self._relative_violation() > self.feas_tol
+                and self._relative_violation(A, x) > self.feas_tol
             ):
                 status = QPStatus.INACCURATE
         x.setflags(write=False)
@@ -277,10 +270,11 @@ class QPBackend(abc.ABC):
             objective=objective,
         )
 
-    def _relative_violation(self) -> float:
-        """Max bound violation of the last ``A x``, each row scaled by max(1, |bound|)."""
-        below = (self._l - self._Ax) / np.maximum(np.abs(self._l), 1.0)
-        above = (self._Ax - self._u) / np.maximum(np.abs(self._u), 1.0)
+    def _relative_violation(self, A: np.ndarray, x: np.ndarray) -> float:
+        """Max bound violation of ``A x``, each row scaled by max(1, |bound|)."""
+        Ax = A @ x
+        below = (self._l - Ax) / np.maximum(np.abs(self._l), 1.0)
+        above = (Ax - self._u) / np.maximum(np.abs(self._u), 1.0)
         return float(max(below.max(), above.max()))
 
     def _no_solution(self) -> np.ndarray:

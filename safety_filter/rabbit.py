@@ -97,11 +97,13 @@ class ChannelBounds:
         """Centre of the Delta2 box, (k, 4)."""
         return 0.5 * (self.Delta2_lo + self.Delta2_hi)
 
-    def radius(self) -> Uncertainty:
-        """The symmetric part, for the QP core."""
+    def box(self) -> Uncertainty:
+        """The same box as centre and radii, for the QP core."""
         return Uncertainty(
             Delta1_max=0.5 * (self.Delta1_hi - self.Delta1_lo),
             Delta2_max=0.5 * (self.Delta2_hi - self.Delta2_lo),
+            Delta1_center=self.Delta1_center,
+            Delta2_center=self.Delta2_center,
         )
 
 
@@ -156,8 +158,8 @@ class RabbitUncertainty:
         return out
 
     def cores(self) -> dict[str, Uncertainty]:
-        """Channel -> the envelope's symmetric radius box (configures the QP core)."""
-        return {name: b.radius() for name, b in self.envelope().items()}
+        """Channel -> the envelope's box (configures the QP core's structure)."""
+        return {name: b.box() for name, b in self.envelope().items()}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary."""
@@ -358,8 +360,8 @@ class RabbitConstraints:
 
     Args:
         settings: the constraint parameters.
-        uncertainty: calibrated bounds; their box centres are added to the rows
-            (robust mode). None: nominal rows.
+        uncertainty: calibrated bounds, handed to the QP core bin by bin (robust mode).
+            None: nominal rows only.
     """
 
     def __init__(self, settings: ConstraintSettings,
@@ -368,10 +370,8 @@ class RabbitConstraints:
         self.barrier = TwoCircleBarrier(settings.R1, settings.R2)
         self.uncertainty = uncertainty
         self._bin = -1  # none selected yet: the first set_phase returns every box
-        # Per bin: channel -> (centre of Delta1, centre of Delta2, radius box for the core).
         self._boxes = [] if uncertainty is None else [
-            {name: (b.Delta1_center, b.Delta2_center, b.radius()) for name, b in bin_.items()}
-            for bin_ in uncertainty.bins
+            {name: b.box() for name, b in bin_.items()} for bin_ in uncertainty.bins
         ]
         if uncertainty is not None and settings.k_f != K_F:
             raise ValueError(f"the calibrated contact channel is for k_f = {K_F}")
@@ -384,8 +384,8 @@ class RabbitConstraints:
         """Select the uncertainty bin of phase s.
 
         Returns:
-            Channel -> the radius box to hand to the QP core from this tick on; empty
-            when the bin is unchanged (or without uncertainty).
+            Channel -> the box to hand to the QP core from this tick on; empty when the
+            bin is unchanged (or without uncertainty).
         """
         if self.uncertainty is None:
             return {}
@@ -393,21 +393,7 @@ class RabbitConstraints:
         if k == self._bin:
             return {}
         self._bin = k
-        return {name: box[2] for name, box in self._boxes[k].items()}
-
-    def _centre(self, channel: str, a, b, w, sign: float = 1.0):
-        """Add the box centre's known effect to rows.
-
-        For rows whose uncertain part is ``sign * w . Delta``; the core then handles the
-        symmetric radius.
-        """
-        if self.uncertainty is None:
-            return a, b, w
-        if self._bin < 0:
-            raise RuntimeError("call set_phase(s) before building robust rows")
-        c1, c2, _ = self._boxes[self._bin][channel]
-        ws = sign * w
-        return a + ws @ c1, b + ws @ c2, w
+        return self._boxes[k]
 
     def footstep(self, sd: StanceDynamics, u_star: np.ndarray, U: np.ndarray,
                  window: StoneWindow):
@@ -426,7 +412,7 @@ class RabbitConstraints:
              window.l_min_ddot, window.l_max_ddot),
             s.gamma1, s.gamma,
         )
-        return self._centre("swing", a, b, w), values
+        return (a, b, w), values
 
     def contact(self, sd: StanceDynamics, u_star: np.ndarray, U: np.ndarray):
         """Rows of N >= delta_N and |F| <= k_f N (3 rows).
@@ -437,17 +423,15 @@ class RabbitConstraints:
             U: (LgLf_y)^-1, (4, 4).
         """
         W = self._W_contact
-        return self._centre("contact", W @ (sd.c + sd.d @ u_star) + self._a_contact,
-                            W @ (sd.d @ U), self._I3)
+        return W @ (sd.c + sd.d @ u_star) + self._a_contact, W @ (sd.d @ U), self._I3
 
     def clf(self, Lf_V: float, Lg_V: np.ndarray, V: float, lam: float):
         """The CLF row ``-(V_dot + lambda V) + delta >= 0`` with its output-channel weight.
 
-        The row's uncertain part is ``-Lg_V . (Delta1 + Delta2 mu)``.
+        The row's uncertain part is ``-Lg_V . (Delta1 + Delta2 mu)`` (the QP core's CLF
+        convention).
         """
-        a, b, w = self._centre("output", np.array([-(Lf_V + lam * V)]), -Lg_V[None, :],
-                               Lg_V[None, :], sign=-1.0)
-        return float(a[0]), b[0], w[0]
+        return -(Lf_V + lam * V), -Lg_V, Lg_V
 
 
 @dataclass(frozen=True)

@@ -18,19 +18,22 @@ A *channel* is a vector quantity ``z`` in R^k that the nominal model predicts af
 ``mu`` (the outputs' second derivative, a task acceleration, ...). The true value is::
 
     z_true(mu) = z_nom(mu) + Delta1 + Delta2 @ mu,
-    |Delta1_i| <= Delta1_max_i,   |Delta2_ij| <= Delta2_max_ij          (box bounds)
+    |Delta1_i - C1_i| <= Delta1_max_i,   |Delta2_ij - C2_ij| <= Delta2_max_ij    (boxes)
 
 which is eq. (29)-(30) (and (35) for the virtual-input constraints) with the unknown
-matrices bounded entry-wise. A constraint row whose uncertain part is ``w . (z_true -
-z_nom)`` reads ``r(mu) = a + b . mu + w . (Delta1 + Delta2 mu) >= 0``. Over the box the
-worst case is attained entry by entry, ``Delta1_i = -sign(w_i) Delta1_max_i`` and
-``Delta2_ij = -sign(w_i mu_j) Delta2_max_ij``::
+matrices bounded entry-wise, in boxes of centres ``C1 = Delta1_center``, ``C2 =
+Delta2_center`` (zero by default: symmetric boxes; a calibrated model error is rarely
+centred on zero). A constraint row whose uncertain part is ``w . (z_true - z_nom)``
+reads ``r(mu) = a + b . mu + w . (Delta1 + Delta2 mu) >= 0``. The centre's part is
+known, ``a' = a + w . C1``, ``b' = b + w @ C2``; over the rest of the box the worst case
+is attained entry by entry, ``Delta1_i - C1_i = -sign(w_i) Delta1_max_i`` and
+``Delta2_ij - C2_ij = -sign(w_i mu_j) Delta2_max_ij``::
 
-    min_Delta r(mu) = a + b . mu - |w| . Delta1_max - (|w| @ Delta2_max) . |mu|.
+    min_Delta r(mu) = a' + b' . mu - |w| . Delta1_max - (|w| @ Delta2_max) . |mu|.
 
 The last term is concave in ``mu``; since its coefficient ``c = |w| @ Delta2_max`` is
 >= 0, introducing auxiliary variables ``s`` (m_in,) with ``s >= mu, s >= -mu`` and
-requiring ``a + b . mu - |w| . Delta1_max - c . s >= 0`` is an exact linear
+requiring ``a' + b' . mu - |w| . Delta1_max - c . s >= 0`` is an exact linear
 representation: for a given ``mu`` such an ``s`` exists iff the robust condition holds
 (take ``s = |mu|``; a larger ``s`` only hurts). So the robust problem is still a QP
 (Remark 2). The variables ``s`` exist only if some channel in use has a nonzero
@@ -38,7 +41,8 @@ representation: for a given ``mu`` such an ``s`` exists iff the robust condition
 
 The CLF (eq. 13-17): ``V_dot = Lf_V + Lg_V . (mu + Delta1 + Delta2 mu)`` on the output
 channel (k = m_in), so the condition ``V_dot + lambda V <= delta`` is passed as the row
-``a = -(Lf_V + lambda V)``, ``b = -Lg_V``, ``w = Lg_V``, ``a + b . mu + delta >= 0``.
+``a = -(Lf_V + lambda V)``, ``b = -Lg_V``, ``w = Lg_V``, ``a + b . mu + delta >= 0``,
+whose uncertain part is ``-w . (Delta1 + Delta2 mu)`` (the centre enters with a minus).
 The input bounds carry no uncertainty: ``u`` is what we command. The explicit-time terms
 of time-varying barriers carry none either (Remark 3, see :mod:`safety_filter.ecbf`).
 
@@ -75,6 +79,7 @@ from typing import Literal
 
 import numpy as np
 
+from safety_filter import kernels
 from safety_filter.exceptions import InfeasibleQPError, InvalidInputError, SolverError
 from safety_filter.qp import (
     DEFAULT_BACKEND,
@@ -92,6 +97,7 @@ RESERVED_NAMES = ("clf", "input")
 _max = np.maximum.reduce
 _min = np.minimum.reduce
 _sum = np.add.reduce
+_F64 = np.dtype(np.float64)
 
 
 class FilterStatus(enum.Enum):
@@ -123,16 +129,20 @@ def _frozen_array(name: str, value: object, ndim: int) -> np.ndarray:
 class Uncertainty:
     """Box bounds on the uncertainty of one channel ``z`` in R^k.
 
-    ``z_true = z_nom + Delta1 + Delta2 @ mu`` with ``|Delta1_i| <= Delta1_max_i`` and
-    ``|Delta2_ij| <= Delta2_max_ij``.
+    ``z_true = z_nom + Delta1 + Delta2 @ mu`` with ``|Delta1_i - Delta1_center_i| <=
+    Delta1_max_i`` and ``|Delta2_ij - Delta2_center_ij| <= Delta2_max_ij``.
 
     Attributes:
-        Delta1_max: Bounds on the input-independent error, shape (k,), finite, >= 0.
-        Delta2_max: Bounds on the input-gain error, shape (k, m_in), finite, >= 0.
+        Delta1_max: Radii of the input-independent error, shape (k,), finite, >= 0.
+        Delta2_max: Radii of the input-gain error, shape (k, m_in), finite, >= 0.
+        Delta1_center: Centre of the Delta1 box, shape (k,), finite; default zeros.
+        Delta2_center: Centre of the Delta2 box, shape (k, m_in), finite; default zeros.
     """
 
     Delta1_max: np.ndarray
     Delta2_max: np.ndarray
+    Delta1_center: np.ndarray | None = None
+    Delta2_center: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         Delta1_max = _frozen_array("Delta1_max", self.Delta1_max, 1)
@@ -142,8 +152,22 @@ class Uncertainty:
                 f"Delta2_max must have {Delta1_max.shape[0]} rows like Delta1_max, "
                 f"got shape {Delta2_max.shape}"
             )
+        centres = []
+        for name, value, radius in (("Delta1_center", self.Delta1_center, Delta1_max),
+                                    ("Delta2_center", self.Delta2_center, Delta2_max)):
+            centre = np.zeros(radius.shape) if value is None else np.array(value, dtype=float)
+            if centre.shape != radius.shape:
+                raise InvalidInputError(
+                    f"{name} must have the shape of its radii {radius.shape}, got {centre.shape}"
+                )
+            if not np.isfinite(centre).all():
+                raise InvalidInputError(f"{name} must be finite")
+            centre.setflags(write=False)
+            centres.append(centre)
         object.__setattr__(self, "Delta1_max", Delta1_max)
         object.__setattr__(self, "Delta2_max", Delta2_max)
+        object.__setattr__(self, "Delta1_center", centres[0])
+        object.__setattr__(self, "Delta2_center", centres[1])
 
     @property
     def k(self) -> int:
@@ -343,11 +367,12 @@ class QPResult:
 
 @dataclass
 class _RowBlock:
-    """Position of a block of rows (a group or the CLF) and its robust-term buffers.
+    """Position of a block of rows (a group or the CLF) and its robust terms.
 
     ``k`` is the channel dimension (None without channel or when nominal mode names a
-    channel without bounds). The arrays are None when the block has no robust terms;
-    ``Delta2_max`` and ``c2`` are None when it has no ``|mu|`` terms.
+    channel without bounds). ``box`` is None when the block has no robust terms;
+    ``with_s`` says whether it has ``|mu|`` terms. ``sign`` is that of its uncertain
+    part, ``sign * w . (Delta1 + Delta2 mu)`` (-1 for the CLF).
     """
 
     name: str
@@ -356,14 +381,20 @@ class _RowBlock:
     r1: int
     channel: str | None
     k: int | None
-    Delta1_max: np.ndarray | None = None  # (k,)
-    Delta2_max: np.ndarray | None = None  # (k, m_in)
-    abs_w: np.ndarray | None = None  # (n_g, k): |w|
-    c1: np.ndarray | None = None  # (n_g,): |w| @ Delta1_max
-    c2: np.ndarray | None = None  # (n_g, m_in): |w| @ Delta2_max
+    sign: float = 1.0
+    box: Uncertainty | None = None
+    with_s: bool = False
+
+    @property
+    def robust(self) -> bool:
+        """Whether the rows carry worst-case terms."""
+        return self.box is not None
 
 
 def _as_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    # The 1 kHz path passes float64 arrays: accept them without a conversion call.
+    if type(value) is np.ndarray and value.dtype == _F64 and value.shape == shape:
+        return value
     array = np.asarray(value, dtype=np.float64)
     if array.shape != shape:
         raise InvalidInputError(f"{name} must have shape {shape}, got {array.shape}")
@@ -473,14 +504,11 @@ class RobustCBFCLFQP:
         config = self.config
         box = None if channel is None else config.uncertainty.get(channel)
         label = "clf" if name == "clf" else f"rows[{name!r}]"
-        block = _RowBlock(name, label, r0, r0 + n_rows, channel, None if box is None else box.k)
+        block = _RowBlock(name, label, r0, r0 + n_rows, channel, None if box is None else box.k,
+                          sign=-1.0 if name == "clf" else 1.0)
         if box is not None and config.robust:
-            block.Delta1_max = box.Delta1_max
-            block.abs_w = np.empty((n_rows, box.k))
-            block.c1 = np.empty(n_rows)
-            if self._needs_s and box.Delta2_max.any():
-                block.Delta2_max = box.Delta2_max
-                block.c2 = np.empty((n_rows, config.m_in))
+            block.box = box
+            block.with_s = self._needs_s and bool(box.Delta2_max.any())
         return block
 
     def update_uncertainty(self, channel: str, box: Uncertainty) -> None:
@@ -505,16 +533,12 @@ class RobustCBFCLFQP:
                 f"uncertainty[{channel!r}] must keep shape {old.Delta2_max.shape}, "
                 f"got {box.Delta2_max.shape}"
             )
-        for block in (*self._blocks, self._clf_block):
-            if block.channel != channel or block.Delta1_max is None:
-                continue
-            if block.Delta2_max is None and box.Delta2_max.any():
-                raise InvalidInputError(
-                    f"uncertainty[{channel!r}] was configured without Delta2 terms"
-                )
-            block.Delta1_max = box.Delta1_max
-            if block.Delta2_max is not None:
-                block.Delta2_max = box.Delta2_max
+        blocks = [b for b in (*self._blocks, self._clf_block)
+                  if b.channel == channel and b.robust]
+        if any(not b.with_s for b in blocks) and box.Delta2_max.any():
+            raise InvalidInputError(f"uncertainty[{channel!r}] was configured without Delta2 terms")
+        for block in blocks:
+            block.box = box
 
     def _build_relaxed(self) -> QPBackend:
         """Allocate the relaxed QP: the main QP plus one penalised slack per group row."""
@@ -683,26 +707,24 @@ class RobustCBFCLFQP:
                 raise InvalidInputError(f"{block.label}: no uncertainty channel, w must be None")
             return None
         if w is None:
-            if block.abs_w is not None:
+            if block.robust:
                 raise InvalidInputError(f"{block.label}: robust rows need w, got None")
             return None
         if block.k is not None:
             w = _as_array(f"{block.label}: w", w, (n_g, block.k))
-        return w if block.abs_w is not None else None
+        return w if block.robust else None
 
     def _fill(self, block: _RowBlock, a: np.ndarray, b: np.ndarray, w: np.ndarray | None) -> None:
         """Write one block of rows, with its robust terms when ``w`` is given."""
-        r0, r1, m_in = block.r0, block.r1, self.config.m_in
-        self._A[r0:r1, :m_in] = b
+        r0, r1 = block.r0, block.r1
         if w is None:
+            self._A[r0:r1, : self.config.m_in] = b
             np.negative(a, out=self._l[r0:r1])
             return
-        np.abs(w, out=block.abs_w)
-        np.dot(block.abs_w, block.Delta1_max, out=block.c1)
-        np.subtract(block.c1, a, out=self._l[r0:r1])
-        if block.c2 is not None:
-            np.dot(block.abs_w, block.Delta2_max, out=block.c2)
-            np.negative(block.c2, out=self._A[r0:r1, self._s0 : self._s0 + m_in])
+        box = block.box
+        kernels.robust_rows(self._A, self._l, r0, self._s0, a, b, w, block.sign,
+                            box.Delta1_center, box.Delta2_center, box.Delta1_max,
+                            box.Delta2_max, block.with_s)
 
     def _solve_relaxed(
         self,
@@ -766,7 +788,7 @@ class RobustCBFCLFQP:
         u_cmd += u0
         # The input bounds are hard: remove the solver's round-off (within its feasibility
         # tolerance, or the solve would not count as solved) instead of passing it on.
-        np.clip(u_cmd, u_min, u_max, out=u_cmd)
+        np.minimum(np.maximum(u_cmd, u_min, out=u_cmd), u_max, out=u_cmd)
         z = self._z
         z[:m_in] = mu
         if self._needs_s:
@@ -836,11 +858,11 @@ class RobustCBFCLFQP:
         for block in self._blocks:
             a, b, w = rows[block.name]
             named += [(f"{block.label}: a", a), (f"{block.label}: b", b)]
-            if block.abs_w is not None:
+            if block.robust:
                 named.append((f"{block.label}: w", w))
         if clf is not None:
             named += [("clf: a", clf[0]), ("clf: b", clf[1])]
-            if self._clf_block.abs_w is not None:
+            if self._clf_block.robust:
                 named.append(("clf: w", clf[2]))
         for name, value in named:
             if not np.isfinite(np.asarray(value, dtype=np.float64)).all():

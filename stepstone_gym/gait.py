@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from stepstone_gym import robot
 from stepstone_gym.model import StanceDynamics
@@ -89,11 +90,10 @@ class Gait:
         C1 = (C0 * powers)[:, 1:] / self.dtheta
         C2 = (C1 * powers[:-1])[:, 1:] / self.dtheta
         object.__setattr__(self, "_C", (C0, C1, C2))
-        object.__setattr__(self, "_pow", powers.astype(float))
         object.__setattr__(
             self, "_stance_maps",
-            tuple((robot.actuated_qpos(leg), robot.phase_row(leg), robot.output_matrix(leg))
-                  for leg in Leg),
+            tuple((np.asarray(robot.actuated_qpos(leg), dtype=np.int64), robot.phase_row(leg),
+                   robot.output_matrix(leg)) for leg in Leg),
         )
 
     @property
@@ -115,21 +115,11 @@ class Gait:
 
         Linear extrapolation along the end tangents outside s in [0, 1].
         """
-        s = self.phase(theta)
-        # Outside [0, 1] (a step shortened or stretched by the footstep constraints) the
-        # constraints continue along their end tangent instead of the polynomial, whose
-        # extrapolation bends away fast.
-        s_in = min(max(s, 0.0), 1.0)
-        sp = s_in**self._pow
-        C0, C1, C2 = self._C
-        h, dh = C0 @ sp, C1 @ sp[:-1]
-        if s_in != s:
-            return h + dh * (theta - self.theta_plus - s_in * self.dtheta), dh, 0.0 * dh
-        return h, dh, C2 @ sp[:-2]
+        return _desired(*self._C, self.theta_plus, self.dtheta, float(theta))
 
     def outputs(
         self, q: np.ndarray, qd: np.ndarray, stance: Leg
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
         """Outputs and their Jacobian.
 
         Args:
@@ -141,13 +131,8 @@ class Gait:
             y (4,) rad, y_dot (4,) rad/s, J_y (4, 7) with y_dot = J_y qd, the second
             derivative of h_d along theta times theta_dot^2 (4,), and theta (rad).
         """
-        idx, c, H0 = self._stance_maps[stance]
-        theta = float(c @ q)
-        theta_dot = float(c @ qd)
-        h, dh, ddh = self.desired(theta)
-        J_y = H0 - np.outer(dh, c)
-        y = q[idx] - h
-        return y, J_y @ qd, J_y, ddh * theta_dot**2, theta
+        return _outputs(*self._C, self.theta_plus, self.dtheta, *self._stance_maps[stance],
+                        np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
 
     def io_linearization(
         self, sd: StanceDynamics, q: np.ndarray, qd: np.ndarray
@@ -162,8 +147,9 @@ class Gait:
         Returns:
             y (4,), y_dot (4,), Lf2_y (4,) in rad/s^2, LgLf_y (4, 4) in rad/s^2 per N m.
         """
-        y, y_dot, J_y, curv, _ = self.outputs(q, qd, sd.stance)
-        return y, y_dot, J_y @ sd.a - curv, J_y @ sd.b
+        return _io_linearization(*self._C, self.theta_plus, self.dtheta,
+                                 *self._stance_maps[sd.stance], np.asarray(q, dtype=float),
+                                 np.asarray(qd, dtype=float), sd.a, sd.b)
 
     def configuration(self, theta: float, stance: Leg = Leg.LEFT) -> np.ndarray:
         """Angles on the zero dynamics at phase theta; root at (0, 0). qpos (7,)."""
@@ -223,3 +209,67 @@ def load_gait(path: str | Path | None = None) -> Gait:
     else:
         text = Path(path).read_text()
     return Gait.from_dict(json.loads(text))
+
+
+# ------------------------------------------------------------------ compiled evaluation
+# The controller evaluates the virtual constraints every tick: compiled, as the model's
+# terms are (stepstone_gym.planar), they cost a microsecond instead of ten.
+@njit(cache=True)
+def _horner(C, i, x):
+    acc = 0.0
+    for k in range(C.shape[1] - 1, -1, -1):
+        acc = acc * x + C[i, k]
+    return acc
+
+
+@njit(cache=True)
+def _desired(C0, C1, C2, theta_plus, dtheta, theta):
+    """h_d, dh_d/dtheta, d2h_d/dtheta2 (4,) each from the power-basis coefficients."""
+    s = (theta - theta_plus) / dtheta
+    # Outside [0, 1] (a step shortened or stretched by the footstep constraints) the
+    # constraints continue along their end tangent instead of the polynomial, whose
+    # extrapolation bends away fast.
+    s_in = min(max(s, 0.0), 1.0)
+    n = C0.shape[0]
+    h, dh, ddh = np.empty(n), np.empty(n), np.zeros(n)
+    for i in range(n):
+        h[i] = _horner(C0, i, s_in)
+        dh[i] = _horner(C1, i, s_in)
+        if s_in == s:
+            ddh[i] = _horner(C2, i, s_in)
+        else:
+            h[i] += dh[i] * (theta - theta_plus - s_in * dtheta)
+    return h, dh, ddh
+
+
+@njit(cache=True)
+def _outputs(C0, C1, C2, theta_plus, dtheta, idx, c, H0, q, qd):
+    theta = 0.0
+    theta_dot = 0.0
+    for k in range(q.shape[0]):
+        theta += c[k] * q[k]
+        theta_dot += c[k] * qd[k]
+    h, dh, ddh = _desired(C0, C1, C2, theta_plus, dtheta, theta)
+    n, nq = H0.shape
+    J_y = np.empty((n, nq))
+    y, y_dot = np.empty(n), np.zeros(n)
+    for i in range(n):
+        y[i] = q[idx[i]] - h[i]
+        for k in range(nq):
+            J_y[i, k] = H0[i, k] - dh[i] * c[k]
+            y_dot[i] += J_y[i, k] * qd[k]
+    return y, y_dot, J_y, ddh * theta_dot**2, theta
+
+
+@njit(cache=True)
+def _io_linearization(C0, C1, C2, theta_plus, dtheta, idx, c, H0, q, qd, a, b):
+    y, y_dot, J_y, curv, _ = _outputs(C0, C1, C2, theta_plus, dtheta, idx, c, H0, q, qd)
+    n, nq = J_y.shape
+    m = b.shape[1]
+    Lf2, LgLf = -curv, np.zeros((n, m))
+    for i in range(n):
+        for k in range(nq):
+            Lf2[i] += J_y[i, k] * a[k]
+            for j in range(m):
+                LgLf[i, j] += J_y[i, k] * b[k, j]
+    return y, y_dot, Lf2, LgLf

@@ -164,28 +164,10 @@ class HybridSimulator:
         self.failure = None
 
     # --------------------------------------------------------------- flow
-    def _rk4(self, q, qd, u, h, stance, k1v=None):
-        acc = self.model.acceleration
-        if k1v is None:
-            k1v, _ = acc(q, qd, u, stance)
-        k2v, _ = acc(q + 0.5 * h * qd, qd + 0.5 * h * k1v, u, stance)
-        qd2 = qd + 0.5 * h * k1v
-        qd3 = qd + 0.5 * h * k2v
-        k3v, _ = acc(q + 0.5 * h * qd2, qd3, u, stance)
-        qd4 = qd + h * k3v
-        k4v, _ = acc(q + h * qd3, qd4, u, stance)
-        q_new = q + h / 6 * (qd + 2 * qd2 + 2 * qd3 + qd4)
-        qd_new = qd + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
-        return q_new, qd_new
-
-    def _flow(self, q, qd, u, duration, stance, qdd0=None):
-        """RK4 flow over ``duration``; ``qdd0``: the acceleration at (q, qd) if known."""
-        n = self.config.substeps
-        h = duration / n
-        for _ in range(n):
-            q, qd = self._rk4(q, qd, u, h, stance, qdd0)
-            qdd0 = None
-        return self.model.pin(q, qd, stance, (self.foot_x, 0.0))
+    def _flow(self, q, qd, u, duration, stance):
+        """RK4 flow over ``duration`` (``config.substeps`` steps), pinned at the end."""
+        return self.model.flow(q, qd, u, duration, self.config.substeps, stance,
+                               (self.foot_x, 0.0))
 
     def _swing_height(self, q) -> tuple[float, float]:
         feet = self.model.foot_positions(q)
@@ -206,8 +188,8 @@ class HybridSimulator:
         if u.shape != (robot.NU,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be a finite array of shape (4,), got {u}")
         cfg = self.config
-        # The first RK4 stage at the tick's start also gives the contact force.
-        qdd0, lam = self.model.acceleration(self.q, self.qd, u, self.stance)
+        # The contact force at the tick's start decides lift-off and slip.
+        _, lam = self.model.acceleration(self.q, self.qd, u, self.stance)
         F, N = lam
         if N < 0.0:
             return self._fail(Failure.LIFTOFF, lam)
@@ -215,7 +197,7 @@ class HybridSimulator:
         # tolerance) must not read as a slip.
         if abs(F) > cfg.friction_coefficient * N * (1.0 + 1e-6) + 1e-6:
             return self._fail(Failure.SLIP, lam)
-        q1, qd1 = self._flow(self.q, self.qd, u, cfg.dt, self.stance, qdd0)
+        q1, qd1 = self._flow(self.q, self.qd, u, cfg.dt, self.stance)
         h1, l1 = self._swing_height(q1)
         event = None
         if h1 < 0.0 and self.tau + cfg.dt > cfg.min_step_time:

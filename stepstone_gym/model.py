@@ -1,10 +1,12 @@
-"""RABBIT's rigid-body model from the MJCF, through MuJoCo's own algorithms.
+"""RABBIT's rigid-body model from the MJCF.
 
-Everything here is computed from ``assets/rabbit.xml`` with MuJoCo's functions
-(``mj_fwdPosition``/``mj_fwdVelocity`` for the mass matrix factor and the bias
-forces, ``mj_fullM``, ``mj_solveM``, ``mj_jacSite``, ``mj_jacDot``): no hand-derived
-symbolic equations. The same class, instantiated with a payload, is the "true" robot;
-with the default zero payload it is a controller's nominal model.
+Everything here is computed from ``assets/rabbit.xml`` as MuJoCo compiles it: the
+per-tick terms (mass matrix, bias forces, foot Jacobians and ``Jdot qd``) by the
+compiled planar recursion of :mod:`stepstone_gym.planar` over the compiled model's
+arrays, which the tests check against MuJoCo's ``mj_fullM``, ``qfrc_bias``,
+``mj_jacSite`` and ``mj_jacDot``; energy and momentum by MuJoCo itself. No
+hand-derived symbolic equations. The same class, instantiated with a payload, is the
+"true" robot; with the default zero payload it is a controller's nominal model.
 
 Stance phase (one foot pinned). With the floating-base coordinates q (7,), the
 equations of motion are ``M qdd + bias = B u + J_st' lam`` with the pinned-foot
@@ -31,11 +33,12 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from stepstone_gym import robot
+from stepstone_gym import planar, robot
 from stepstone_gym.robot import Leg
 
 GRAVITY = 9.81  # m/s^2, as in the MJCF
 ROTOR_INERTIA = 50.0**2 * 3.32e-4  # kg m^2, reflected through the harmonic drive
+_ZERO_QD = np.zeros(robot.NQ)
 
 
 class StanceDynamics(NamedTuple):
@@ -109,33 +112,24 @@ class RabbitModel:
         xml_path: str | None = None,
     ) -> None:
         self.mj_model = mujoco.MjModel.from_xml_path(xml_path or robot.XML_PATH)
-        self.rotor_inertia = bool(rotor_inertia)
-        self.set_payload(payload_mass, payload_pos)
+        m = self.mj_model
         # The model layer evaluates rigid-body terms only: no contacts, no constraints.
-        self.mj_model.opt.disableflags |= (
+        m.opt.disableflags |= (
             mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
         )
-        self.mj_data = mujoco.MjData(self.mj_model)
-        m = self.mj_model
-        self._foot_site = tuple(
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in robot.FOOT_SITE
-        )
-        self._tibia_body = tuple(
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in robot.TIBIA_BODY
-        )
+        self.mj_data = mujoco.MjData(m)
+        foot_site = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in robot.FOOT_SITE]
+        # The feet as the kernels' sites 0 and 1 (Leg order): body (without the world)
+        # and position in the body frame.
+        self._sites = tuple((int(m.site_bodyid[s]) - 1, m.site_pos[s, [0, 2]].copy())
+                            for s in foot_site)
         self.B = np.zeros((robot.NQ, robot.NU))
         for i in range(m.nu):
             self.B[m.jnt_dofadr[m.actuator_trnid[i, 0]], i] = m.actuator_gear[i, 0]
-        # Views into MjData resolved once: attribute access builds a new view per call.
-        self._qpos, self._qvel = self.mj_data.qpos, self.mj_data.qvel
-        self._site_xpos, self._qfrc_bias = self.mj_data.site_xpos, self.mj_data.qfrc_bias
-        self._jacp = np.zeros((3, robot.NQ))
-        self._jacdot = np.zeros((3, robot.NQ))
+        self.B.setflags(write=False)
+        self.rotor_inertia = bool(rotor_inertia)
+        self.set_payload(payload_mass, payload_pos)
         self._M = np.zeros((robot.NQ, robot.NQ))
-        self._rhs = np.zeros((2 + robot.NU + 1, robot.NQ))
-        self._sol = np.zeros_like(self._rhs)
-        self._rhs3 = np.zeros((3, robot.NQ))
-        self._sol3 = np.zeros_like(self._rhs3)
 
     def set_payload(
         self, mass: float, pos: Sequence[float] = (0.0, robot.TORSO_COM_HEIGHT)
@@ -154,33 +148,31 @@ class RabbitModel:
             raise ValueError(f"payload_pos must be two finite numbers (x, z) in m, got {p}")
         apply_robot_options(self.mj_model, mass, p, self.rotor_inertia)
         self.payload_mass, self.payload_pos = mass, p
+        self.reload_parameters()
+
+    def reload_parameters(self) -> None:
+        """Re-read ``mj_model`` after its arrays were changed in place.
+
+        The compiled kernels work on a copy of the model's parameters (masses, inertias,
+        geometry); :meth:`set_payload` refreshes it itself.
+        """
         self.mass = float(np.sum(self.mj_model.body_mass))
+        self._ip, self._fp = planar.PlanarTree.from_mujoco(self.mj_model).pack(
+            self.B, self._sites)
 
     # ------------------------------------------------------------------ queries
     def _set_state(self, q: np.ndarray, qd: np.ndarray | None) -> None:
+        """Load a state into ``mj_data`` (for the MuJoCo-evaluated quantities)."""
         d = self.mj_data
-        self._qpos[:] = q
-        self._qvel[:] = 0.0 if qd is None else qd
+        d.qpos[:] = q
+        d.qvel[:] = 0.0 if qd is None else qd
         mujoco.mj_fwdPosition(self.mj_model, d)
         if qd is not None:
             mujoco.mj_fwdVelocity(self.mj_model, d)
 
-    def _foot_jacobians(self, leg: Leg, with_dot: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        """Planar (x, z) Jacobian of a foot, (2, 7), and d/dt(J) qd, (2,)."""
-        m, d = self.mj_model, self.mj_data
-        mujoco.mj_jacSite(m, d, self._jacp, None, self._foot_site[leg])
-        J = self._jacp[::2].copy()  # rows x and z
-        if not with_dot:
-            return J, None
-        mujoco.mj_jacDot(
-            m, d, self._jacdot, None, self._site_xpos[self._foot_site[leg]], self._tibia_body[leg]
-        )
-        return J, self._jacdot[::2] @ self._qvel
-
     def foot_positions(self, q: np.ndarray) -> np.ndarray:
         """World (x, z) of the left and right foot points, (2, 2), m."""
-        self._set_state(q, None)
-        return self.mj_data.site_xpos[list(self._foot_site)][:, [0, 2]].copy()
+        return planar.sites(np.asarray(q, dtype=float), _ZERO_QD, self._ip, self._fp)[0]
 
     def stance_dynamics(self, q: np.ndarray, qd: np.ndarray, stance: Leg) -> StanceDynamics:
         """Affine stance dynamics, contact force and swing-foot motion at (q, qd).
@@ -193,43 +185,16 @@ class RabbitModel:
         Returns:
             The affine forms at this state.
         """
-        self._set_state(q, qd)
-        m, d = self.mj_model, self.mj_data
-        J_st, Jd_st_qd = self._foot_jacobians(stance, True)
-        J_sw, Jd_sw_qd = self._foot_jacobians(stance.other, True)
-        mujoco.mj_fullM(m, d, self._M)
-        bias = self._qfrc_bias.copy()
-        rhs = self._rhs
-        rhs[:2] = J_st
-        rhs[2 : 2 + robot.NU] = self.B.T
-        rhs[-1] = bias
-        mujoco.mj_solveM(m, d, self._sol, rhs)
-        Minv_Jt = self._sol[:2].T  # (7, 2)
-        Minv_B = self._sol[2 : 2 + robot.NU].T  # (7, 4)
-        Minv_bias = self._sol[-1]
-        Lam = _inv2(J_st @ Minv_Jt)  # (2, 2) operational-space inertia
-        c = Lam @ (J_st @ Minv_bias - Jd_st_qd)
-        dmat = -Lam @ (J_st @ Minv_B)
-        a = Minv_Jt @ c - Minv_bias
-        b = Minv_B + Minv_Jt @ dmat
-        xpos = self._site_xpos
-        p_sw = (xpos[self._foot_site[stance.other]] - xpos[self._foot_site[stance]])[::2]
-        J_rel = J_sw - J_st
-        v_sw = J_rel @ self._qvel
-        e = J_rel @ a + (Jd_sw_qd - Jd_st_qd)
-        E = J_rel @ b
-        return StanceDynamics(
-            stance=stance, M=self._M.copy(), bias=bias, B=self.B, a=a, b=b, c=c, d=dmat,
-            p_sw=p_sw, v_sw=v_sw, e=e, E=E,
-        )
+        M, bias, a, b, c, d, p_sw, v_sw, e, E = planar.stance_dynamics(
+            np.asarray(q, dtype=float), np.asarray(qd, dtype=float), int(stance),
+            1 - int(stance), self._ip, self._fp)
+        return StanceDynamics(stance=stance, M=M, bias=bias, B=self.B, a=a, b=b, c=c, d=d,
+                              p_sw=p_sw, v_sw=v_sw, e=e, E=E)
 
     def acceleration(
         self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, stance: Leg
     ) -> tuple[np.ndarray, np.ndarray]:
         """Stance-constrained acceleration and contact force for a given torque.
-
-        The lean path of :meth:`stance_dynamics` for integrators: only the stance
-        foot's Jacobian and one combined right-hand side.
 
         Args:
             q: qpos, (7,).
@@ -240,25 +205,34 @@ class RabbitModel:
         Returns:
             qdd (7,) and the contact force (F, N) (2,), N.
         """
-        self._set_state(q, qd)
-        m, d = self.mj_model, self.mj_data
-        J, Jd_qd = self._foot_jacobians(stance, True)
-        rhs = self._rhs3
-        rhs[:2] = J
-        rhs[2] = self.B @ u - self._qfrc_bias
-        mujoco.mj_solveM(m, d, self._sol3, rhs)
-        Minv_Jt = self._sol3[:2].T
-        lam = _inv2(J @ Minv_Jt) @ (-Jd_qd - J @ self._sol3[2])
-        return self._sol3[2] + Minv_Jt @ lam, lam
+        return planar.acceleration(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+                                   np.asarray(u, dtype=float), int(stance), self._ip, self._fp)
+
+    def flow(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, duration: float,
+             substeps: int, stance: Leg, foot_xz: Sequence[float]):
+        """RK4 flow of the stance dynamics under a constant torque, then :meth:`pin`.
+
+        Args:
+            q: initial qpos, (7,).
+            qd: initial qvel, (7,).
+            u: torques held over the interval, (4,), N m.
+            duration: s.
+            substeps: RK4 steps over ``duration``.
+            stance: the pinned leg.
+            foot_xz: world position of the stance foot, m.
+
+        Returns:
+            (q, qd) at the end, (7,) each.
+        """
+        return planar.flow(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+                           np.asarray(u, dtype=float), float(duration), int(substeps), int(stance),
+                           float(foot_xz[0]), float(foot_xz[1]), self._ip, self._fp)
 
     def swing_foot(self, q: np.ndarray, qd: np.ndarray, stance: Leg):
         """Swing foot position and velocity relative to the stance foot, (2,), (2,)."""
-        self._set_state(q, None)
-        fp = self.mj_data.site_xpos
-        p = fp[self._foot_site[stance.other], [0, 2]] - fp[self._foot_site[stance], [0, 2]]
-        J_st, _ = self._foot_jacobians(stance, False)
-        J_sw, _ = self._foot_jacobians(stance.other, False)
-        return p, (J_sw - J_st) @ np.asarray(qd, dtype=float)
+        pos, vel = planar.sites(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+                                self._ip, self._fp)
+        return pos[stance.other] - pos[stance], vel[stance.other] - vel[stance]
 
     def impact(self, q: np.ndarray, qd_minus: np.ndarray, new_stance: Leg) -> ImpactResult:
         """Rigid plastic impact of ``new_stance``'s foot (the swing foot before impact).
@@ -271,18 +245,10 @@ class RabbitModel:
             new_stance: the leg whose foot strikes the ground.
 
         """
-        self._set_state(q, None)
-        m, d = self.mj_model, self.mj_data
-        J, _ = self._foot_jacobians(new_stance, False)
-        sol = np.zeros((2, robot.NQ))
-        mujoco.mj_solveM(m, d, sol, np.ascontiguousarray(J))
-        Minv_Jt = sol.T
-        qd_minus = np.asarray(qd_minus, dtype=float)
-        impulse = -np.linalg.solve(J @ Minv_Jt, J @ qd_minus)
-        qd_plus = qd_minus + Minv_Jt @ impulse
-        J_old, _ = self._foot_jacobians(new_stance.other, False)
-        return ImpactResult(qd_plus=qd_plus, impulse=impulse,
-                            lifting_velocity=float((J_old @ qd_plus)[1]))
+        qd_plus, impulse, lift = planar.impact(
+            np.asarray(q, dtype=float), np.asarray(qd_minus, dtype=float), int(new_stance),
+            1 - int(new_stance), self._ip, self._fp)
+        return ImpactResult(qd_plus=qd_plus, impulse=impulse, lifting_velocity=float(lift))
 
     def pin(self, q: np.ndarray, qd: np.ndarray, stance: Leg, foot_xz: Sequence[float]):
         """Project a state onto the stance manifold: stance foot at ``foot_xz``, at rest.
@@ -290,16 +256,9 @@ class RabbitModel:
         The angles and angular rates are kept; the root position and velocity are
         recomputed. Returns (q, qd), (7,) each.
         """
-        q = np.array(q, dtype=float)
-        qd = np.array(qd, dtype=float)
-        q[[robot.ROOT_X, robot.ROOT_Z]] = 0.0
-        self._set_state(q, None)
-        foot = self.mj_data.site_xpos[self._foot_site[stance], [0, 2]]
-        q[[robot.ROOT_X, robot.ROOT_Z]] = np.asarray(foot_xz, dtype=float) - foot
-        J, _ = self._foot_jacobians(stance, False)
-        # The root Jacobian block is the identity for the slide joints.
-        qd[[robot.ROOT_X, robot.ROOT_Z]] = -J[:, 2:] @ qd[2:]
-        return q, qd
+        return planar.pin(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+                          int(stance), float(foot_xz[0]), float(foot_xz[1]), self._ip,
+                          self._fp)
 
     def energy(self, q: np.ndarray, qd: np.ndarray) -> float:
         """Total mechanical energy (kinetic + gravitational), J."""
@@ -320,13 +279,6 @@ class RabbitModel:
         v_com = d.subtree_linvel[0]
         r = com - np.array([point_xz[0], 0.0, point_xz[1]])
         return float(L_com + self.mass * (r[2] * v_com[0] - r[0] * v_com[2]))
-
-
-def _inv2(A: np.ndarray) -> np.ndarray:
-    """Inverse of a 2 x 2 matrix (closed form; numpy's general inverse is 10x slower)."""
-    a, b, c, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
-    det = a * d - b * c
-    return np.array([[d, -b], [-c, a]]) / det
 
 
 def apply_robot_options(

@@ -26,6 +26,7 @@ def _scaled_model(s):
     m = RabbitModel()
     m.mj_model.body_mass[:] *= s
     m.mj_model.body_inertia[:] *= s
+    m.reload_parameters()
     return m
 
 

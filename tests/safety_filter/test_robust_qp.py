@@ -23,13 +23,17 @@ GROUPS = (
 K = {"task": 2, "output": M_IN}
 
 
-def make_uncertainty(rng, scale=1.0):
-    return {
-        name: Uncertainty(
-            rng.uniform(0.0, 0.3 * scale, k), rng.uniform(0.0, 0.1 * scale, (k, M_IN))
-        )
-        for name, k in K.items()
-    }
+def make_uncertainty(rng, scale=1.0, centred=False):
+    """Random boxes; ``centred``: with random (nonzero) centres too."""
+    out = {}
+    for name, k in K.items():
+        centre = {}
+        if centred:
+            centre = dict(Delta1_center=rng.uniform(-0.3, 0.3, k),
+                          Delta2_center=rng.uniform(-0.1, 0.1, (k, M_IN)))
+        out[name] = Uncertainty(rng.uniform(0.0, 0.3 * scale, k),
+                                rng.uniform(0.0, 0.1 * scale, (k, M_IN)), **centre)
+    return out
 
 
 def random_tick(rng, uncertainty):
@@ -42,7 +46,8 @@ def random_tick(rng, uncertainty):
             w, worst = None, np.zeros(n_g)
         else:
             w = rng.standard_normal((n_g, K[group.channel]))
-            worst = np.abs(w) @ uncertainty[group.channel].Delta1_max
+            box = uncertainty[group.channel]
+            worst = np.abs(w) @ box.Delta1_max - w @ box.Delta1_center
         rows[group.name] = (worst + rng.uniform(0.1, 1.0, n_g), b, w)
     Lg_V = rng.standard_normal(M_IN)
     clf = (-1.0, -Lg_V, Lg_V)
@@ -78,7 +83,8 @@ def sample_box(rng, box, n_samples):
     inside = np.arange(n_samples) >= n_samples // 2
     sign1[inside] = rng.uniform(-1.0, 1.0, (inside.sum(), k))
     sign2[inside] = rng.uniform(-1.0, 1.0, (inside.sum(), k, M_IN))
-    return sign1 * box.Delta1_max, sign2 * box.Delta2_max
+    return (box.Delta1_center + sign1 * box.Delta1_max,
+            box.Delta2_center + sign2 * box.Delta2_max)
 
 
 def true_row_values(a, b, w, mu, D1, D2, extra=0.0):
@@ -88,17 +94,18 @@ def true_row_values(a, b, w, mu, D1, D2, extra=0.0):
 
 
 def worst_vertex(w_row, mu, box):
-    D1 = -np.sign(w_row) * box.Delta1_max
-    D2 = -np.sign(np.outer(w_row, mu)) * box.Delta2_max
+    D1 = box.Delta1_center - np.sign(w_row) * box.Delta1_max
+    D2 = box.Delta2_center - np.sign(np.outer(w_row, mu)) * box.Delta2_max
     return D1[None], D2[None]
 
 
+@pytest.mark.parametrize("centred", [False, True])
 @pytest.mark.parametrize("backend", available_backends())
-def test_robust_rows_hold_for_every_sampled_uncertainty(backend):
+def test_robust_rows_hold_for_every_sampled_uncertainty(backend, centred):
     rng = np.random.default_rng(11)
     active_somewhere = False
     for _ in range(8):
-        uncertainty = make_uncertainty(rng)
+        uncertainty = make_uncertainty(rng, centred=centred)
         qp = make_qp(uncertainty, backend=backend)
         tick = random_tick(rng, uncertainty)
         result = qp.solve(**tick)
@@ -111,7 +118,7 @@ def test_robust_rows_hold_for_every_sampled_uncertainty(backend):
                 "clf",
                 np.array([tick["clf"][0]]),
                 tick["clf"][1][None],
-                tick["clf"][2][None],
+                -tick["clf"][2][None],  # the CLF row's uncertain part is -w . Delta
                 result.delta,
             )
         )

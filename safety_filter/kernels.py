@@ -1,0 +1,81 @@
+"""Compiled inner loops of the QP core (numba).
+
+At 1 kHz the QP data is a few dozen numbers, so numpy's per-call overhead (about 1 us
+a call) dominates the arithmetic; these kernels do in one call what took five to ten
+numpy calls. Robot-agnostic, like the rest of the core.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+
+@njit(cache=True)
+def robust_rows(A, l, r0, s0, a, b, w, sign, Delta1_center, Delta2_center, Delta1_max,
+                Delta2_max, with_s):
+    """Write the worst-case rows of one block into the QP data, in place.
+
+    Rows ``r0 .. r0 + n_g`` of ``a' + b' mu - |w| Delta1_max - (|w| Delta2_max) s >= 0``
+    with the box centre's known part ``a' = a + sign w . Delta1_center``, ``b' = b + sign
+    w @ Delta2_center`` (see :mod:`safety_filter.robust_qp`): ``A[r, :m_in] = b'``,
+    ``A[r, s0:s0 + m_in] = -|w| Delta2_max`` (if ``with_s``) and ``l[r] = |w|
+    Delta1_max - a'``.
+
+    Args:
+        A: QP rows, (m, n), written in place.
+        l: lower bounds, (m,), written in place.
+        r0: first row of the block.
+        s0: first column of the auxiliary variables s.
+        a: row offsets, (n_g,).
+        b: row gains on mu, (n_g, m_in).
+        w: channel weights, (n_g, k).
+        sign: sign of the rows' uncertain part ``sign * w . (Delta1 + Delta2 mu)``.
+        Delta1_center: centre of the Delta1 box, (k,).
+        Delta2_center: centre of the Delta2 box, (k, m_in).
+        Delta1_max: radii of Delta1, (k,).
+        Delta2_max: radii of Delta2, (k, m_in).
+        with_s: whether the block has |mu| terms.
+    """
+    n_g, m_in = b.shape
+    k = w.shape[1]
+    for i in range(n_g):
+        r = r0 + i
+        c1 = 0.0
+        known = a[i]
+        for j in range(k):
+            c1 += abs(w[i, j]) * Delta1_max[j]
+            known += sign * w[i, j] * Delta1_center[j]
+        l[r] = c1 - known
+        for c in range(m_in):
+            gain = b[i, c]
+            c2 = 0.0
+            for j in range(k):
+                gain += sign * w[i, j] * Delta2_center[j, c]
+                c2 += abs(w[i, j]) * Delta2_max[j, c]
+            A[r, c] = gain
+            if with_s:
+                A[r, s0 + c] = -c2
+
+
+@njit(cache=True)
+def residuals(H, f, A, l, u, x):
+    """Objective ``x'Hx/2 + f.x`` and the largest bound violation of ``A x``.
+
+    Returns:
+        (objective, max(0, max(l - A x), max(A x - u))); NaN or inf in x give a
+        non-finite objective.
+    """
+    n, m = x.shape[0], l.shape[0]
+    obj = 0.0
+    for i in range(n):
+        hx = 0.0
+        for j in range(n):
+            hx += H[i, j] * x[j]
+        obj += 0.5 * x[i] * hx + f[i] * x[i]
+    worst = 0.0
+    for r in range(m):
+        ax = 0.0
+        for j in range(n):
+            ax += A[r, j] * x[j]
+        worst = max(worst, l[r] - ax, ax - u[r])
+    return obj, worst
