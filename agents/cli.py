@@ -178,7 +178,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                                  steps=args.steps)
     unc = RabbitUncertainty.load(args.uncertainty) if args.uncertainty else None
     gait = load_gait(args.gait) if args.gait else None
-    agent = make_agent(args.controller, unc, backend=args.backend, gait=gait)
+    library = None
+    if args.gait_library:
+        from agents.gait_library import shipped_library
+
+        library = shipped_library(robust=args.controller == "robust")
+    agent = make_agent(args.controller, unc, backend=args.backend, gait=gait, library=library,
+                       stones=stones)
     result, report = reproduce(settings, stones, agent, physics=args.physics,
                                progress=not args.quiet)
     rows = [dict(st, l_min=st["window_m"][0], l_max=st["window_m"][1]) for st in report["steps"]]
@@ -189,6 +195,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
           f"landings inside {report['landings_inside']}/{report['steps_completed']}")
     print("violating ticks: " + ", ".join(f"{k} {n}" for k, n in v.items())
           + f"; infeasible (relaxed) QP ticks {report['infeasible_ticks']}")
+    if "gait_choices" in report:
+        print("gait per step (library index): " + " ".join(map(str, report["gait_choices"])))
     _write_json(args.json, report)
     if args.figures:
         from agents.plots import plot_contact, plot_stones
@@ -311,6 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="uncertainty bounds JSON (default: the shipped 0-15 kg calibration)")
     r.add_argument("--gait", default=None,
                    help="gait JSON (default: the shipped gait; recalibrate for another)")
+    r.add_argument("--gait-library", action="store_true",
+                   help="switch among the shipped gaits (0.425/0.38/0.36 m) by rollouts at "
+                        "each step start (agents.gait_library)")
     r.add_argument("--physics", choices=["hybrid", "mujoco"], default="hybrid")
     r.add_argument("--backend", default=None, help="QP backend (default: daqp)")
     r.add_argument("--json", default=None)

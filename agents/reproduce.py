@@ -17,11 +17,13 @@ per control tick on the true robot, independently of the controller's own bookke
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from agents.experiment import RunLog, make_env, run_episode, step_table
+from agents.gait_library import GaitLibraryAgent, LibraryGait
 from agents.hzd import HZDAgent, HZDConfig
 from safety_filter.barriers import TwoCircleBarrier
 from safety_filter.rabbit import RabbitUncertainty
@@ -53,7 +55,9 @@ class ReproduceSettings:
 
 
 def make_agent(kind: str, uncertainty: RabbitUncertainty | None = None,
-               backend: str | None = None, gait: Gait | None = None) -> HZDAgent:
+               backend: str | None = None, gait: Gait | None = None,
+               library: Sequence[LibraryGait] | None = None,
+               stones: StoneSequence | None = None) -> HZDAgent | GaitLibraryAgent:
     """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not.
 
     Args:
@@ -62,10 +66,18 @@ def make_agent(kind: str, uncertainty: RabbitUncertainty | None = None,
             belongs to the shipped gait: recalibrate for another gait).
         backend: QP backend name (default: DAQP).
         gait: the controller's gait (default: the shipped one).
+        library: switch among these gaits (:mod:`agents.gait_library`; their own
+            bounds, so ``uncertainty`` and ``gait`` are then ignored).
+        stones: the stone profiles the library agent plans on (default: the paper's).
     """
     kw = {} if backend is None else {"backend": backend}
     robust = kind == "robust"
     config = HZDConfig(footstep=True, contact=True, robust=robust, **kw)
+    if library is not None:
+        if robust and any(e.uncertainty is None for e in library):
+            raise ValueError("a robust gait library needs bounds for every gait")
+        entries = library if robust else [LibraryGait(e.gait, None) for e in library]
+        return GaitLibraryAgent(entries, stones or paper_stones(), config)
     return HZDAgent(config, uncertainty=(uncertainty or RabbitUncertainty.load()) if robust
                     else None, gait=gait)
 
@@ -92,7 +104,7 @@ def count_violations(log: RunLog, settings: ReproduceSettings,
 def reproduce(
     settings: ReproduceSettings,
     stones: StoneSequence | None = None,
-    agent: HZDAgent | None = None,
+    agent: HZDAgent | GaitLibraryAgent | None = None,
     physics: str = "hybrid",
     progress: bool = False,
 ) -> tuple[RunLog, dict]:
@@ -103,6 +115,8 @@ def reproduce(
     stones = StoneSequence(steps=stones.steps[: settings.steps],
                            half_widths=stones.half_widths[: settings.steps])
     agent = agent or make_agent(settings.controller)
+    if isinstance(agent, GaitLibraryAgent):
+        agent.reset()
     # The episode starts on the controller's own gait orbit.
     env = make_env(physics, stones, settings.payload_kg, gait=agent.controller.gait)
     log = run_episode(env, agent, max_steps=settings.steps, progress=progress)
@@ -124,4 +138,6 @@ def reproduce(
         "simulated_s": float(log.t[-1]) if len(log.t) else 0.0,
         "steps": steps,
     }
+    if isinstance(agent, GaitLibraryAgent):
+        report["gait_choices"] = list(agent.choices)
     return log, report
