@@ -1,0 +1,84 @@
+"""The gait library: shipped gaits and bounds, rollout selection, the 15 kg experiment."""
+
+import numpy as np
+import pytest
+
+from agents.gait_library import (
+    GaitLibraryAgent,
+    RolloutPlanner,
+    plan_by_rollout,
+    shipped_library,
+)
+from agents.hzd import HZDConfig, HZDController
+from agents.reproduce import ReproduceSettings, make_agent, reproduce
+from agents.walking import start_state
+from safety_filter.rabbit import calibrate
+from stepstone_gym.hybrid import HybridSimulator
+from stepstone_gym.model import RabbitModel
+from stepstone_gym.stones import paper_stones, static_stones
+
+
+@pytest.fixture(scope="module")
+def library():
+    return shipped_library()
+
+
+def test_shipped_library_gaits_and_their_bounds(library):
+    lengths = [e.gait.info["verification"]["step_length_m"] for e in library]
+    assert lengths == pytest.approx([0.425, 0.380, 0.360], abs=2e-3)
+    for e in library:
+        assert e.uncertainty.payload_range == (0.0, 15.0)
+        assert e.gait.info["verification"]["poincare_eig_max"] < 1.0
+
+
+@pytest.mark.parametrize("index", [1, 2])
+def test_library_bounds_are_the_calibration_of_their_gait(library, index):
+    """The shipped files are exactly `stepstone calibrate --gait` (default settings)."""
+    entry = library[index]
+    fresh = calibrate(gait=entry.gait)
+    for shipped_bin, fresh_bin in zip(entry.uncertainty.bins, fresh.bins, strict=True):
+        for name, b in shipped_bin.items():
+            np.testing.assert_allclose(b.Delta1_hi, fresh_bin[name].Delta1_hi, rtol=1e-9,
+                                       atol=1e-9)
+            np.testing.assert_allclose(b.Delta2_lo, fresh_bin[name].Delta2_lo, rtol=1e-9,
+                                       atol=1e-9)
+
+
+def test_planner_keeps_the_shipped_gait_where_it_lands(library):
+    """Stones at the gait's own step length: gait 0's first plan lands, nothing else
+    is simulated."""
+    config = HZDConfig(footstep=True, contact=True, robust=True)
+    ctrls = [HZDController(config, gait=e.gait, uncertainty=e.uncertainty) for e in library]
+    sims = []
+    for mass in (0.0, 15.0):
+        model = RabbitModel()
+        model.set_payload(mass)
+        sims.append(HybridSimulator(model))
+    q, qd, stance, _ = start_state(library[0].gait, RabbitModel())
+    stones = static_stones(3, 0.425)
+    choice, score = plan_by_rollout(ctrls, sims, stones, 0, q, qd, stance, RolloutPlanner())
+    assert choice == 0
+    assert score[0, 0] > 0.0 and np.isnan(score[1:]).all()
+
+
+def test_planner_settings_and_agent_arguments(library):
+    with pytest.raises(ValueError):
+        RolloutPlanner(horizon=0)
+    with pytest.raises(ValueError):
+        RolloutPlanner(payloads=(-1.0,))
+    with pytest.raises(ValueError):
+        GaitLibraryAgent([], paper_stones())
+    with pytest.raises(ValueError):
+        GaitLibraryAgent(library, paper_stones(), HZDConfig(footstep=False))
+
+
+@pytest.mark.parametrize("payload", [0.0, 15.0])
+def test_gait_library_carries_the_paper_load_over_the_paper_stones(library, payload):
+    """The paper's experiment at 15 kg (and unloaded): ten landings, zero violations."""
+    agent = make_agent("robust", library=library, stones=paper_stones())
+    _, rep = reproduce(ReproduceSettings(controller="robust", payload_kg=payload),
+                       agent=agent)
+    assert rep["steps_completed"] == 10 and rep["failure"] is None
+    assert rep["landings_inside"] == 10
+    assert rep["violations"] == {"normal_force": 0, "friction": 0, "torque": 0, "footstep": 0}
+    assert len(rep["gait_choices"]) == 10 and rep["gait_choices"][0] == 0
