@@ -156,11 +156,16 @@ def plan_by_rollout(
     last = min(step + planner.horizon, len(stones))
     first: dict[tuple[int, int], tuple[float, tuple]] = {}  # (g, model) -> this step
 
+    # The rollouts start from the observed state made consistent with the rigid model:
+    # the plastic impact of the stance foot removes what velocity it still has (none on
+    # the hybrid physics; MuJoCo's soft contact observes the step start mid-impact).
+    starts = [sim.model.impact(q, qd, stance).qd_plus for sim in sims]
+
     def plan_score(g: int, g2: int) -> float:
         worst = np.inf
         for i, sim in enumerate(sims):
             if (g, i) not in first:
-                sim.reset(q, qd, stance)
+                sim.reset(q, starts[i], stance)
                 m0 = _rollout_step(controllers[g], sim, stones, step, planner.max_step_time)
                 first[g, i] = m0, (sim.q.copy(), sim.qd.copy(), sim.stance)
             m0, start = first[g, i]
