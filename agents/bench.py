@@ -66,20 +66,31 @@ def bench_hybrid_realtime(controller: HZDController, steps: int) -> float:
     return float(res.trajectory.t[-1] / wall)
 
 
+def _reproduce_agent(backend: str | None = None, library: bool = True):
+    """The agent of ``stepstone reproduce`` (robust; the gait library unless not)."""
+    from agents.gait_library import shipped_library
+    from agents.reproduce import make_agent
+
+    return make_agent("robust", backend=backend, stones=paper_stones(),
+                      library=shipped_library() if library else None)
+
+
 def bench_robust_tick(backend: str | None, n_steps: int) -> dict:
     """Per-tick time of the robust unified QP (model query + build + solve).
 
-    Measured on the states of a reproduction walk (paper stones, 15 kg, hybrid).
+    Measured on the states of a reproduction walk (paper stones, 15 kg, hybrid, the
+    gait library), each with the controller of the gait that ran it; the library's
+    step-start rollouts are not ticks (they count in the realtime factor).
     """
-    from agents.reproduce import ReproduceSettings, make_agent, reproduce
+    from agents.reproduce import ReproduceSettings, reproduce
 
-    agent = make_agent("robust", backend=backend)
+    agent = _reproduce_agent(backend)
     log, _ = reproduce(ReproduceSettings(payload_kg=15.0, steps=n_steps), agent=agent)
-    ctrl = agent.controller
     stones = paper_stones()
     samples = []
     for q, qd, st, k, tau in zip(log.q, log.qd, log.stance, log.step_index, log.tau,
                                  strict=True):
+        ctrl = agent.controllers[agent.choices[min(int(k), len(agent.choices) - 1)]]
         window = stones.window(int(k), float(tau))
         t0 = time.perf_counter()
         ctrl.control(q, qd, Leg(int(st)), window)
@@ -87,11 +98,16 @@ def bench_robust_tick(backend: str | None, n_steps: int) -> dict:
     return _stats_us(samples)
 
 
-def bench_reproduce_realtime(steps: int) -> float:
-    """Simulated seconds per wall second of ``stepstone reproduce`` (hybrid, 15 kg)."""
-    from agents.reproduce import ReproduceSettings, make_agent, reproduce
+def bench_reproduce_realtime(steps: int, library: bool = True) -> float:
+    """Simulated seconds per wall second of ``stepstone reproduce`` (hybrid, 15 kg).
 
-    agent = make_agent("robust")
+    Args:
+        steps: stones walked.
+        library: the default gait library (else ``--single-gait``).
+    """
+    from agents.reproduce import ReproduceSettings, reproduce
+
+    agent = _reproduce_agent(library=library)
     t0 = time.perf_counter()
     log, _ = reproduce(ReproduceSettings(payload_kg=15.0, steps=steps), agent=agent)
     return float(log.t[-1] / (time.perf_counter() - t0))
@@ -133,6 +149,7 @@ def run_benchmarks(quick: bool = False) -> dict:
         b: bench_robust_tick(b, 2 if quick else 4) for b in available_backends()
     }
     results["reproduce_realtime_factor"] = bench_reproduce_realtime(n)
+    results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, False)
     results.update(bench_env(1.0 if quick else 3.0))
     try:
         from safety_filter.wrapper import measure_filtered_speed

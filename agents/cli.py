@@ -179,7 +179,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     unc = RabbitUncertainty.load(args.uncertainty) if args.uncertainty else None
     gait = load_gait(args.gait) if args.gait else None
     library = None
-    if args.gait_library:
+    # A gait or bounds file of one's own means one gait; otherwise the shipped library.
+    if not (args.single_gait or args.gait or args.uncertainty):
         from agents.gait_library import shipped_library
 
         library = shipped_library(robust=args.controller == "robust")
@@ -190,7 +191,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     rows = [dict(st, l_min=st["window_m"][0], l_max=st["window_m"][1]) for st in report["steps"]]
     print(_table(rows, REPRODUCE_COLUMNS))
     v = report["violations"]
-    print(f"\n{args.controller} controller, {args.physics} physics, payload {args.payload} kg: "
+    print(f"\n{args.controller} controller ({report['gaits']}), {args.physics} physics, "
+          f"payload {args.payload} kg: "
           f"{report['steps_completed']}/{args.steps} steps, failure {report['failure']}, "
           f"landings inside {report['landings_inside']}/{report['steps_completed']}")
     print("violating ticks: " + ", ".join(f"{k} {n}" for k, n in v.items())
@@ -319,9 +321,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="uncertainty bounds JSON (default: the shipped 0-15 kg calibration)")
     r.add_argument("--gait", default=None,
                    help="gait JSON (default: the shipped gait; recalibrate for another)")
-    r.add_argument("--gait-library", action="store_true",
-                   help="switch among the shipped gaits (0.425/0.38/0.36 m) by rollouts at "
-                        "each step start (agents.gait_library)")
+    r.add_argument("--single-gait", action="store_true",
+                   help="walk on the shipped gait alone (the paper's setup) instead of "
+                        "switching among the shipped gaits (0.425/0.38/0.36 m) by rollouts "
+                        "at each step start (agents.gait_library; the default unless "
+                        "--gait or --uncertainty is given)")
     r.add_argument("--physics", choices=["hybrid", "mujoco"], default="hybrid")
     r.add_argument("--backend", default=None, help="QP backend (default: daqp)")
     r.add_argument("--json", default=None)

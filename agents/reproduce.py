@@ -126,6 +126,7 @@ def reproduce(
     failure = None if log.success else (log.termination or "timeout")
     report = {
         "controller": settings.controller,
+        "gaits": "gait library" if isinstance(agent, GaitLibraryAgent) else "one gait",
         "physics": physics,
         "payload_kg": settings.payload_kg,
         "steps_requested": settings.steps,

@@ -411,6 +411,8 @@ class OSQPBackend(QPBackend):
         """
         super().__init__(n, m, feas_tol=feas_tol)
         self._settings = {
+            # OSQP 1.x still prints "Polishing not needed ..." to stdout on solves with
+            # no active constraint, whatever verbose says (osqp/osqp#785).
             "verbose": False,
             "eps_abs": _check_positive("eps_abs", eps_abs),
             "eps_rel": _check_positive("eps_rel", eps_rel),

@@ -133,6 +133,15 @@ class ObservationLayout:
         self.low[self.tau] = 0.0
         if self.payload is not None:
             self.low[self.payload], self.high[self.payload] = payload_range
+        # decode() gathers q and qd with one fancy index each: obs[src] -> q[dst].
+        idx = np.arange(self.size)
+        self._q_dst = np.array([*JOINT_QPOS, robot.PITCH, robot.ROOT_Z])
+        self._q_src = np.r_[idx[self.joint_angles], idx[self.pitch], idx[self.hip_height]]
+        self._qd_dst = np.array([*JOINT_QPOS, robot.PITCH, robot.ROOT_X, robot.ROOT_Z])
+        self._qd_src = np.r_[idx[self.joint_velocities], idx[self.pitch_rate],
+                             idx[self.hip_velocity]]
+        assert self.window.stop == self.window_rate.start == self.window_accel.start - 2
+        self._window6 = slice(self.window.start, self.window_accel.stop)
 
     def encode(
         self, out: np.ndarray, q: Sequence[float], qd: Sequence[float], hip_height: float,
@@ -182,23 +191,16 @@ class ObservationLayout:
             raise ValueError(f"observation must have shape ({self.size},), got {obs.shape}")
         q = np.zeros(robot.NQ)
         qd = np.zeros(robot.NQ)
-        q[JOINT_SLICE] = obs[self.joint_angles]
-        qd[JOINT_SLICE] = obs[self.joint_velocities]
-        q[robot.PITCH] = obs[self.pitch][0]
-        qd[robot.PITCH] = obs[self.pitch_rate][0]
-        q[robot.ROOT_Z] = obs[self.hip_height][0]
-        qd[[robot.ROOT_X, robot.ROOT_Z]] = obs[self.hip_velocity]
-        l_min, l_max = (float(v) for v in obs[self.window])
-        rate = obs[self.window_rate]
-        accel = obs[self.window_accel]
+        q[self._q_dst] = obs[self._q_src]
+        qd[self._qd_dst] = obs[self._qd_src]
+        l_min, l_max, l_min_dot, l_max_dot, l_min_ddot, l_max_ddot = obs[self._window6].tolist()
         window = StoneWindow(
-            l_min=l_min, l_max=l_max, l_min_dot=float(rate[0]), l_max_dot=float(rate[1]),
-            l_min_ddot=float(accel[0]), l_max_ddot=float(accel[1]),
-            center=0.5 * (l_min + l_max),
+            l_min=l_min, l_max=l_max, l_min_dot=l_min_dot, l_max_dot=l_max_dot,
+            l_min_ddot=l_min_ddot, l_max_ddot=l_max_ddot, center=0.5 * (l_min + l_max),
         )
         return DecodedObservation(
-            q=q, qd=qd, stance=Leg(int(round(obs[self.stance][0]))),
-            tau=float(obs[self.tau][0]), phase=float(obs[self.phase][0]),
+            q=q, qd=qd, stance=Leg(int(round(obs[self.stance.start]))),
+            tau=float(obs[self.tau.start]), phase=float(obs[self.phase.start]),
             p_sw=obs[self.swing_foot].copy(), window=window,
-            payload=None if self.payload is None else float(obs[self.payload][0]),
+            payload=None if self.payload is None else float(obs[self.payload.start]),
         )

@@ -82,3 +82,12 @@ def test_gait_library_carries_the_paper_load_over_the_paper_stones(library, payl
     assert rep["landings_inside"] == 10
     assert rep["violations"] == {"normal_force": 0, "friction": 0, "torque": 0, "footstep": 0}
     assert len(rep["gait_choices"]) == 10 and rep["gait_choices"][0] == 0
+
+
+def test_nominal_gait_library_fails_with_the_paper_load(library):
+    """The paper's comparison holds with gait switching too: without the bounds the
+    15 kg robot violates a constraint or falls short of the ten stones."""
+    agent = make_agent("nominal", library=library, stones=paper_stones())
+    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=15.0), agent=agent)
+    assert rep["total_violations"] > 0 or rep["failure"] is not None
+    assert rep["steps_completed"] < 10

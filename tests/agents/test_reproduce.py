@@ -28,12 +28,16 @@ def test_no_load_both_controllers_land_every_stone():
     assert rep["landings_inside"] == 10 and rep["total_violations"] == 0
 
 
-def test_reproduce_cli_json_keys(tmp_path):
+@pytest.mark.parametrize(("flags", "gaits"), [([], "gait library"),
+                                              (["--single-gait"], "one gait")])
+def test_reproduce_cli_json_keys(tmp_path, flags, gaits):
     out = tmp_path / "r.json"
     code = main(["reproduce", "--payload", "5", "--steps", "3", "--quiet", "--json", str(out),
-                 "--figures", str(tmp_path)])
+                 "--figures", str(tmp_path), *flags])
     assert code == 0
     rep = json.loads(out.read_text())
+    assert rep["gaits"] == gaits
+    assert ("gait_choices" in rep) == (gaits == "gait library")
     for key in ("controller", "payload_kg", "steps_completed", "failure", "landings_inside",
                 "violations", "steps"):
         assert key in rep
