@@ -174,13 +174,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from stepstone_gym.stones import StoneSequence, paper_stones
 
     stones = StoneSequence.load(args.stones) if args.stones else paper_stones()
+    # A gait or bounds file of one's own means one gait; otherwise the shipped library.
     settings = ReproduceSettings(controller=args.controller, payload_kg=args.payload,
-                                 steps=args.steps)
+                                 steps=args.steps,
+                                 gait_library=not (args.single_gait or args.gait
+                                                   or args.uncertainty))
     unc = RabbitUncertainty.load(args.uncertainty) if args.uncertainty else None
     gait = load_gait(args.gait) if args.gait else None
     library = None
-    # A gait or bounds file of one's own means one gait; otherwise the shipped library.
-    if not (args.single_gait or args.gait or args.uncertainty):
+    if settings.gait_library:
         from agents.gait_library import shipped_library
 
         library = shipped_library(robust=args.controller == "robust")

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.experiment import RunLog, make_env, run_episode, step_table
-from agents.gait_library import GaitLibraryAgent, LibraryGait
+from agents.gait_library import GaitLibraryAgent, LibraryGait, shipped_library
 from agents.hzd import HZDAgent, HZDConfig
 from safety_filter.barriers import TwoCircleBarrier
 from safety_filter.rabbit import RabbitUncertainty
@@ -37,13 +37,24 @@ TOL = 1e-6
 
 @dataclass(frozen=True)
 class ReproduceSettings:
-    """One run of the experiment."""
+    """One run of the experiment.
+
+    Attributes:
+        controller: "robust" (calibrated bounds) or "nominal" (none).
+        payload_kg: the true robot's torso payload, kg (the controller does not know it).
+        steps: stones walked.
+        delta_N_ratio: the normal-force bound as a fraction of the true m g.
+        k_f: the friction bound on |F/N|.
+        gait_library: the default agent switches among the shipped gaits
+            (:mod:`agents.gait_library`); False: the shipped gait alone, as in the paper.
+    """
 
     controller: str = "robust"  # or "nominal"
     payload_kg: float = 15.0
     steps: int = 10
     delta_N_ratio: float = 0.1
     k_f: float = 0.8
+    gait_library: bool = True
 
     def __post_init__(self) -> None:
         if self.controller not in ("robust", "nominal"):
@@ -108,13 +119,25 @@ def reproduce(
     physics: str = "hybrid",
     progress: bool = False,
 ) -> tuple[RunLog, dict]:
-    """Run the experiment through the environment; returns the log and the report."""
+    """Run the experiment through the environment; returns the log and the report.
+
+    Args:
+        settings: the run.
+        stones: the stone profiles (default the paper's ten); the first
+            ``settings.steps`` are walked.
+        agent: the controller (default: :func:`make_agent` for ``settings``).
+        physics: "hybrid" (the paper's rigid model) or "mujoco".
+        progress: show a progress bar.
+    """
     stones = stones or paper_stones()
     if len(stones) < settings.steps:
         raise ValueError(f"{settings.steps} steps need as many stones, got {len(stones)}")
     stones = StoneSequence(steps=stones.steps[: settings.steps],
                            half_widths=stones.half_widths[: settings.steps])
-    agent = agent or make_agent(settings.controller)
+    if agent is None:
+        library = (shipped_library(robust=settings.controller == "robust")
+                   if settings.gait_library else None)
+        agent = make_agent(settings.controller, library=library, stones=stones)
     if isinstance(agent, GaitLibraryAgent):
         agent.reset()
     # The episode starts on the controller's own gait orbit.

@@ -10,7 +10,7 @@ from agents.gait_library import (
     shipped_library,
 )
 from agents.hzd import HZDConfig, HZDController
-from agents.reproduce import ReproduceSettings, make_agent, reproduce
+from agents.reproduce import ReproduceSettings, reproduce
 from agents.walking import start_state
 from safety_filter.rabbit import calibrate
 from stepstone_gym.hybrid import HybridSimulator
@@ -73,21 +73,18 @@ def test_planner_settings_and_agent_arguments(library):
 
 
 @pytest.mark.parametrize("payload", [0.0, 15.0])
-def test_gait_library_carries_the_paper_load_over_the_paper_stones(library, payload):
+def test_gait_library_carries_the_paper_load_over_the_paper_stones(payload):
     """The paper's experiment at 15 kg (and unloaded): ten landings, zero violations."""
-    agent = make_agent("robust", library=library, stones=paper_stones())
-    _, rep = reproduce(ReproduceSettings(controller="robust", payload_kg=payload),
-                       agent=agent)
+    _, rep = reproduce(ReproduceSettings(controller="robust", payload_kg=payload))
     assert rep["steps_completed"] == 10 and rep["failure"] is None
     assert rep["landings_inside"] == 10
     assert rep["violations"] == {"normal_force": 0, "friction": 0, "torque": 0, "footstep": 0}
     assert len(rep["gait_choices"]) == 10 and rep["gait_choices"][0] == 0
 
 
-def test_nominal_gait_library_fails_with_the_paper_load(library):
+def test_nominal_gait_library_fails_with_the_paper_load():
     """The paper's comparison holds with gait switching too: without the bounds the
     15 kg robot violates a constraint or falls short of the ten stones."""
-    agent = make_agent("nominal", library=library, stones=paper_stones())
-    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=15.0), agent=agent)
+    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=15.0))
     assert rep["total_violations"] > 0 or rep["failure"] is not None
     assert rep["steps_completed"] < 10

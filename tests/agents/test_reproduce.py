@@ -1,4 +1,7 @@
-"""The paper's experiment on the hybrid model (robust vs non-robust CBF-CLF-QP)."""
+"""The paper's experiment on the hybrid model (robust vs non-robust CBF-CLF-QP), one gait.
+
+The default gait library at 15 kg is tested in tests/agents/test_gait_library.py.
+"""
 
 import json
 
@@ -9,7 +12,7 @@ from agents.reproduce import ReproduceSettings, make_agent, reproduce
 
 
 def test_robust_controller_carries_5kg_on_the_paper_stones_without_violations():
-    _, rep = reproduce(ReproduceSettings(controller="robust", payload_kg=5.0))
+    _, rep = reproduce(ReproduceSettings(controller="robust", payload_kg=5.0, gait_library=False))
     assert rep["steps_completed"] == 10 and rep["failure"] is None
     assert rep["landings_inside"] == 10
     assert rep["violations"] == {"normal_force": 0, "friction": 0, "torque": 0, "footstep": 0}
@@ -18,13 +21,13 @@ def test_robust_controller_carries_5kg_on_the_paper_stones_without_violations():
 
 
 def test_nominal_controller_violates_with_the_same_load():
-    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=5.0))
+    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=5.0, gait_library=False))
     assert rep["total_violations"] > 0 or rep["failure"] is not None
     assert rep["steps_completed"] < 10
 
 
 def test_no_load_both_controllers_land_every_stone():
-    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=0.0))
+    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=0.0, gait_library=False))
     assert rep["landings_inside"] == 10 and rep["total_violations"] == 0
 
 
