@@ -128,6 +128,7 @@ class RabbitModel:
             self.B[m.jnt_dofadr[m.actuator_trnid[i, 0]], i] = m.actuator_gear[i, 0]
         self.B.setflags(write=False)
         self.rotor_inertia = bool(rotor_inertia)
+        self._tree: planar.PlanarTree | None = None
         self.set_payload(payload_mass, payload_pos)
         self._M = np.zeros((robot.NQ, robot.NQ))
 
@@ -148,7 +149,10 @@ class RabbitModel:
             raise ValueError(f"payload_pos must be two finite numbers (x, z) in m, got {p}")
         apply_robot_options(self.mj_model, mass, p, self.rotor_inertia)
         self.payload_mass, self.payload_pos = mass, p
-        self.reload_parameters()
+        if self._tree is None:
+            self.reload_parameters()
+        else:  # the structure is unchanged: re-read the numbers only (env resets)
+            self._load(self._tree.refresh(self.mj_model))
 
     def reload_parameters(self) -> None:
         """Re-read ``mj_model`` after its arrays were changed in place.
@@ -156,9 +160,12 @@ class RabbitModel:
         The compiled kernels work on a copy of the model's parameters (masses, inertias,
         geometry); :meth:`set_payload` refreshes it itself.
         """
+        self._load(planar.PlanarTree.from_mujoco(self.mj_model))
+
+    def _load(self, tree: planar.PlanarTree) -> None:
+        self._tree = tree
         self.mass = float(np.sum(self.mj_model.body_mass))
-        self._ip, self._fp = planar.PlanarTree.from_mujoco(self.mj_model).pack(
-            self.B, self._sites)
+        self._ip, self._fp = tree.pack(self.B, self._sites)
 
     # ------------------------------------------------------------------ queries
     def _set_state(self, q: np.ndarray, qd: np.ndarray | None) -> None:

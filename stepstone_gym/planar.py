@@ -26,7 +26,7 @@ here (the stance dynamics went from 27 us to a few us per tick).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -78,7 +78,6 @@ class PlanarTree:
         jnt_dof = np.full((nb, _MAX_JOINTS), -1, np.int64)
         jnt_axis = np.zeros((nb, _MAX_JOINTS, 2))
         rotated = np.zeros(nb, bool)  # a hinge acts between the world and this body
-        inertia = np.zeros(nb)
         for b in range(nb):
             body = b + 1
             if not np.allclose(m.body_quat[body], (1, 0, 0, 0)):
@@ -86,10 +85,6 @@ class PlanarTree:
             if abs(m.body_pos[body, 1]) > 1e-12 or abs(m.body_ipos[body, 1]) > 1e-12:
                 raise ValueError(f"body {body} is off the x-z plane")
             rotated[b] = parent[b] >= 0 and rotated[parent[b]]
-            R = np.zeros(9)
-            mujoco.mju_quat2Mat(R, m.body_iquat[body])
-            R = R.reshape(3, 3)
-            inertia[b] = (R @ np.diag(m.body_inertia[body]) @ R.T)[1, 1]
             first, count = m.body_jntadr[body], m.body_jntnum[body]
             if count > _MAX_JOINTS:
                 raise ValueError(f"body {body} has more than {_MAX_JOINTS} joints")
@@ -111,15 +106,16 @@ class PlanarTree:
                 jnt_dof[b, slot] = m.jnt_dofadr[j]
         if abs(m.opt.gravity[0]) > 0 or abs(m.opt.gravity[1]) > 0:
             raise ValueError("gravity must point along z")
-        return cls(
-            parent=parent,
-            body_pos=np.ascontiguousarray(m.body_pos[1:, [0, 2]]),
-            jnt_type=jnt_type, jnt_dof=jnt_dof, jnt_axis=jnt_axis,
-            mass=m.body_mass[1:].copy(),
-            com=np.ascontiguousarray(m.body_ipos[1:, [0, 2]]),
-            inertia=inertia, armature=m.dof_armature.copy(),
-            gravity=float(m.opt.gravity[2]), nv=int(m.nv),
-        )
+        return cls(parent=parent, jnt_type=jnt_type, jnt_dof=jnt_dof, jnt_axis=jnt_axis,
+                   nv=int(m.nv), **_parameters(m))
+
+    def refresh(self, m: mujoco.MjModel) -> PlanarTree:
+        """This tree with the masses, inertias and body positions of ``m`` re-read.
+
+        For a model of the same structure whose numbers were changed in place (a new
+        payload): no validation, so about 100 times cheaper than :meth:`from_mujoco`.
+        """
+        return replace(self, **_parameters(m))
 
     def pack(self, B: np.ndarray, sites: tuple[tuple[int, np.ndarray], ...]):
         """Everything the entry kernels read, as one int and one float array.
@@ -142,6 +138,24 @@ class PlanarTree:
                              np.asarray(B, float).ravel(),
                              np.concatenate([np.asarray(p, float) for _, p in sites])])
         return ip, fp
+
+
+def _parameters(m: mujoco.MjModel) -> dict:
+    """The numeric fields of :class:`PlanarTree` (all but the joint structure)."""
+    inertia = np.empty(m.nbody - 1)
+    R = np.empty(9)
+    for b in range(1, m.nbody):
+        mujoco.mju_quat2Mat(R, m.body_iquat[b])
+        # I_yy of R diag(I) R' for the principal inertia I in the body frame.
+        inertia[b - 1] = R[3:6] ** 2 @ m.body_inertia[b]
+    return {
+        "body_pos": np.ascontiguousarray(m.body_pos[1:, [0, 2]]),
+        "mass": m.body_mass[1:].copy(),
+        "com": np.ascontiguousarray(m.body_ipos[1:, [0, 2]]),
+        "inertia": inertia,
+        "armature": m.dof_armature.copy(),
+        "gravity": float(m.opt.gravity[2]),
+    }
 
 
 # ----------------------------------------------------------------------------- kernels

@@ -62,3 +62,13 @@ def test_non_planar_model_is_refused():
     spec.joint("left_knee").axis = [1.0, 0.0, 0.0]
     with pytest.raises(ValueError, match="hinges about y"):
         planar.PlanarTree.from_mujoco(spec.compile())
+
+
+def test_refresh_equals_a_full_read():
+    """set_payload's cheap re-read gives the kernels the same numbers as from_mujoco."""
+    model = RabbitModel()
+    model.set_payload(7.0, (0.05, 0.3))
+    full = planar.PlanarTree.from_mujoco(model.mj_model)
+    ip, fp = full.pack(model.B, model._sites)
+    np.testing.assert_array_equal(ip, model._ip)
+    np.testing.assert_array_equal(fp, model._fp)
