@@ -26,20 +26,8 @@ def _stats_us(samples: list[float]) -> dict[str, float]:
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "n": len(a)}
 
 
-def _time_calls(fn: Callable[[], object], n: int) -> list[float]:
-    out = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return out
-
-
-def bench_controller_tick(controller: HZDController, steps: int) -> dict:
-    """Per-tick time of ``controller.control`` (model query + QP build + solve).
-
-    Measured on the states that a walk of ``steps`` steps visits.
-    """
+def _walk_states(controller: HZDController, steps: int) -> list[tuple]:
+    """(q, qd, stance) of every tick of a closed-loop hybrid walk of ``steps`` steps."""
     model = RabbitModel()
     sim = HybridSimulator(model)
     sim.reset(*start_state(controller.gait, model))
@@ -47,12 +35,29 @@ def bench_controller_tick(controller: HZDController, steps: int) -> dict:
     while sim.steps < steps and sim.failure is None:
         states.append((sim.q.copy(), sim.qd.copy(), sim.stance))
         sim.step(controller.control(sim.q, sim.qd, sim.stance).u)
+    return states
+
+
+def _time_each(fn: Callable[..., object], args: list[tuple]) -> dict:
     samples = []
-    for q, qd, stance in states:
+    for a in args:
         t0 = time.perf_counter()
-        controller.control(q, qd, stance)
+        fn(*a)
         samples.append(time.perf_counter() - t0)
     return _stats_us(samples)
+
+
+def bench_controller_tick(controller: HZDController, steps: int) -> dict:
+    """Per-tick time of ``controller.control`` (model query + QP build + solve).
+
+    Measured on the states that a walk of ``steps`` steps visits.
+    """
+    return _time_each(controller.control, _walk_states(controller, steps))
+
+
+def bench_stance_query(controller: HZDController, steps: int) -> dict:
+    """Per-call time of ``RabbitModel.stance_dynamics`` on the states of a walk."""
+    return _time_each(RabbitModel().stance_dynamics, _walk_states(controller, steps))
 
 
 def bench_hybrid_realtime(controller: HZDController, steps: int) -> float:
@@ -87,15 +92,11 @@ def bench_robust_tick(backend: str | None, n_steps: int) -> dict:
     agent = _reproduce_agent(backend)
     log, _ = reproduce(ReproduceSettings(payload_kg=15.0, steps=n_steps), agent=agent)
     stones = paper_stones()
-    samples = []
-    for q, qd, st, k, tau in zip(log.q, log.qd, log.stance, log.step_index, log.tau,
-                                 strict=True):
-        ctrl = agent.controllers[agent.choices[min(int(k), len(agent.choices) - 1)]]
-        window = stones.window(int(k), float(tau))
-        t0 = time.perf_counter()
-        ctrl.control(q, qd, Leg(int(st)), window)
-        samples.append(time.perf_counter() - t0)
-    return _stats_us(samples)
+    args = [(agent.controllers[agent.choices[min(int(k), len(agent.choices) - 1)]], q, qd,
+             Leg(int(st)), stones.window(int(k), float(tau)))
+            for q, qd, st, k, tau in zip(log.q, log.qd, log.stance, log.step_index, log.tau,
+                                         strict=True)]
+    return _time_each(lambda ctrl, *state: ctrl.control(*state), args)
 
 
 def bench_reproduce_realtime(steps: int, library: bool = True) -> float:
@@ -141,6 +142,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results: dict = {"machine": {"python": platform.python_version(),
                                  "processor": platform.processor() or platform.machine()}}
     controller = HZDController()
+    results["stance_query_us"] = bench_stance_query(controller, steps)
     results["clf_qp_tick_us"] = bench_controller_tick(controller, steps)
     results["hybrid_realtime_factor"] = bench_hybrid_realtime(controller, steps)
     n = 3 if quick else 10
