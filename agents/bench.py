@@ -15,10 +15,11 @@ import numpy as np
 from agents.hzd import HZDController
 from agents.walking import start_state, walk
 from safety_filter.qp import available_backends
+from stepstone_gym import robot
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel
 from stepstone_gym.robot import Leg
-from stepstone_gym.stones import paper_stones
+from stepstone_gym.stones import StoneSequence, paper_stones
 
 
 def _stats_us(samples: list[float]) -> dict[str, float]:
@@ -80,23 +81,81 @@ def _reproduce_agent(backend: str | None = None, library: bool = True):
                       library=shipped_library() if library else None)
 
 
-def bench_robust_tick(backend: str | None, n_steps: int) -> dict:
-    """Per-tick time of the robust unified QP (model query + build + solve).
+def _reproduce_ticks(backend: str | None, n_steps: int):
+    """A reproduction walk (paper stones, 15 kg, hybrid, the gait library).
 
-    Measured on the states of a reproduction walk (paper stones, 15 kg, hybrid, the
-    gait library), each with the controller of the gait that ran it; the library's
-    step-start rollouts are not ticks (they count in the realtime factor).
+    Returns:
+        The agent, its log and per tick (controller of the gait that ran it, q, qd,
+        stance, window).
     """
     from agents.reproduce import ReproduceSettings, reproduce
 
     agent = _reproduce_agent(backend)
     log, _ = reproduce(ReproduceSettings(payload_kg=15.0, steps=n_steps), agent=agent)
     stones = paper_stones()
-    args = [(agent.controllers[agent.choices[min(int(k), len(agent.choices) - 1)]], q, qd,
-             Leg(int(st)), stones.window(int(k), float(tau)))
-            for q, qd, st, k, tau in zip(log.q, log.qd, log.stance, log.step_index, log.tau,
-                                         strict=True)]
-    return _time_each(lambda ctrl, *state: ctrl.control(*state), args)
+    ticks = [(agent.controllers[agent.choices[min(int(k), len(agent.choices) - 1)]], q, qd,
+              Leg(int(st)), stones.window(int(k), float(tau)))
+             for q, qd, st, k, tau in zip(log.q, log.qd, log.stance, log.step_index, log.tau,
+                                          strict=True)]
+    return agent, log, ticks
+
+
+def bench_robust_tick(backend: str | None, n_steps: int) -> dict:
+    """Per-tick time of the robust unified QP (model query + build + solve).
+
+    Measured on the states of a reproduction walk (:func:`_reproduce_ticks`), each with
+    the controller of the gait that ran it; the library's step-start rollouts are not
+    ticks (they count in the realtime factor).
+    """
+    _, _, ticks = _reproduce_ticks(backend, n_steps)
+    return _time_each(lambda ctrl, *state: ctrl.control(*state), ticks)
+
+
+def bench_robust_stages(n_steps: int) -> dict:
+    """Median time of each stage of a robust tick and of the env around it, us.
+
+    Same states as :func:`bench_robust_tick` (default backend). ``qp_solve`` is the QP
+    core's whole ``solve`` (assembly, checks, backend, result); ``env_step`` and
+    ``obs_decode`` replay the walk's torques through the environment.
+    """
+    from agents.experiment import make_env
+    from safety_filter.rabbit import io_map
+
+    agent, log, ticks = _reproduce_ticks(None, n_steps)
+    stages: dict[str, list[float]] = {k: [] for k in (
+        "stance_query", "io_map", "footstep_rows", "contact_rows", "clf_row", "qp_solve",
+        "env_step", "obs_decode")}
+
+    def timed(name: str, fn: Callable[..., object], *args):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        stages[name].append(time.perf_counter() - t0)
+        return out
+
+    def clf_row(ctrl: HZDController, y: np.ndarray, y_dot: np.ndarray):
+        cv = ctrl.clf(y, y_dot)
+        return ctrl.constraints.clf(cv.Lf_V, cv.Lg_V, cv.V, cv.lam)
+
+    for ctrl, q, qd, stance, window in ticks:
+        sd = timed("stance_query", ctrl.model.stance_dynamics, q, qd, stance)
+        y, y_dot, u_star, U = timed("io_map", io_map, sd, ctrl.gait, q, qd)
+        timed("footstep_rows", ctrl.constraints.footstep, sd, u_star, U, window)
+        timed("contact_rows", ctrl.constraints.contact, sd, u_star, U)
+        timed("clf_row", clf_row, ctrl, y, y_dot)
+        stages["qp_solve"].append(ctrl.control(q, qd, stance, window).qp.solve_time_s)
+    stones = paper_stones()
+    env = make_env("hybrid", StoneSequence(steps=stones.steps[:n_steps],
+                                           half_widths=stones.half_widths[:n_steps]),
+                   15.0, gait=agent.controllers[0].gait)
+    layout = env.unwrapped.layout
+    obs, _ = env.reset(seed=0)
+    for u in log.u:
+        timed("obs_decode", layout.decode, obs)
+        obs, _, terminated, truncated, _ = timed("env_step", env.step, u / robot.U_MAX)
+        if terminated or truncated:
+            break
+    env.close()
+    return {k: float(np.median(v) * 1e6) for k, v in stages.items()}
 
 
 def bench_reproduce_realtime(steps: int, library: bool = True) -> float:
@@ -147,6 +206,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["hybrid_realtime_factor"] = bench_hybrid_realtime(controller, steps)
     n = 3 if quick else 10
     results["robust_qp_tick_us"] = bench_robust_tick(None, n)
+    results["robust_tick_stages_us"] = bench_robust_stages(n)
     results["robust_qp_tick_us_by_backend"] = {
         b: bench_robust_tick(b, 2 if quick else 4) for b in available_backends()
     }
@@ -164,18 +224,18 @@ def run_benchmarks(quick: bool = False) -> dict:
 
 
 def _print(results: dict) -> None:
-    print(f"{'benchmark':<34} {'value':>12} {'p95':>10}")
-    print("-" * 58)
+    print(f"{'benchmark':<42} {'value':>12} {'p95':>10}")
+    print("-" * 66)
     for key, val in results.items():
         if key == "machine":
             continue
         if isinstance(val, dict) and "median" in val:
-            print(f"{key:<34} {val['median']:>10.1f}us {val['p95']:>8.1f}us")
+            print(f"{key:<42} {val['median']:>10.1f}us {val['p95']:>8.1f}us")
         elif isinstance(val, dict):
             for sub, v in val.items():
                 if isinstance(v, dict) and "median" in v:
-                    print(f"{key + '.' + sub:<34} {v['median']:>10.1f}us {v['p95']:>8.1f}us")
+                    print(f"{key + '.' + sub:<42} {v['median']:>10.1f}us {v['p95']:>8.1f}us")
                 elif isinstance(v, (int, float)):
-                    print(f"{key + '.' + sub:<34} {v:>12.3g}")
+                    print(f"{key + '.' + sub:<42} {v:>12.3g}")
         elif isinstance(val, (int, float)):
-            print(f"{key:<34} {val:>12.3g}")
+            print(f"{key:<42} {val:>12.3g}")
