@@ -115,7 +115,8 @@ def bench_robust_stages(n_steps: int) -> dict:
     """Median time of each stage of a robust tick and of the env around it, us.
 
     Same states as :func:`bench_robust_tick` (default backend). ``qp_solve`` is the QP
-    core's whole ``solve`` (assembly, checks, backend, result); ``env_step`` and
+    core's whole ``solve`` (assembly, checks, backend, result), ``qp_backend`` the part
+    inside the solver library's call(s); ``env_step`` and
     ``obs_decode`` replay the walk's torques through the environment.
     """
     from agents.experiment import make_env
@@ -124,7 +125,7 @@ def bench_robust_stages(n_steps: int) -> dict:
     agent, log, ticks = _reproduce_ticks(None, n_steps)
     stages: dict[str, list[float]] = {k: [] for k in (
         "stance_query", "io_map", "footstep_rows", "contact_rows", "clf_row", "qp_solve",
-        "env_step", "obs_decode")}
+        "qp_backend", "env_step", "obs_decode")}
 
     def timed(name: str, fn: Callable[..., object], *args):
         t0 = time.perf_counter()
@@ -142,7 +143,9 @@ def bench_robust_stages(n_steps: int) -> dict:
         timed("footstep_rows", ctrl.constraints.footstep, sd, u_star, U, window)
         timed("contact_rows", ctrl.constraints.contact, sd, u_star, U)
         timed("clf_row", clf_row, ctrl, y, y_dot)
-        stages["qp_solve"].append(ctrl.control(q, qd, stance, window).qp.solve_time_s)
+        res = ctrl.control(q, qd, stance, window).qp
+        stages["qp_solve"].append(res.solve_time_s)
+        stages["qp_backend"].append(res.backend_time_s)
     stones = paper_stones()
     env = make_env("hybrid", StoneSequence(steps=stones.steps[:n_steps],
                                            half_widths=stones.half_widths[:n_steps]),

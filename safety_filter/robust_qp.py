@@ -343,6 +343,7 @@ class QPResult:
             without ``delta``: ``-(max V_dot + lambda V)``) when a CLF is used, and
             ``"input"`` (shape (m_u,), ``min(u - u_min, u_max - u)``).
         solve_time_s: Wall time of the whole tick (assembly, solves, checks) in seconds.
+        backend_time_s: The part of it inside the solver library's call(s), s.
         iterations: Backend iterations, summed over both solves when relaxed.
         backend: Name of the QP backend.
         qp_status: Status of the last backend solve.
@@ -355,6 +356,7 @@ class QPResult:
     slacks: Mapping[str, np.ndarray]
     margins: Mapping[str, np.ndarray]
     solve_time_s: float
+    backend_time_s: float
     iterations: int
     backend: str
     qp_status: QPStatus
@@ -496,6 +498,7 @@ class RobustCBFCLFQP:
         self._nan_margins["input"] = _read_only(np.full(config.m_u, np.nan))
 
         self._backend = make_backend(config.backend, n, m, **config.backend_options)
+        self._backend_time = 0.0
         self._relaxed: QPBackend | None = None
         if config.infeasible_policy == "relax" and self._n_group_rows > 0:
             self._relaxed = self._build_relaxed()
@@ -606,12 +609,14 @@ class RobustCBFCLFQP:
         config = self.config
         H, f, A, l, u = self._H, self._f, self._A, self._l, self._u
 
+        self._backend_time = 0.0  # summed over this tick's solves for the result
         try:
             solution = self._backend.solve(H, f, A, l, u, check=False)
         except SolverError:
             if config.infeasible_policy == "raise":
                 raise
             return self._failed(QPStatus.ERROR, 0, start)
+        self._backend_time = solution.solve_time_s
         if solution.status is QPStatus.SOLVED:
             return self._result(
                 solution.x,
@@ -754,6 +759,7 @@ class RobustCBFCLFQP:
             )
         except SolverError:
             return self._failed(QPStatus.ERROR, first.iterations, start)
+        self._backend_time += solution.solve_time_s
         iterations = first.iterations + solution.iterations
         if solution.status is not QPStatus.SOLVED:
             return self._failed(solution.status, iterations, start)
@@ -814,6 +820,7 @@ class RobustCBFCLFQP:
             slacks=slacks,
             margins=margins,
             solve_time_s=time.perf_counter() - start,
+            backend_time_s=self._backend_time,
             iterations=iterations,
             backend=config.backend,
             qp_status=qp_status,
@@ -829,6 +836,7 @@ class RobustCBFCLFQP:
             slacks=dict(self._nan_slacks),
             margins=dict(self._nan_margins),
             solve_time_s=time.perf_counter() - start,
+            backend_time_s=self._backend_time,
             iterations=iterations,
             backend=config.backend,
             qp_status=qp_status,

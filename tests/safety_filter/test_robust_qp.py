@@ -280,7 +280,7 @@ def test_result_is_failed_only_with_nan_inputs():
     uncertainty = make_uncertainty(rng)
     result = make_qp(uncertainty).solve(**random_tick(rng, uncertainty))
     assert result.ok and result.backend == "daqp" and result.iterations >= 0
-    assert result.solve_time_s > 0.0
+    assert 0.0 < result.backend_time_s < result.solve_time_s
     assert set(result.slacks) == {"cbf", "state", "plain"}
     assert all(np.all(s == 0.0) for s in result.slacks.values())
     assert set(result.margins) == {"cbf", "state", "plain", "clf", "input"}
