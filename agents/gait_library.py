@@ -137,7 +137,9 @@ def plan_by_rollout(
     score is its smallest landing margin over models and stones (a miss ends the
     rollout). The first entry's plans are tried first; the first entry is kept as soon
     as one scores at least ``planner.keep_margin`` (the other plans are then not
-    simulated); otherwise the best plan's first gait is chosen.
+    simulated); otherwise the best plan's first gait is chosen. A plan whose margin
+    falls below the best complete score so far is abandoned (it cannot win): its entry
+    holds the margin it had reached, an upper bound of its score.
 
     Args:
         controllers: one controller per library entry (used for the rollouts only).
@@ -150,7 +152,8 @@ def plan_by_rollout(
         planner: the settings.
 
     Returns:
-        The chosen entry and the scores of the simulated plans, (n, n) (NaN: not run).
+        The chosen entry and the scores of the simulated plans, (n, n) (NaN: not run;
+        abandoned plans: an upper bound below the best score).
     """
     n = len(controllers)
     last = min(step + planner.horizon, len(stones))
@@ -161,7 +164,8 @@ def plan_by_rollout(
     # the hybrid physics; MuJoCo's soft contact observes the step start mid-impact).
     starts = [sim.model.impact(q, qd, stance).qd_plus for sim in sims]
 
-    def plan_score(g: int, g2: int) -> float:
+    def plan_score(g: int, g2: int, bound: float) -> float:
+        """The plan's score, or once it drops below ``bound`` the margin it reached."""
         worst = np.inf
         for i, sim in enumerate(sims):
             if (g, i) not in first:
@@ -170,25 +174,34 @@ def plan_by_rollout(
                 first[g, i] = m0, (sim.q.copy(), sim.qd.copy(), sim.stance)
             m0, start = first[g, i]
             worst = min(worst, m0)
+            if worst < bound:
+                return worst
             if m0 < 0.0:
                 continue
             sim.reset(*start)
             for j in range(step + 1, last):
                 m = _rollout_step(controllers[g2], sim, stones, j, planner.max_step_time)
                 worst = min(worst, m)
+                if worst < bound:
+                    return worst
                 if m < 0.0:
                     break
                 sim.reset(sim.q.copy(), sim.qd.copy(), sim.stance)
         return worst
 
+    # Branch and bound: a plan's score only falls as it is simulated further, so one
+    # that drops below the best complete score cannot win and is abandoned there.
     score = np.full((n, n), np.nan)
+    best = -np.inf
     for g2 in range(n):
-        score[0, g2] = plan_score(0, g2)
+        score[0, g2] = plan_score(0, g2, best)
         if score[0, g2] >= planner.keep_margin:
             return 0, score
+        best = max(best, score[0, g2])
     for g in range(1, n):
         for g2 in range(n):
-            score[g, g2] = plan_score(g, g2)
+            score[g, g2] = plan_score(g, g2, best)
+            best = max(best, score[g, g2])
     return int(np.unravel_index(np.nanargmax(score), score.shape)[0]), score
 
 
