@@ -7,6 +7,9 @@ numpy calls. Robot-agnostic, like the rest of the core.
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 from numba import njit
 
 
@@ -79,3 +82,77 @@ def residuals(H, f, A, l, u, x):
             ax += A[r, j] * x[j]
         worst = max(worst, l[r] - ax, ax - u[r])
     return obj, worst
+
+
+@njit(cache=True)
+def assembled_ok(H, f, A, u0, l, u, r_in0, r_in1, n_checked):
+    """Whether assembled QP data is usable, element by element (no NumPy warnings).
+
+    True iff ``H``, ``f``, ``A``, ``u0`` and ``l[:n_checked]`` are finite and the input
+    rows ``r_in0 .. r_in1`` have ``l < inf`` and ``l <= u`` (False on NaN).
+    """
+    for i in range(H.shape[0]):
+        for j in range(H.shape[1]):
+            if not math.isfinite(H[i, j]):
+                return False
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            if not math.isfinite(A[i, j]):
+                return False
+    for i in range(f.shape[0]):
+        if not math.isfinite(f[i]):
+            return False
+    for i in range(u0.shape[0]):
+        if not math.isfinite(u0[i]):
+            return False
+    for i in range(n_checked):
+        if not math.isfinite(l[i]):
+            return False
+    for i in range(r_in0, r_in1):
+        if not (l[i] < math.inf and l[i] <= u[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def solution_values(x, m_in, s0, with_s, U, u0, u_min, u_max, A, l, n_rows):
+    """What a QP solution means for the filter, in one pass.
+
+    Args:
+        x: the QP solution; its first ``m_in`` entries are mu.
+        m_in: number of virtual inputs.
+        s0: first column of the auxiliary variables s (used if ``with_s``).
+        with_s: whether the rows have |mu| terms.
+        U: physical input per unit mu, (m_u, m_in).
+        u0: physical input at mu = 0, (m_u,).
+        u_min: lower input bounds, (m_u,).
+        u_max: upper input bounds, (m_u,).
+        A: QP rows, (m, n).
+        l: their lower bounds, (m,).
+        n_rows: how many leading rows to evaluate.
+
+    Returns:
+        mu (m_in,); u = u0 + U mu clipped to the bounds (m_u,); the row values
+        ``A z - l`` at z = [mu, 0, |mu|] (the worst case at this mu, without delta or
+        slack), (n_rows,); and ``min(u - u_min, u_max - u)`` (m_u,).
+    """
+    mu = x[:m_in].copy()
+    m_u = u0.shape[0]
+    u = np.empty(m_u)
+    input_margin = np.empty(m_u)
+    for i in range(m_u):
+        acc = 0.0
+        for j in range(m_in):
+            acc += U[i, j] * mu[j]
+        acc = min(max(acc + u0[i], u_min[i]), u_max[i])
+        u[i] = acc
+        input_margin[i] = min(acc - u_min[i], u_max[i] - acc)
+    values = np.empty(n_rows)
+    for r in range(n_rows):
+        acc = -l[r]
+        for j in range(m_in):
+            acc += A[r, j] * mu[j]
+            if with_s:
+                acc += A[r, s0 + j] * abs(mu[j])
+        values[r] = acc
+    return mu, u, values, input_margin

@@ -93,10 +93,6 @@ from safety_filter.qp import (
 #: Margin keys that :class:`QPResult` adds next to the group names.
 RESERVED_NAMES = ("clf", "input")
 
-# ufunc reductions: no Python-level wrapper (hot loop); max/min propagate NaN.
-_max = np.maximum.reduce
-_min = np.minimum.reduce
-_sum = np.add.reduce
 _F64 = np.dtype(np.float64)
 
 
@@ -467,8 +463,6 @@ class RobustCBFCLFQP:
         self._A = np.zeros((m, n))
         self._l = np.full(m, -np.inf)
         self._u = np.full(m, np.inf)
-        self._z = np.zeros(n)  # [mu, 0, |mu|]: evaluates the margins without delta
-        self._tmp_in = np.empty(config.m_u)
         if config.use_clf:
             self._H[self._i_delta, self._i_delta] = 2.0 * config.clf_penalty
             self._A[self._clf_block.r0, self._i_delta] = 1.0
@@ -603,9 +597,7 @@ class RobustCBFCLFQP:
             SolverError: The backend failed and the policy is ``"raise"``.
         """
         start = time.perf_counter()
-        # Bad data (NaN/inf) is reported by the checks in _assemble, not by NumPy warnings.
-        with np.errstate(invalid="ignore", over="ignore"):
-            u0, U, u_min, u_max = self._assemble(H_mu, f_mu, u0, U, u_min, u_max, rows, clf)
+        u0, U, u_min, u_max = self._assemble(H_mu, f_mu, u0, U, u_min, u_max, rows, clf)
         config = self.config
         H, f, A, l, u = self._H, self._f, self._A, self._l, self._u
 
@@ -692,16 +684,9 @@ class RobustCBFCLFQP:
         elif clf is not None:
             raise InvalidInputError("use_clf is False: clf must be None")
 
-        # Aggregated checks of the assembled data: NaN/inf propagate through the sums and
-        # a NaN bound makes the u - l test fail; the diagnosis runs only on failure.
-        np.subtract(u[r_in], l[r_in], out=self._tmp_in)
-        if not (
-            math.isfinite(
-                _sum(H, None) + _sum(f) + _sum(A, None) + _sum(u0) + _sum(l[: self._n_margin_rows])
-            )
-            and _min(self._tmp_in) >= 0.0
-            and _max(l[r_in]) < math.inf
-        ):
+        # One compiled pass over the assembled data; the diagnosis runs only on failure.
+        if not kernels.assembled_ok(H, f, A, u0, l, u, r_in.start, r_in.stop,
+                                    self._n_margin_rows):
             self._raise_invalid(H_mu, f_mu, u0, U, u_min, u_max, rows, clf)
         return u0, U, u_min, u_max
 
@@ -789,24 +774,18 @@ class RobustCBFCLFQP:
     ) -> QPResult:
         config = self.config
         m_in = config.m_in
-        mu = x[:m_in].copy()
-        u_cmd = U @ mu
-        u_cmd += u0
-        # The input bounds are hard: remove the solver's round-off (within its feasibility
-        # tolerance, or the solve would not count as solved) instead of passing it on.
-        np.minimum(np.maximum(u_cmd, u_min, out=u_cmd), u_max, out=u_cmd)
-        z = self._z
-        z[:m_in] = mu
-        if self._needs_s:
-            # Margins use |mu| rather than s: the true worst case at this mu (s >= |mu|).
-            np.abs(mu, out=z[self._s0 : self._s0 + m_in])
-        values = self._A[: self._n_margin_rows] @ z
-        values -= self._l[: self._n_margin_rows]
+        # The input bounds are hard: u is clipped to them, removing the solver's round-off
+        # (within its feasibility tolerance, or the solve would not count as solved)
+        # instead of passing it on. Margins use |mu| rather than s: the true worst case
+        # at this mu (s >= |mu|).
+        mu, u_cmd, values, input_margin = kernels.solution_values(
+            x, m_in, self._s0, self._needs_s, U, u0, u_min, u_max, self._A, self._l,
+            self._n_margin_rows)
         margins = {block.name: values[block.r0 : block.r1] for block in self._blocks}
         if config.use_clf:
             r_clf = self._clf_block.r0
             margins["clf"] = values[r_clf : r_clf + 1]
-        margins["input"] = np.minimum(u_cmd - u_min, u_max - u_cmd)
+        margins["input"] = input_margin
         if status is FilterStatus.RELAXED:
             sigma = x[self.n :]
             slacks = {block.name: sigma[block.r0 : block.r1].copy() for block in self._blocks}
