@@ -10,12 +10,20 @@ from pathlib import Path
 import numpy as np
 
 
-def _write_json(path: str | None, data: dict) -> None:
+def _write_json(path: str | None, data: dict | list) -> None:
     if path:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_text(json.dumps(data, indent=2) + "\n")
         print(f"wrote {p}")
+
+
+def _floats(text: str) -> list[float]:
+    """Comma-separated numbers, e.g. "0,5,10"."""
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise SystemExit(f"expected comma-separated numbers, got {text!r}") from None
 
 
 def _table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
@@ -214,6 +222,21 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0 if report["total_violations"] == 0 and report["failure"] is None else 1
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Reproduce over payloads, controllers and physics: the README's tables."""
+    from agents.reproduce import sweep, sweep_table
+
+    for name in args.physics.split(","):
+        if name not in ("hybrid", "mujoco"):
+            raise SystemExit(f"--physics: hybrid and/or mujoco, got {name!r}")
+    reports = sweep(_floats(args.payloads), args.controllers.split(","),
+                    args.physics.split(","), gait_library=not args.single_gait,
+                    steps=args.steps, workers=args.workers)
+    print(sweep_table(reports))
+    _write_json(args.json, reports)
+    return 0
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """Calibrate the uncertainty bounds over a payload range."""
     from safety_filter.rabbit import calibrate
@@ -334,6 +357,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--figures", default=None, help="write Fig. 3 / Fig. 4 here")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_reproduce)
+
+    w = sub.add_parser("sweep", help="reproduce over payloads, controllers and physics "
+                                     "(a markdown table)")
+    w.add_argument("--payloads", default="0,5,10,15,20", help="comma-separated kg")
+    w.add_argument("--controllers", default="robust,nominal")
+    w.add_argument("--physics", default="hybrid", help="hybrid, mujoco or both (comma)")
+    w.add_argument("--single-gait", action="store_true", help="the shipped gait alone")
+    w.add_argument("--steps", type=int, default=10)
+    w.add_argument("--workers", type=int, default=1, help="processes")
+    w.add_argument("--json", default=None, help="write every report here")
+    w.set_defaults(func=cmd_sweep)
 
     c = sub.add_parser("calibrate", help="uncertainty bounds from the model")
     c.add_argument("--payload-min", type=float, default=0.0)

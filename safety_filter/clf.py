@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.linalg import solve_continuous_lyapunov
 
 from safety_filter.exceptions import InvalidInputError
@@ -72,9 +73,37 @@ class RESCLF:
             y: outputs, (m,).
             y_dot: their rates, (m,).
         """
-        eta = np.concatenate([y, y_dot])
-        P_eta = self.P_eps @ eta
-        return CLFValue(
-            V=float(eta @ P_eta), Lf_V=float(eta @ self._FP @ eta),
-            Lg_V=2.0 * P_eta[self.m:], lam=self.lam,
-        )
+        y = np.asarray(y, dtype=float)
+        y_dot = np.asarray(y_dot, dtype=float)
+        if y.shape != (self.m,) or y_dot.shape != (self.m,):
+            raise InvalidInputError(f"y and y_dot must have shape ({self.m},), got {y.shape} "
+                                    f"and {y_dot.shape}")
+        V, Lf_V, Lg_V = _clf_terms(self.P_eps, self._FP, y, y_dot)
+        return CLFValue(V=V, Lf_V=Lf_V, Lg_V=Lg_V, lam=self.lam)
+
+
+@njit(cache=True)
+def _clf_terms(P_eps, FP, y, y_dot):
+    """V = eta' P_eps eta, Lf_V = eta' FP eta and Lg_V = 2 (P_eps eta)[m:] for eta = (y, y_dot).
+
+    Compiled: at 1 kHz the eight-dimensional products cost less than NumPy's call
+    overhead.
+    """
+    m = y.shape[0]
+    eta = np.empty(2 * m)
+    eta[:m] = y
+    eta[m:] = y_dot
+    V = 0.0
+    Lf_V = 0.0
+    Lg_V = np.empty(m)
+    for i in range(2 * m):
+        p_i = 0.0
+        f_i = 0.0
+        for j in range(2 * m):
+            p_i += P_eps[i, j] * eta[j]
+            f_i += FP[i, j] * eta[j]
+        V += eta[i] * p_i
+        Lf_V += eta[i] * f_i
+        if i >= m:
+            Lg_V[i - m] = 2.0 * p_i
+    return V, Lf_V, Lg_V

@@ -156,3 +156,86 @@ def solution_values(x, m_in, s0, with_s, U, u0, u_min, u_max, A, l, n_rows):
                 acc += A[r, s0 + j] * abs(mu[j])
         values[r] = acc
     return mu, u, values, input_margin
+
+
+@njit(cache=True)
+def mu_rows(W, z0, Z, u_star, U, offset):
+    """Rows ``a + b mu`` of ``W z + offset`` for ``z = z0 + Z u`` and ``u = u_star + U mu``.
+
+    Args:
+        W: row weights, (r, k).
+        z0: z at u = 0, (k,).
+        Z: z per unit u, (k, n_u).
+        u_star: u at mu = 0, (n_u,).
+        U: u per unit mu, (n_u, m).
+        offset: added to the rows, (r,).
+
+    Returns:
+        a = W (z0 + Z u_star) + offset, (r,), and b = W Z U, (r, m).
+    """
+    k, n_u = Z.shape
+    m = U.shape[1]
+    z = z0.copy()
+    ZU = np.zeros((k, m))
+    for i in range(k):
+        for j in range(n_u):
+            z[i] += Z[i, j] * u_star[j]
+            for c in range(m):
+                ZU[i, c] += Z[i, j] * U[j, c]
+    r = W.shape[0]
+    a = offset.copy()
+    b = np.zeros((r, m))
+    for i in range(r):
+        for j in range(k):
+            a[i] += W[i, j] * z[j]
+            for c in range(m):
+                b[i, c] += W[i, j] * ZU[j, c]
+    return a, b
+
+
+@njit(cache=True)
+def inverse_apply(M, v):
+    """``M^-1`` and ``-M^-1 v`` by Gauss-Jordan elimination with partial pivoting.
+
+    Args:
+        M: square matrix, (n, n).
+        v: vector, (n,).
+
+    Returns:
+        (M^-1 (n, n), -M^-1 v (n,), ok); ok is False (and the rest undefined) when a
+        pivot is exactly zero or not finite.
+    """
+    n = M.shape[0]
+    aug = np.zeros((n, 2 * n))
+    aug[:, :n] = M
+    for i in range(n):
+        aug[i, n + i] = 1.0
+    for col in range(n):
+        piv = col
+        for r in range(col + 1, n):
+            if abs(aug[r, col]) > abs(aug[piv, col]):
+                piv = r
+        p = aug[piv, col]
+        if p == 0.0 or not math.isfinite(p):
+            return aug[:, n:].copy(), np.zeros(n), False
+        if piv != col:
+            for c in range(2 * n):
+                tmp = aug[col, c]
+                aug[col, c] = aug[piv, c]
+                aug[piv, c] = tmp
+        for c in range(2 * n):
+            aug[col, c] /= p
+        for r in range(n):
+            if r != col:
+                factor = aug[r, col]
+                if factor != 0.0:
+                    for c in range(2 * n):
+                        aug[r, c] -= factor * aug[col, c]
+    inv = aug[:, n:].copy()
+    x = np.zeros(n)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += inv[i, j] * v[j]
+        x[i] = -acc
+    return inv, x, True

@@ -43,9 +43,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.linalg.lapack import dgetrf as _dgetrf
-from scipy.linalg.lapack import dgetri as _dgetri
 
+from safety_filter import kernels
 from safety_filter.barriers import TwoCircleBarrier
 from safety_filter.robust_qp import Uncertainty
 from stepstone_gym import robot
@@ -205,13 +204,10 @@ class RabbitUncertainty:
 def io_map(sd: StanceDynamics, gait: Gait, q: np.ndarray, qd: np.ndarray):
     """Nominal IO linearization: y, y_dot, u* (4,) and U = (LgLf_y)^-1 (4, 4)."""
     y, y_dot, Lf2, LgLf = gait.io_linearization(sd, q, qd)
-    # LAPACK directly: numpy's inv costs 2.5x more for a 4 x 4 matrix.
-    lu, piv, info = _dgetrf(LgLf)
-    if info == 0:
-        U, info = _dgetri(lu, piv)
-    if info != 0:
+    U, u_star, ok = kernels.inverse_apply(LgLf, Lf2)
+    if not ok:
         raise np.linalg.LinAlgError("LgLf_y is singular: the outputs lose relative degree 2")
-    return y, y_dot, -U @ Lf2, U
+    return y, y_dot, u_star, U
 
 
 def channel_errors(
@@ -378,6 +374,8 @@ class RabbitConstraints:
         # Rows on lam = (F, N): N - delta_N >= 0, k_f N - F >= 0, k_f N + F >= 0.
         self._W_contact = contact_rows_matrix(settings.k_f)
         self._I3 = np.eye(3)
+        self._I2 = np.eye(2)
+        self._zero2 = np.zeros(2)
         self._a_contact = np.array([-settings.delta_N, 0.0, 0.0])
 
     def set_phase(self, s: float) -> dict[str, Uncertainty]:
@@ -406,8 +404,9 @@ class RabbitConstraints:
             window: landing window relative to the stance foot, with derivatives.
         """
         s = self.settings
+        pdd0, Pdd = kernels.mu_rows(self._I2, sd.e, sd.E, u_star, U, self._zero2)
         a, b, w, values = self.barrier.ecbf_rows(
-            sd.p_sw, sd.v_sw, sd.e + sd.E @ u_star, sd.E @ U,
+            sd.p_sw, sd.v_sw, pdd0, Pdd,
             (window.l_min, window.l_max, window.l_min_dot, window.l_max_dot,
              window.l_min_ddot, window.l_max_ddot),
             s.gamma1, s.gamma,
@@ -422,8 +421,8 @@ class RabbitConstraints:
             u_star: IO-linearizing torque, (4,), N m.
             U: (LgLf_y)^-1, (4, 4).
         """
-        W = self._W_contact
-        return W @ (sd.c + sd.d @ u_star) + self._a_contact, W @ (sd.d @ U), self._I3
+        a, b = kernels.mu_rows(self._W_contact, sd.c, sd.d, u_star, U, self._a_contact)
+        return a, b, self._I3
 
     def clf(self, Lf_V: float, Lg_V: np.ndarray, V: float, lam: float):
         """The CLF row ``-(V_dot + lambda V) + delta >= 0`` with its output-channel weight.

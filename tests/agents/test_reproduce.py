@@ -8,7 +8,14 @@ import json
 import pytest
 
 from agents.cli import main
-from agents.reproduce import ReproduceSettings, make_agent, reproduce
+from agents.reproduce import (
+    ReproduceSettings,
+    make_agent,
+    reproduce,
+    summary_cell,
+    sweep,
+    sweep_table,
+)
 
 
 def test_robust_controller_carries_5kg_on_the_paper_stones_without_violations():
@@ -58,3 +65,32 @@ def test_bad_settings():
     with pytest.raises(ValueError):
         ReproduceSettings(payload_kg=-1.0)
     assert make_agent("nominal").controller.config.robust is False
+
+
+def _report(completed, inside, violations, failure, controller="robust", payload=0.0):
+    return {"controller": controller, "physics": "hybrid", "payload_kg": payload,
+            "steps_completed": completed, "landings_inside": inside, "failure": failure,
+            "violations": {"normal_force": 0, "friction": 0, "torque": 0, "footstep": 0,
+                           **violations},
+            "total_violations": sum(violations.values())}
+
+
+def test_summary_cells():
+    assert summary_cell(_report(10, 10, {}, None)) == "10 / 10 / 0"
+    assert summary_cell(_report(6, 5, {"footstep": 41}, "missed_stone")) == \
+        "6 / 5 / 41 (footstep)"
+    assert summary_cell(_report(0, 0, {"friction": 1}, "slip")) == "slip in step 1"
+    assert summary_cell(_report(5, 5, {"normal_force": 2, "footstep": 3}, "fall")) == \
+        "5 / 5 / 5 (2 N, 3 footstep), fall in step 6"
+
+
+def test_sweep_table_from_real_runs():
+    reports = sweep([0.0, 5.0], gait_library=False, steps=2)
+    assert [(r["controller"], r["payload_kg"]) for r in reports] == [
+        ("robust", 0.0), ("robust", 5.0), ("nominal", 0.0), ("nominal", 5.0)]
+    table = sweep_table(reports)
+    assert table.splitlines()[0] == "| payload | robust, hybrid | nominal, hybrid |"
+    assert "| 0 kg | 2 / 2 / 0 | 2 / 2 / 0 |" in table
+    assert "largest payload with zero violations, robust on hybrid: 5 kg" in table
+    # The nominal QP slips at once with 5 kg (the paper's point).
+    assert "largest payload with zero violations, nominal on hybrid: 0 kg" in table
