@@ -248,9 +248,10 @@ def sweep_table(reports: Sequence[dict]) -> str:
         cells = [f"{p:g} kg"] + [summary_cell(by[(*c, p)]) for c in columns]
         cells += [" ".join(map(str, by[(*c, p)].get("gait_choices", []))) for c in gait_cols]
         lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
     for c, ph in columns:
         ok = [p for p in payloads
               if by[(c, ph, p)]["total_violations"] == 0 and by[(c, ph, p)]["failure"] is None]
         best = f"{max(ok):g} kg" if ok else "none"
-        lines.append(f"\nlargest payload with zero violations, {c} on {ph}: {best}")
+        lines.append(f"largest payload with zero violations, {c} on {ph}: {best}")
     return "\n".join(lines)
