@@ -30,6 +30,7 @@ from agents.hzd import HZDAgent, HZDConfig
 from safety_filter.barriers import TwoCircleBarrier
 from safety_filter.rabbit import RabbitUncertainty
 from stepstone_gym import robot
+from stepstone_gym.footstep import footstep_barriers
 from stepstone_gym.gait import Gait
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.stones import StoneSequence, paper_stones
@@ -106,8 +107,8 @@ def count_violations(log: RunLog, settings: ReproduceSettings,
         "torque": int(np.sum(np.abs(log.u) > robot.U_MAX * (1 + TOL))),
     }
     h = np.array([
-        min(barrier.upper(p, w[1], 0.0, 0.0).h, barrier.lower(p, w[0], 0.0, 0.0).h)
-        for p, w in zip(log.swing, log.windows, strict=True)
+        min(footstep_barriers(p[0], p[1], w[0], w[1], barrier.R1, barrier.R2))
+        for p, w in zip(log.swing.tolist(), log.windows.tolist(), strict=True)
     ])
     landings_out = sum(td.margin < -TOL for td in log.touchdowns)
     out["footstep"] = int(np.sum(h < -TOL)) + landings_out
