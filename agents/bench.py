@@ -6,7 +6,10 @@ machine runs them; ratios are measured in the same process.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import platform
+import sys
 import time
 from collections.abc import Callable
 
@@ -20,6 +23,25 @@ from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneSequence, paper_stones
+
+
+@contextlib.contextmanager
+def _c_stdout_silenced():
+    """Send file descriptor 1 to /dev/null for the duration.
+
+    OSQP 1.x prints "Polishing not needed" from C on every solve without an active
+    constraint, whatever its verbose setting (osqp/osqp#785); it would bury the table.
+    """
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 def _stats_us(samples: list[float]) -> dict[str, float]:
@@ -210,9 +232,11 @@ def run_benchmarks(quick: bool = False) -> dict:
     n = 3 if quick else 10
     results["robust_qp_tick_us"] = bench_robust_tick(None, n)
     results["robust_tick_stages_us"] = bench_robust_stages(n)
-    results["robust_qp_tick_us_by_backend"] = {
-        b: bench_robust_tick(b, 2 if quick else 4) for b in available_backends()
-    }
+    by_backend = {}
+    for b in available_backends():
+        with _c_stdout_silenced():
+            by_backend[b] = bench_robust_tick(b, 2 if quick else 4)
+    results["robust_qp_tick_us_by_backend"] = by_backend
     results["reproduce_realtime_factor"] = bench_reproduce_realtime(n)
     results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, False)
     results.update(bench_env(1.0 if quick else 3.0))
