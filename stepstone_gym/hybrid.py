@@ -188,8 +188,10 @@ class HybridSimulator:
         if u.shape != (robot.NU,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be a finite array of shape (4,), got {u}")
         cfg = self.config
+        # One compiled call: the tick's flow is wasted only on a failing tick.
+        lam, q1, qd1, feet = self.model.tick(self.q, self.qd, u, cfg.dt, cfg.substeps,
+                                             self.stance, (self.foot_x, 0.0))
         # The contact force at the tick's start decides lift-off and slip.
-        _, lam = self.model.acceleration(self.q, self.qd, u, self.stance)
         F, N = lam
         if N < 0.0:
             return self._fail(Failure.LIFTOFF, lam)
@@ -197,8 +199,8 @@ class HybridSimulator:
         # tolerance) must not read as a slip.
         if abs(F) > cfg.friction_coefficient * N * (1.0 + 1e-6) + 1e-6:
             return self._fail(Failure.SLIP, lam)
-        q1, qd1 = self._flow(self.q, self.qd, u, cfg.dt, self.stance)
-        h1, l1 = self._swing_height(q1)
+        rel = feet[self.stance.other] - feet[self.stance]
+        h1, l1 = float(rel[1]), float(rel[0])
         event = None
         if h1 < 0.0 and self.tau + cfg.dt > cfg.min_step_time:
             if l1 < cfg.min_touchdown_distance:

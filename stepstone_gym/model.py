@@ -235,6 +235,22 @@ class RabbitModel:
                            np.asarray(u, dtype=float), float(duration), int(substeps), int(stance),
                            float(foot_xz[0]), float(foot_xz[1]), self._ip, self._fp)
 
+    def tick(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, duration: float,
+             substeps: int, stance: Leg, foot_xz: Sequence[float]):
+        """The hybrid simulator's tick in one compiled call.
+
+        :meth:`acceleration`'s contact force at the start, :meth:`flow`, and
+        :meth:`foot_positions` at the end (arguments as for :meth:`flow`).
+
+        Returns:
+            (F, N) at the start (2,), N; q, qd at the end (7,) each; the feet there,
+            (2, 2), m.
+        """
+        return planar.tick(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+                           np.asarray(u, dtype=float), float(duration), int(substeps),
+                           int(stance), float(foot_xz[0]), float(foot_xz[1]), self._ip,
+                           self._fp)
+
     def swing_foot(self, q: np.ndarray, qd: np.ndarray, stance: Leg):
         """Swing foot position and velocity relative to the stance foot, (2,), (2,)."""
         pos, vel = planar.sites(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
