@@ -94,15 +94,6 @@ def bench_hybrid_realtime(controller: HZDController, steps: int) -> float:
     return float(res.trajectory.t[-1] / wall)
 
 
-def _reproduce_agent(backend: str | None = None, library: bool = True):
-    """The agent of ``stepstone reproduce`` (robust; the gait library unless not)."""
-    from agents.gait_library import shipped_library
-    from agents.reproduce import make_agent
-
-    return make_agent("robust", backend=backend, stones=paper_stones(),
-                      library=shipped_library() if library else None)
-
-
 def _reproduce_ticks(backend: str | None, n_steps: int):
     """A reproduction walk (paper stones, 15 kg, hybrid, the gait library).
 
@@ -110,10 +101,11 @@ def _reproduce_ticks(backend: str | None, n_steps: int):
         The agent, its log and per tick (controller of the gait that ran it, q, qd,
         stance, window).
     """
-    from agents.reproduce import ReproduceSettings, reproduce
+    from agents.reproduce import ReproduceSettings, reproduce, settings_agent
 
-    agent = _reproduce_agent(backend)
-    log, _ = reproduce(ReproduceSettings(payload_kg=15.0, steps=n_steps), agent=agent)
+    settings = ReproduceSettings(payload_kg=15.0, steps=n_steps)
+    agent = settings_agent(settings, backend=backend)
+    log, _ = reproduce(settings, agent=agent)
     stones = paper_stones()
     ticks = [(agent.controllers[agent.choices[min(int(k), len(agent.choices) - 1)]], q, qd,
               Leg(int(st)), stones.window(int(k), float(tau)))
@@ -190,11 +182,12 @@ def bench_reproduce_realtime(steps: int, library: bool = True) -> float:
         steps: stones walked.
         library: the default gait library (else ``--single-gait``).
     """
-    from agents.reproduce import ReproduceSettings, reproduce
+    from agents.reproduce import ReproduceSettings, reproduce, settings_agent
 
-    agent = _reproduce_agent(library=library)
+    settings = ReproduceSettings(payload_kg=15.0, steps=steps, gait_library=library)
+    agent = settings_agent(settings)  # built outside the timing, as the CLI does first
     t0 = time.perf_counter()
-    log, _ = reproduce(ReproduceSettings(payload_kg=15.0, steps=steps), agent=agent)
+    log, _ = reproduce(settings, agent=agent)
     return float(log.t[-1] / (time.perf_counter() - t0))
 
 

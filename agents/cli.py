@@ -176,7 +176,7 @@ REPRODUCE_COLUMNS = [
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """The paper's Section 6 experiment on the hybrid model."""
-    from agents.reproduce import ReproduceSettings, make_agent, reproduce
+    from agents.reproduce import ReproduceSettings, reproduce, settings_agent
     from safety_filter.rabbit import RabbitUncertainty
     from stepstone_gym.gait import load_gait
     from stepstone_gym.stones import StoneSequence, paper_stones
@@ -189,13 +189,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                                                    or args.uncertainty))
     unc = RabbitUncertainty.load(args.uncertainty) if args.uncertainty else None
     gait = load_gait(args.gait) if args.gait else None
-    library = None
-    if settings.gait_library:
-        from agents.gait_library import shipped_library
-
-        library = shipped_library(robust=args.controller == "robust")
-    agent = make_agent(args.controller, unc, backend=args.backend, gait=gait, library=library,
-                       stones=stones)
+    agent = settings_agent(settings, stones, unc, backend=args.backend, gait=gait)
     result, report = reproduce(settings, stones, agent, physics=args.physics,
                                progress=not args.quiet)
     rows = [dict(st, l_min=st["window_m"][0], l_max=st["window_m"][1]) for st in report["steps"]]

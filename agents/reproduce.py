@@ -96,6 +96,20 @@ def make_agent(kind: str, uncertainty: RabbitUncertainty | None = None,
                     else None, gait=gait)
 
 
+def settings_agent(settings: ReproduceSettings, stones: StoneSequence | None = None,
+                   uncertainty: RabbitUncertainty | None = None, backend: str | None = None,
+                   gait: Gait | None = None) -> HZDAgent | GaitLibraryAgent:
+    """The agent :func:`reproduce` runs for ``settings``.
+
+    The shipped gait library, or one gait when ``settings.gait_library`` is False; the
+    other arguments as for :func:`make_agent`.
+    """
+    library = (shipped_library(robust=settings.controller == "robust")
+               if settings.gait_library else None)
+    return make_agent(settings.controller, uncertainty, backend=backend, gait=gait,
+                      library=library, stones=stones)
+
+
 def count_violations(log: RunLog, settings: ReproduceSettings,
                      barrier: TwoCircleBarrier) -> dict[str, int]:
     """Ticks violating each constraint on the true robot (see the module docstring)."""
@@ -128,7 +142,7 @@ def reproduce(
         settings: the run.
         stones: the stone profiles (default the paper's ten); the first
             ``settings.steps`` are walked.
-        agent: the controller (default: :func:`make_agent` for ``settings``).
+        agent: the controller (default: :func:`settings_agent`).
         physics: "hybrid" (the paper's rigid model) or "mujoco".
         progress: show a progress bar.
     """
@@ -137,10 +151,7 @@ def reproduce(
         raise ValueError(f"{settings.steps} steps need as many stones, got {len(stones)}")
     stones = StoneSequence(steps=stones.steps[: settings.steps],
                            half_widths=stones.half_widths[: settings.steps])
-    if agent is None:
-        library = (shipped_library(robust=settings.controller == "robust")
-                   if settings.gait_library else None)
-        agent = make_agent(settings.controller, library=library, stones=stones)
+    agent = agent or settings_agent(settings, stones)
     if isinstance(agent, GaitLibraryAgent):
         agent.reset()
     # The episode starts on the controller's own gait orbit.

@@ -113,7 +113,7 @@ class PlanarTree:
         """This tree with the masses, inertias and body positions of ``m`` re-read.
 
         For a model of the same structure whose numbers were changed in place (a new
-        payload): no validation, so about 100 times cheaper than :meth:`from_mujoco`.
+        payload): no validation, so about a tenth of :meth:`from_mujoco`'s cost.
         """
         return replace(self, **_parameters(m))
 
