@@ -34,7 +34,7 @@ demo: $(STAMP)
 	-MUJOCO_GL=egl $(BIN)/stepstone reproduce --controller robust --payload 5 --json demo_out/reproduce_robust_5kg.json --figures demo_out/figures
 
 bench: $(STAMP)
-	$(BIN)/stepstone bench --json benchmarks/results.json
+	$(BIN)/python -m benchmarks --json benchmarks/results.json
 
 # The shipped residual policy (agents/data/ppo_residual.zip) comes from this target.
 train: $(STAMP)

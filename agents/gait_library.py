@@ -230,7 +230,7 @@ class GaitLibraryAgent:
 
         if not entries:
             raise ValueError("the library needs at least one gait")
-        config = config or HZDConfig(footstep=True, contact=True, robust=True)
+        config = config or HZDConfig.paper()
         if not config.footstep:
             raise ValueError("gait selection needs the footstep constraints")
         self.entries = tuple(entries)

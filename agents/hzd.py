@@ -39,6 +39,10 @@ from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.model import GRAVITY, RabbitModel
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneWindow
+from stepstone_gym.validation import check_choice
+
+#: The paper's two controllers: with the uncertainty bounds' worst case, or without.
+CONTROLLERS = ("robust", "nominal")
 
 
 @dataclass(frozen=True)
@@ -75,6 +79,18 @@ class HZDConfig:
     k_f: float = 0.8
     backend: str = DEFAULT_BACKEND
     infeasible_policy: str = "relax"
+
+    @classmethod
+    def paper(cls, controller: str = "robust", backend: str | None = None) -> HZDConfig:
+        """The paper's unified QP: CLF, footstep ECBFs, contact, torque; robust or not.
+
+        Args:
+            controller: "robust" (worst case over the uncertainty bounds) or "nominal".
+            backend: QP backend name; default DAQP.
+        """
+        check_choice("controller", controller, CONTROLLERS)
+        kw = {} if backend is None else {"backend": backend}
+        return cls(footstep=True, contact=True, robust=controller == "robust", **kw)
 
     def __post_init__(self) -> None:
         for name in ("epsilon", "clf_penalty", "u_max", "gamma1", "gamma", "k_f"):
@@ -216,13 +232,31 @@ class HZDAgent:
         from stepstone_gym.observation import ObservationLayout
 
         if controller is None:
-            config = config or HZDConfig(footstep=True, contact=True, robust=True)
+            config = config or HZDConfig.paper()
             if config.robust and uncertainty is None:
                 uncertainty = RabbitUncertainty.load()
             controller = HZDController(config, gait=gait, uncertainty=uncertainty)
         self.controller = controller
         self.layout = ObservationLayout(observe_payload=observe_payload)
         self.last: HZDOutput | None = None
+
+    @classmethod
+    def paper(cls, controller: str = "robust", uncertainty: RabbitUncertainty | None = None,
+              backend: str | None = None, gait: Gait | None = None) -> HZDAgent:
+        """The paper's unified QP (CLF, footstep ECBFs, contact, torque) on one gait.
+
+        Args:
+            controller: "robust" (the uncertainty bounds' worst case) or "nominal" (the
+                same rows on the nominal model only).
+            uncertainty: bounds of the robust QP; default the shipped calibration, which
+                belongs to the shipped gait (recalibrate for another gait).
+            backend: QP backend name; default DAQP.
+            gait: the controller's gait; default the shipped one.
+        """
+        config = HZDConfig.paper(controller, backend)
+        if config.robust and uncertainty is None:
+            uncertainty = RabbitUncertainty.load()
+        return cls(config, uncertainty=uncertainty if config.robust else None, gait=gait)
 
     def act(self, obs: np.ndarray) -> HZDOutput:
         """Controller output (torques in N m and diagnostics) for one observation."""

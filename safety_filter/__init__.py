@@ -78,7 +78,6 @@ from safety_filter.wrapper import (  # noqa: E402
     FilterResult,
     RabbitSafetyFilter,
     SafetyFilterWrapper,
-    measure_filtered_speed,
 )
 
 __all__ += [
@@ -86,5 +85,4 @@ __all__ += [
     "FilterResult",
     "RabbitSafetyFilter",
     "SafetyFilterWrapper",
-    "measure_filtered_speed",
 ]

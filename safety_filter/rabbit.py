@@ -53,6 +53,7 @@ from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.model import RabbitModel, StanceDynamics
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneWindow
+from stepstone_gym.validation import check_payload_range
 
 CHANNELS = {"output": robot.NU, "swing": 2, "contact": 3}
 K_F = 0.8  # friction coefficient of the contact rows (paper sec. 6)
@@ -284,9 +285,7 @@ def calibrate(
         tube: the sampled state set; default :class:`Tube`.
         gait: the gait whose tube is sampled; default the shipped gait.
     """
-    lo_m, hi_m = payload_range
-    if not (0.0 <= lo_m <= hi_m and np.isfinite(hi_m)):
-        raise ValueError(f"payload_range must satisfy 0 <= low <= high, got {payload_range}")
+    lo_m, hi_m = check_payload_range(payload_range)
     if margin < 0.0 or n_bins < 1 or n_states < 10 * n_bins:
         raise ValueError("need margin >= 0, n_bins >= 1 and n_states >= 10 n_bins")
     gait = gait or load_gait()

@@ -74,8 +74,6 @@ class Leg(IntEnum):
 
 HIP_QPOS = (3, 5)  # indexed by Leg
 KNEE_QPOS = (4, 6)
-HIP_ACTUATOR = (0, 2)
-KNEE_ACTUATOR = (1, 3)
 FOOT_SITE = ("left_foot", "right_foot")
 FOOT_GEOM = ("left_foot", "right_foot")
 TIBIA_BODY = ("left_tibia", "right_tibia")
@@ -86,14 +84,6 @@ def actuated_qpos(stance: Leg) -> np.ndarray:
     """Qpos indices of (stance hip, swing hip, stance knee, swing knee), shape (4,)."""
     sw = stance.other
     return np.array([HIP_QPOS[stance], HIP_QPOS[sw], KNEE_QPOS[stance], KNEE_QPOS[sw]])
-
-
-def actuator_order(stance: Leg) -> np.ndarray:
-    """Actuator indices of (stance hip, swing hip, stance knee, swing knee), shape (4,)."""
-    sw = stance.other
-    return np.array(
-        [HIP_ACTUATOR[stance], HIP_ACTUATOR[sw], KNEE_ACTUATOR[stance], KNEE_ACTUATOR[sw]]
-    )
 
 
 def output_matrix(stance: Leg) -> np.ndarray:
@@ -147,9 +137,3 @@ def from_westervelt(q_W: np.ndarray, stance: Leg, root: tuple[float, float] = (0
     q[idx] = _WESTERVELT_SIGN * np.asarray(q_W, dtype=float)
     return q
 
-
-def mirror(q: np.ndarray) -> np.ndarray:
-    """Swap the left and right leg entries of a qpos/qvel-shaped vector (7,)."""
-    out = np.array(q, dtype=float)
-    out[[3, 4, 5, 6]] = out[[5, 6, 3, 4]]
-    return out

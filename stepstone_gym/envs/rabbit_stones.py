@@ -14,9 +14,9 @@ from gymnasium.utils import EzPickle
 
 from stepstone_gym import robot
 from stepstone_gym.envs.backends import HybridBackend, MujocoBackend
+from stepstone_gym.envs.config import EnvConfig
 from stepstone_gym.envs.world import (
     N_STONE_MARKERS,
-    PHYSICS_TIMESTEP,
     World,
     build_world,
     place_stone,
@@ -35,8 +35,6 @@ from stepstone_gym.stones import (
     static_stones,
 )
 
-PHYSICS = ("mujoco", "hybrid")
-SCENARIOS = ("paper", "random", "static")
 STATIC_HALF_WIDTH = 0.025  # m, as the paper's stones
 START_STONE_HALF_WIDTH = 0.025  # m, the (drawn) stone the robot starts on
 STONE_CHUNK = 16  # an unbounded stone sequence grows by this many stones at a time
@@ -243,84 +241,40 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         height: int = 480,
         gait: Gait | None = None,
     ) -> None:
-        EzPickle.__init__(
-            self, gait=gait, physics=physics, scenario=scenario, n_stones=n_stones, stones=stones,
+        config = EnvConfig(
+            physics=physics, scenario=scenario, n_stones=n_stones, stones=stones,
             random_stone_config=random_stone_config, payload_range=payload_range,
             payload_offset_range=payload_offset_range, observe_payload=observe_payload,
             forward_reward_weight=forward_reward_weight,
-            landing_reward_weight=landing_reward_weight,
-            alive_reward_weight=alive_reward_weight, torque_cost_weight=torque_cost_weight,
-            constraint_cost_weight=constraint_cost_weight,
+            landing_reward_weight=landing_reward_weight, alive_reward_weight=alive_reward_weight,
+            torque_cost_weight=torque_cost_weight, constraint_cost_weight=constraint_cost_weight,
             reset_noise_scale=reset_noise_scale, friction=friction, control_dt=control_dt,
             min_step_time=min_step_time, render_mode=render_mode, width=width, height=height,
+            gait=gait,
         )
-        _check_choice("physics", physics, PHYSICS)
-        _check_choice("scenario", scenario, SCENARIOS)
-        if gait is not None and not isinstance(gait, Gait):
-            raise ValueError(f"gait must be a Gait or None, got {type(gait).__name__}")
-        if stones is not None and not isinstance(stones, StoneSequence):
-            raise ValueError("stones must be a StoneSequence or None, got "
-                             f"{type(stones).__name__}")
-        if n_stones is not None and (isinstance(n_stones, bool)
-                                     or not isinstance(n_stones, (int, np.integer))
-                                     or n_stones < 1):
-            raise ValueError(f"n_stones must be a positive integer or None, got {n_stones!r}")
-        if stones is None and scenario == "paper":
-            n_paper = len(paper_stones())
-            if n_stones is None or n_stones > n_paper:
-                raise ValueError(f"scenario 'paper' has {n_paper} stones: n_stones must be "
-                                 f"1..{n_paper}, got {n_stones!r}")
-        if random_stone_config is not None and not isinstance(random_stone_config,
-                                                              RandomStoneConfig):
-            raise ValueError("random_stone_config must be a RandomStoneConfig or None, got "
-                             f"{type(random_stone_config).__name__}")
-        self.payload_range = _check_range("payload_range", payload_range, minimum=0.0)
-        self.payload_offset_range = _check_range("payload_offset_range", payload_offset_range)
-        if not isinstance(observe_payload, (bool, np.bool_)):
-            raise ValueError(f"observe_payload must be a bool, got {observe_payload!r}")
-        self.weights = {
-            name: _check_number(name, value, minimum=0.0)
-            for name, value in (
-                ("forward_reward_weight", forward_reward_weight),
-                ("landing_reward_weight", landing_reward_weight),
-                ("alive_reward_weight", alive_reward_weight),
-                ("torque_cost_weight", torque_cost_weight),
-                ("constraint_cost_weight", constraint_cost_weight),
-            )
-        }
-        self.reset_noise_scale = _check_number("reset_noise_scale", reset_noise_scale,
-                                               minimum=0.0, maximum=0.5)
-        self.friction = _check_number("friction", friction, minimum=0.0, strict=True)
-        self.control_dt = _check_number("control_dt", control_dt, minimum=0.0, maximum=0.01,
-                                        strict=True)
-        if physics == "mujoco":
-            ratio = self.control_dt / PHYSICS_TIMESTEP
-            if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9:
-                raise ValueError(f"control_dt must be a multiple of the {PHYSICS_TIMESTEP} s "
-                                 f"physics timestep for physics='mujoco', got {control_dt}")
-        self.min_step_time = _check_number("min_step_time", min_step_time, minimum=0.0)
-        if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, "
-                             f"got {render_mode!r}")
-        for name, value in (("width", width), ("height", height)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not (
-                1 <= value <= 4096
-            ):
-                raise ValueError(f"{name} must be an integer in [1, 4096] pixels, got {value!r}")
-
-        self.physics = physics
-        self.scenario = scenario
-        self.n_stones = None if n_stones is None else int(n_stones)
-        self.random_stone_config = random_stone_config or RandomStoneConfig()
-        self._fixed_stones = stones
-        self._unbounded = stones is None and n_stones is None
-        self.observe_payload = bool(observe_payload)
-        self.render_mode = render_mode
-        self.width, self.height = int(width), int(height)
+        EzPickle.__init__(self, **config.kwargs())
+        self.config = config
+        # The fields read every tick, as plain attributes.
+        self.physics = config.physics
+        self.scenario = config.scenario
+        self.n_stones = config.n_stones
+        self.random_stone_config = config.random_stone_config or RandomStoneConfig()
+        self.payload_range = config.payload_range
+        self.payload_offset_range = config.payload_offset_range
+        self.observe_payload = config.observe_payload
+        self.weights = config.weights
+        self.reset_noise_scale = config.reset_noise_scale
+        self.friction = config.friction
+        self.control_dt = config.control_dt
+        self.min_step_time = config.min_step_time
+        self.render_mode = config.render_mode
+        self.width, self.height = config.width, config.height
+        self._fixed_stones = config.stones
+        self._unbounded = config.unbounded
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
 
         # The starting state: the gait's post-impact fixed point (nominal robot).
-        self.gait = gait if gait is not None else load_gait()
+        self.gait = config.gait if config.gait is not None else load_gait()
         self._nominal = RabbitModel()
         self._q0, self._qd0, self.gait_step_length = _post_impact_fixed_point(
             self.gait, self._nominal
@@ -329,7 +283,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self._inv_dtheta = 1.0 / self.gait.dtheta
         self._phase_rows = tuple(robot.phase_row(leg) for leg in Leg)
 
-        if physics == "mujoco":
+        if self.physics == "mujoco":
             self._backend = MujocoBackend(self.friction, self.control_dt, self.min_step_time,
                                           self.width, self.height)
             self._world: World | None = self._backend.world
@@ -660,37 +614,3 @@ def _post_impact_fixed_point(gait, model: RabbitModel) -> tuple[np.ndarray, np.n
     q0, qd0 = model.pin(q, impact.qd_plus, START_STANCE, (0.0, 0.0))
     return q0, qd0, step_length
 
-
-def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
-
-
-def _check_number(
-    name: str, value: Any, minimum: float | None = None, maximum: float | None = None,
-    strict: bool = False,
-) -> float:
-    """``value`` as a finite float within bounds (``strict``: > minimum), else ValueError."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if minimum is not None and (value <= minimum if strict else value < minimum):
-        raise ValueError(f"{name} must be {'>' if strict else '>='} {minimum}, got {value!r}")
-    if maximum is not None and value > maximum:
-        raise ValueError(f"{name} must be <= {maximum}, got {value!r}")
-    return value
-
-
-def _check_range(name: str, value: Any, minimum: float | None = None) -> tuple[float, float]:
-    """A (low, high) pair of finite floats with low <= high (and >= minimum)."""
-    try:
-        low, high = value
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (low, high) pair, got {value!r}") from None
-    low = _check_number(f"{name}[0]", low, minimum=minimum)
-    high = _check_number(f"{name}[1]", high, minimum=minimum)
-    if low > high:
-        raise ValueError(f"{name} must have low <= high, got {value!r}")
-    return low, high

@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from agents.experiments.reproduce import ReproduceSettings, reproduce
+from agents.gait_design.verify import start_state
 from agents.gait_library import (
     GaitLibraryAgent,
     RolloutPlanner,
@@ -10,8 +12,6 @@ from agents.gait_library import (
     shipped_library,
 )
 from agents.hzd import HZDConfig, HZDController
-from agents.reproduce import ReproduceSettings, reproduce
-from agents.walking import start_state
 from safety_filter.rabbit import calibrate
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel

@@ -12,7 +12,6 @@ from safety_filter import (
     FilterResult,
     RabbitSafetyFilter,
     SafetyFilterWrapper,
-    measure_filtered_speed,
 )
 from safety_filter.exceptions import SolverError
 from safety_filter.rabbit import ConstraintSettings, channel_errors, io_map
@@ -196,13 +195,6 @@ def test_wrapper_reads_the_observe_payload_layout():
 def test_wrapper_refuses_other_environments():
     with pytest.raises(ValueError, match="RabbitStones"):
         SafetyFilterWrapper(gymnasium.make("Pendulum-v1"))
-
-
-def test_measure_filtered_speed_keys():
-    r = measure_filtered_speed(seconds=0.3)
-    assert r["filtered_env_ticks_per_s"] > 0 and r["filtered_ticks"] > 0
-    assert 0.0 < r["filter_share_of_tick"] < 1.0
-    assert r["filter_us_per_tick"] < r["filtered_step_us_per_tick"]
 
 
 # --- property: what the filter guarantees on the true robot -----------------------------

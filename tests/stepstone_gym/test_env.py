@@ -11,7 +11,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import stepstone_gym  # noqa: E402
-from stepstone_gym.envs import RabbitStonesEnv, measure_env_speed, measure_walker2d_speed  # noqa: E402
+from stepstone_gym.envs import RabbitStonesEnv  # noqa: E402
 from stepstone_gym.gait import load_gait  # noqa: E402
 from stepstone_gym.robot import Leg  # noqa: E402
 from stepstone_gym.stones import ConstantProfile, StoneSequence, static_stones  # noqa: E402
@@ -347,7 +347,7 @@ def test_bad_arguments_raise(kwargs, match):
         RabbitStonesEnv(**kwargs)
 
 
-# --- rendering, speed -------------------------------------------------------------------
+# --- rendering --------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("physics", PHYSICS)
@@ -399,14 +399,6 @@ def test_write_video(tmp_path):
         write_video([], tmp_path / "empty.mp4", fps=10)
     with pytest.raises(ValueError, match="fps"):
         write_video(frames, tmp_path / "bad.mp4", fps=0)
-
-
-def test_speed_measurements():
-    ours = measure_env_speed("mujoco", 0.3)
-    assert ours["ticks"] > 0 and ours["ticks_per_s"] > 0 and ours["dt"] == 1e-3
-    walker = measure_walker2d_speed(0.3)
-    assert walker["steps_per_s"] > 0 and walker["dt"] == pytest.approx(0.008)
-    assert walker["sim_s_per_wall_s"] == pytest.approx(walker["steps_per_s"] * 0.008)
 
 
 def test_info_reports_the_footstep_barriers():

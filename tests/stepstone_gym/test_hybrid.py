@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from agents.gait_design.verify import start_state, walk
 from agents.hzd import HZDController
-from agents.walking import start_state, walk
 from stepstone_gym.gait import load_gait
 from stepstone_gym.hybrid import Failure, HybridConfig, HybridSimulator
 from stepstone_gym.model import RabbitModel

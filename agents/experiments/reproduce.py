@@ -17,16 +17,15 @@ per control tick on the true robot, independently of the controller's own bookke
 
 from __future__ import annotations
 
-import multiprocessing
-from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
-from agents.experiment import RunLog, make_env, run_episode, step_table
-from agents.gait_library import GaitLibraryAgent, LibraryGait, shipped_library
-from agents.hzd import HZDAgent, HZDConfig
+from agents.envs import make_env
+from agents.experiments.runner import RunLog, run_episode, step_table
+from agents.factory import hzd_agent
+from agents.gait_library import GaitLibraryAgent, shipped_library
+from agents.hzd import CONTROLLERS, HZDAgent
 from safety_filter.barriers import TwoCircleBarrier
 from safety_filter.rabbit import RabbitUncertainty
 from stepstone_gym import robot
@@ -34,6 +33,7 @@ from stepstone_gym.footstep import footstep_barriers
 from stepstone_gym.gait import Gait
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.stones import StoneSequence, paper_stones
+from stepstone_gym.validation import check_choice, check_int, check_number
 
 TOL = 1e-6
 
@@ -60,40 +60,10 @@ class ReproduceSettings:
     gait_library: bool = True
 
     def __post_init__(self) -> None:
-        if self.controller not in ("robust", "nominal"):
-            raise ValueError(f"controller must be 'robust' or 'nominal', got {self.controller!r}")
-        if not (np.isfinite(self.payload_kg) and self.payload_kg >= 0):
-            raise ValueError("payload_kg must be >= 0")
-        if self.steps < 1:
-            raise ValueError("steps must be >= 1")
-
-
-def make_agent(kind: str, uncertainty: RabbitUncertainty | None = None,
-               backend: str | None = None, gait: Gait | None = None,
-               library: Sequence[LibraryGait] | None = None,
-               stones: StoneSequence | None = None) -> HZDAgent | GaitLibraryAgent:
-    """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not.
-
-    Args:
-        kind: "robust" or "nominal".
-        uncertainty: bounds of the robust QP (default: the shipped calibration, which
-            belongs to the shipped gait: recalibrate for another gait).
-        backend: QP backend name (default: DAQP).
-        gait: the controller's gait (default: the shipped one).
-        library: switch among these gaits (:mod:`agents.gait_library`; their own
-            bounds, so ``uncertainty`` and ``gait`` are then ignored).
-        stones: the stone profiles the library agent plans on (default: the paper's).
-    """
-    kw = {} if backend is None else {"backend": backend}
-    robust = kind == "robust"
-    config = HZDConfig(footstep=True, contact=True, robust=robust, **kw)
-    if library is not None:
-        if robust and any(e.uncertainty is None for e in library):
-            raise ValueError("a robust gait library needs bounds for every gait")
-        entries = library if robust else [LibraryGait(e.gait, None) for e in library]
-        return GaitLibraryAgent(entries, stones or paper_stones(), config)
-    return HZDAgent(config, uncertainty=(uncertainty or RabbitUncertainty.load()) if robust
-                    else None, gait=gait)
+        check_choice("controller", self.controller, CONTROLLERS)
+        object.__setattr__(self, "payload_kg", check_number("payload_kg", self.payload_kg,
+                                                            minimum=0.0))
+        object.__setattr__(self, "steps", check_int("steps", self.steps, minimum=1))
 
 
 def settings_agent(settings: ReproduceSettings, stones: StoneSequence | None = None,
@@ -102,12 +72,12 @@ def settings_agent(settings: ReproduceSettings, stones: StoneSequence | None = N
     """The agent :func:`reproduce` runs for ``settings``.
 
     The shipped gait library, or one gait when ``settings.gait_library`` is False; the
-    other arguments as for :func:`make_agent`.
+    other arguments as for :func:`agents.factory.hzd_agent`.
     """
     library = (shipped_library(robust=settings.controller == "robust")
                if settings.gait_library else None)
-    return make_agent(settings.controller, uncertainty, backend=backend, gait=gait,
-                      library=library, stones=stones)
+    return hzd_agent(settings.controller, uncertainty, backend=backend, gait=gait,
+                     library=library, stones=stones)
 
 
 def count_violations(log: RunLog, settings: ReproduceSettings,
@@ -155,7 +125,8 @@ def reproduce(
     if isinstance(agent, GaitLibraryAgent):
         agent.reset()
     # The episode starts on the controller's own gait orbit.
-    env = make_env(physics, stones, settings.payload_kg, gait=agent.controller.gait)
+    env = make_env(physics, stones=stones, payload_kg=settings.payload_kg, max_seconds=60.0,
+                   gait=agent.controller.gait)
     log = run_episode(env, agent, max_steps=settings.steps, progress=progress)
     env.close()
     steps = step_table(log, stones)
@@ -206,64 +177,3 @@ def summary_cell(report: dict) -> str:
     if failure not in (None, "missed_stone"):
         cell += f", {failure} in step {step}"
     return cell
-
-
-def _sweep_one(job: tuple[ReproduceSettings, str]) -> dict:
-    settings, physics = job
-    return reproduce(settings, physics=physics)[1]
-
-
-def sweep(
-    payloads: Sequence[float], controllers: Sequence[str] = ("robust", "nominal"),
-    physics: Sequence[str] = ("hybrid",), gait_library: bool = True, steps: int = 10,
-    workers: int = 1,
-) -> list[dict]:
-    """``reproduce`` on the paper's stones for every (physics, controller, payload).
-
-    Args:
-        payloads: true payloads, kg.
-        controllers: "robust" and/or "nominal".
-        physics: "hybrid" and/or "mujoco".
-        gait_library: switch gaits (else the shipped gait alone).
-        steps: stones per run.
-        workers: processes (runs are independent and deterministic).
-
-    Returns:
-        The reports, in the order physics, controller, payload.
-    """
-    jobs = [(ReproduceSettings(controller=c, payload_kg=float(p), steps=steps,
-                               gait_library=gait_library), ph)
-            for ph in physics for c in controllers for p in payloads]
-    if workers <= 1:
-        return [_sweep_one(job) for job in jobs]
-    # spawn: a fresh interpreter per worker (no inherited MuJoCo or torch state).
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
-        return list(ex.map(_sweep_one, jobs))
-
-
-def sweep_table(reports: Sequence[dict]) -> str:
-    """The reports of :func:`sweep` as a markdown table, and the largest payloads.
-
-    One row per payload, one column per (controller, physics), then the gaits the
-    robust controller chose where the library ran.
-    """
-    columns = list(dict.fromkeys((r["controller"], r["physics"]) for r in reports))
-    payloads = list(dict.fromkeys(r["payload_kg"] for r in reports))
-    by = {(r["controller"], r["physics"], r["payload_kg"]): r for r in reports}
-    gait_cols = [c for c in columns
-                 if c[0] == "robust" and any("gait_choices" in by.get((*c, p), {})
-                                             for p in payloads)]
-    head = ["payload"] + [f"{c}, {ph}" for c, ph in columns] + \
-        [f"gaits, {c} {ph}" for c, ph in gait_cols]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for p in payloads:
-        cells = [f"{p:g} kg"] + [summary_cell(by[(*c, p)]) for c in columns]
-        cells += [" ".join(map(str, by[(*c, p)].get("gait_choices", []))) for c in gait_cols]
-        lines.append("| " + " | ".join(cells) + " |")
-    lines.append("")
-    for c, ph in columns:
-        ok = [p for p in payloads
-              if by[(c, ph, p)]["total_violations"] == 0 and by[(c, ph, p)]["failure"] is None]
-        best = f"{max(ok):g} kg" if ok else "none"
-        lines.append(f"largest payload with zero violations, {c} on {ph}: {best}")
-    return "\n".join(lines)

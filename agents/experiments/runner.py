@@ -1,10 +1,11 @@
-"""Experiments through the Gymnasium environment: one code path for every physics.
+"""The one episode runner: an agent in ``RabbitStones-v0``, logged tick by tick.
 
-``stepstone walk`` and ``stepstone reproduce`` run an agent in
-``stepstone_gym/RabbitStones-v0`` (``physics="hybrid"``: the paper's rigid model;
-``"mujoco"``: contact physics) and log each control tick from the observation and
-``info`` only, as a real robot's log would be. :class:`RunLog` carries what the
-per-step tables, the violation counts and the figures read.
+``stepstone walk``, ``reproduce``, ``sweep``, ``evaluate`` and the tutorial notebook
+run their agents through :func:`run_episode` (environments from
+:func:`agents.envs.make_env`; ``physics="hybrid"``: the paper's rigid model,
+``"mujoco"``: contact physics). It logs each control tick from the observation and
+``info`` only, as a real robot's log would be; :class:`RunLog` carries what the per-step
+tables, the violation counts and the figures read.
 """
 
 from __future__ import annotations
@@ -19,8 +20,6 @@ from tqdm import tqdm
 from stepstone_gym import robot
 from stepstone_gym.observation import ObservationLayout
 from stepstone_gym.stones import StoneSequence
-
-ENV_ID = "stepstone_gym/RabbitStones-v0"
 
 
 @dataclass
@@ -63,15 +62,6 @@ class RunLog:
     success: bool = False
     mass: float = 32.0
     relaxed: np.ndarray | None = None
-
-
-def make_env(physics: str, stones: StoneSequence, payload_kg: float,
-             max_seconds: float = 60.0, **kwargs) -> gym.Env:
-    """The environment of an experiment: fixed stones and payload, no reset noise."""
-    env = gym.make(ENV_ID, physics=physics, stones=stones,
-                   payload_range=(payload_kg, payload_kg), reset_noise_scale=0.0,
-                   max_episode_steps=int(max_seconds * 1000) + 1, **kwargs)
-    return env
 
 
 def step_table(log: RunLog, stones: StoneSequence | None = None) -> list[dict]:

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from agents.experiment import RunLog  # noqa: E402
+from agents.experiments.runner import RunLog  # noqa: E402
 from stepstone_gym import robot  # noqa: E402
 from stepstone_gym.model import GRAVITY  # noqa: E402
 

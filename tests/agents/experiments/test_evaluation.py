@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from agents.cli_learning import main
-from agents.evaluation import METRICS, episode_seeds, evaluate, summarize
+from agents.cli import main
+from agents.experiments.evaluation import METRICS, episode_seeds, evaluate, summarize
 
 EPISODE_KEYS = ("seed", "payload_kg", "start_window_m")
 

@@ -1,4 +1,4 @@
-"""Throughput of ``RabbitStones-v0`` and of Gymnasium's Walker2d-v5, measured alike.
+"""Throughput of ``RabbitStones-v0`` (bare and filtered) and of Walker2d-v5, measured alike.
 
 Both functions run uniformly random actions (a seeded NumPy generator, drawn in
 batches so that sampling stays out of the figure) through ``gymnasium.make`` with the
@@ -17,6 +17,9 @@ from typing import Any
 
 import gymnasium
 import numpy as np
+
+import stepstone_gym
+from safety_filter.wrapper import SafetyFilterWrapper
 
 _ACTION_BATCH = 4096  # random actions drawn at once, so that sampling costs ~nothing
 
@@ -67,8 +70,6 @@ def measure_env_speed(physics: str = "mujoco", seconds: float = 2.0, seed: int =
         included), ``step_only_ticks_per_s`` (time inside ``step`` only), ``dt`` (s)
         and ``sim_s_per_wall_s`` (simulated seconds per wall second).
     """
-    import stepstone_gym  # registers the environment
-
     env = gymnasium.make(stepstone_gym.ENV_ID, physics=physics, disable_env_checker=True,
                          **kwargs)
     try:
@@ -98,3 +99,43 @@ def measure_walker2d_speed(seconds: float = 2.0, seed: int = 0) -> dict[str, Any
     finally:
         env.close()
     return {**res, "dt": dt, "sim_s_per_wall_s": res["steps_per_s"] * dt}
+
+
+def measure_filtered_speed(seconds: float = 5.0, physics: str = "hybrid", seed: int = 0,
+                           **kwargs: Any) -> dict[str, Any]:
+    """Ticks per second of the filtered ``RabbitStones-v0`` under random desired actions.
+
+    Uniformly random actions in [-1, 1] run through :class:`SafetyFilterWrapper` with
+    the default filter, in the loop of :func:`measure_env_speed`
+    (resets included in the rate). The keys are prefixed so that they can join other
+    benchmark figures in one dictionary.
+
+    Args:
+        seconds: wall time to run, s.
+        physics: "mujoco" or "hybrid".
+        seed: seeds the environment and the action sampler.
+        **kwargs: further environment arguments.
+
+    Returns:
+        ``filtered_env_ticks_per_s`` (resets included), ``filter_share_of_tick`` (time in
+        the filter / time in the wrapper's ``step``, which includes it),
+        ``filter_us_per_tick`` and ``filtered_step_us_per_tick`` (microseconds),
+        ``filtered_ticks``, ``filtered_episodes`` and ``filtered_physics``.
+    """
+    env = SafetyFilterWrapper(gymnasium.make(stepstone_gym.ENV_ID, physics=physics,
+                                             disable_env_checker=True, **kwargs))
+    try:
+        res = _run(env, seconds, seed)
+    finally:
+        env.close()
+    steps = res["steps"]
+    step_s = steps / res["step_only_steps_per_s"]
+    return {
+        "filtered_env_ticks_per_s": res["steps_per_s"],
+        "filter_share_of_tick": env.filter_time_s / step_s,
+        "filter_us_per_tick": 1e6 * env.filter_time_s / steps,
+        "filtered_step_us_per_tick": 1e6 * step_s / steps,
+        "filtered_ticks": steps,
+        "filtered_episodes": res["episodes"],
+        "filtered_physics": physics,
+    }

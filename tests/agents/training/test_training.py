@@ -5,16 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from agents.learning import (
-    SHIPPED_POLICY,
-    ActionRepeat,
-    LearnedAgent,
-    ResidualHZD,
-    TrainConfig,
-    compose_residual,
-    hzd_agent,
-    make_env,
-)
+from agents import hzd_agent, load_agent
+from agents.envs import make_env
+from agents.learned import LearnedAgent, compose_residual
+from agents.training.config import TrainConfig
+from agents.training.loading import SHIPPED_POLICY
+from agents.training.wrappers import ActionRepeat, ResidualHZD
 
 SEED = 3
 
@@ -90,7 +86,7 @@ def test_train_config_validates():
 @pytest.fixture(scope="module")
 def tiny_policy(tmp_path_factory):
     pytest.importorskip("stable_baselines3")
-    from agents.learning import train
+    from agents.training.sb3 import train
 
     out = tmp_path_factory.mktemp("tiny")
     path = train(out, algo="ppo", mode="residual", filter_on=True, steps=256, n_envs=1,
@@ -116,8 +112,6 @@ class _CountingModel:
 
 
 def test_loaded_agent_holds_the_policy_output_for_repeat_ticks(tiny_policy):
-    from agents.learning import load_agent
-
     agent = load_agent(f"ppo:{tiny_policy}")
     assert isinstance(agent, LearnedAgent) and agent.config.repeat == 10
     agent.model = counting = _CountingModel(agent.model)
@@ -135,7 +129,7 @@ def test_loaded_agent_holds_the_policy_output_for_repeat_ticks(tiny_policy):
 def test_loaded_agent_matches_the_training_stack():
     """The loader's composition and hold equal ResidualHZD + ActionRepeat."""
     pytest.importorskip("stable_baselines3")
-    from agents.learning import load_agent, make_training_env
+    from agents.training.sb3 import make_training_env
 
     agent = load_agent("ppo")
     cfg = agent.config
@@ -160,8 +154,6 @@ def test_loaded_agent_matches_the_training_stack():
 
 def test_shipped_policy_loads_and_predicts():
     pytest.importorskip("stable_baselines3")
-    from agents.learning import load_agent
-
     meta = json.loads(SHIPPED_POLICY.with_suffix(".json").read_text())
     assert (meta["algo"], meta["mode"], meta["filter_on"]) == ("ppo", "residual", True)
     assert meta["policy_steps_done"] >= meta["steps"] > 10_000

@@ -1,4 +1,4 @@
-"""Benchmarks behind ``stepstone bench``: a table on screen, a JSON dictionary back.
+"""The benchmarks of ``make bench`` (``python -m benchmarks``): a table and a JSON file.
 
 Timings are wall-clock medians and 95th percentiles over many repetitions on whatever
 machine runs them; ratios are measured in the same process.
@@ -15,9 +15,13 @@ from collections.abc import Callable
 
 import numpy as np
 
+from agents.envs import make_env
+from agents.experiments.reproduce import ReproduceSettings, reproduce, settings_agent
+from agents.gait_design.verify import start_state, walk
 from agents.hzd import HZDController
-from agents.walking import start_state, walk
+from benchmarks.speed import measure_env_speed, measure_filtered_speed, measure_walker2d_speed
 from safety_filter.qp import available_backends
+from safety_filter.rabbit import io_map
 from stepstone_gym import robot
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel
@@ -101,7 +105,6 @@ def _reproduce_ticks(backend: str | None, n_steps: int):
         The agent, its log and per tick (controller of the gait that ran it, q, qd,
         stance, window).
     """
-    from agents.reproduce import ReproduceSettings, reproduce, settings_agent
 
     settings = ReproduceSettings(payload_kg=15.0, steps=n_steps)
     agent = settings_agent(settings, backend=backend)
@@ -133,8 +136,6 @@ def bench_robust_stages(n_steps: int) -> dict:
     inside the solver library's call(s); ``env_step`` and
     ``obs_decode`` replay the walk's torques through the environment.
     """
-    from agents.experiment import make_env
-    from safety_filter.rabbit import io_map
 
     agent, log, ticks = _reproduce_ticks(None, n_steps)
     stages: dict[str, list[float]] = {k: [] for k in (
@@ -161,9 +162,9 @@ def bench_robust_stages(n_steps: int) -> dict:
         stages["qp_solve"].append(res.solve_time_s)
         stages["qp_backend"].append(res.backend_time_s)
     stones = paper_stones()
-    env = make_env("hybrid", StoneSequence(steps=stones.steps[:n_steps],
-                                           half_widths=stones.half_widths[:n_steps]),
-                   15.0, gait=agent.controllers[0].gait)
+    env = make_env("hybrid", stones=StoneSequence(steps=stones.steps[:n_steps],
+                                                  half_widths=stones.half_widths[:n_steps]),
+                   payload_kg=15.0, max_seconds=60.0, gait=agent.controllers[0].gait)
     layout = env.unwrapped.layout
     obs, _ = env.reset(seed=0)
     for u in log.u:
@@ -182,7 +183,6 @@ def bench_reproduce_realtime(steps: int, library: bool = True) -> float:
         steps: stones walked.
         library: the default gait library (else ``--single-gait``).
     """
-    from agents.reproduce import ReproduceSettings, reproduce, settings_agent
 
     settings = ReproduceSettings(payload_kg=15.0, steps=steps, gait_library=library)
     agent = settings_agent(settings)  # built outside the timing, as the CLI does first
@@ -197,7 +197,6 @@ def bench_env(seconds: float) -> dict:
     The ratio is our MuJoCo env's simulated seconds per wall second over Walker2d-v5's,
     both measured in this process.
     """
-    from stepstone_gym.envs.speed import measure_env_speed, measure_walker2d_speed
 
     out = {}
     ticks = {}
@@ -233,12 +232,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["reproduce_realtime_factor"] = bench_reproduce_realtime(n)
     results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, False)
     results.update(bench_env(1.0 if quick else 3.0))
-    try:
-        from safety_filter.wrapper import measure_filtered_speed
-    except ImportError:  # the wrapper is optional in this build
-        measure_filtered_speed = None
-    if measure_filtered_speed is not None:
-        results.update(measure_filtered_speed(seconds=1.0 if quick else 3.0))
+    results.update(measure_filtered_speed(seconds=1.0 if quick else 3.0))
     _print(results)
     return results
 

@@ -7,15 +7,10 @@ import json
 
 import pytest
 
+from agents import hzd_agent
 from agents.cli import main
-from agents.reproduce import (
-    ReproduceSettings,
-    make_agent,
-    reproduce,
-    summary_cell,
-    sweep,
-    sweep_table,
-)
+from agents.experiments.reproduce import ReproduceSettings, reproduce, summary_cell
+from agents.experiments.sweep import sweep, sweep_table
 
 
 def test_robust_controller_carries_5kg_on_the_paper_stones_without_violations():
@@ -64,7 +59,7 @@ def test_bad_settings():
         ReproduceSettings(controller="magic")
     with pytest.raises(ValueError):
         ReproduceSettings(payload_kg=-1.0)
-    assert make_agent("nominal").controller.config.robust is False
+    assert hzd_agent("nominal").controller.config.robust is False
 
 
 def _report(completed, inside, violations, failure, controller="robust", payload=0.0):

@@ -1,11 +1,11 @@
-"""Closed-loop walking on the rigid hybrid model itself: verification tools.
+"""Closed-loop verification of a gait on the rigid hybrid model itself.
 
-``stepstone walk`` and ``stepstone reproduce`` run through the environment
-(:mod:`agents.experiment`). This module drives a
-:class:`~stepstone_gym.hybrid.HybridSimulator` directly, where exact state restarts
-are needed: :func:`start_state` puts the robot on the gait's post-impact fixed point,
-:func:`walk` runs an :class:`~agents.hzd.HZDController` and logs a
-:class:`~stepstone_gym.hybrid.Trajectory`, :func:`step_summaries` reduces it per step,
+Experiments run through the environment (:mod:`agents.experiments.runner`). The
+verification needs exact state restarts on the impact surface, so this module drives a
+:class:`~stepstone_gym.hybrid.HybridSimulator` directly: :func:`start_state` puts the
+robot on the gait's post-impact fixed point, :func:`walk` runs an
+:class:`~agents.hzd.HZDController` and logs a :class:`~stepstone_gym.hybrid.Trajectory`,
+:func:`step_summaries` reduces it per step,
 :func:`poincare_map` and :func:`verify_gait` serve ``stepstone gait verify``.
 """
 

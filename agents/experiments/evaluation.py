@@ -6,7 +6,7 @@ environment with seed ``seeds[i]``, drawn from the master seed by
 draws the payload, the stones and the reset noise from that seed alone, so that every
 agent meets the same stones with the same payload. Episodes run in parallel
 (``concurrent.futures.ProcessPoolExecutor`` or Ray remote tasks), each in a fresh
-environment with a fresh agent, through :func:`agents.experiment.run_episode` (the
+environment with a fresh agent, through :func:`agents.experiments.runner.run_episode` (the
 loop of ``stepstone walk`` and ``reproduce``).
 
 Per episode (all on the true robot, from the observation and ``info`` only):
@@ -48,13 +48,14 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from agents.hzd import HZDAgent
-from agents.learning import ALGOS, LearnedAgent, hzd_agent, load_agent, make_env
-from stepstone_gym.envs.rabbit_stones import PHYSICS, SCENARIOS
+from agents.envs import make_env
+from agents.experiments.runner import run_episode
+from agents.factory import check_agent_spec, make_agent
+from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.observation import JOINT_SLICE
+from stepstone_gym.validation import check_payload_range
 
-HZD_SPECS = {"hzd": "robust", "hzd-nominal": "nominal"}
 FILTER_MODES = ("on", "off")
 BACKENDS = ("local", "ray")
 COT_FORMULA = "sum_k sum_j |u_jk * qd_jk| * dt / (m_true * g * hip_displacement)"
@@ -102,24 +103,9 @@ class EpisodeTask:
         check_agent_spec(self.agent)
         if self.scenario not in SCENARIOS or self.physics not in PHYSICS:
             raise ValueError(f"unknown scenario {self.scenario!r} or physics {self.physics!r}")
-        lo, hi = self.payload_range
-        if not 0.0 <= lo <= hi:
-            raise ValueError(f"payload_range must satisfy 0 <= lo <= hi, got {(lo, hi)!r}")
+        object.__setattr__(self, "payload_range", check_payload_range(self.payload_range))
         if self.n_stones < 1 or not self.max_seconds > 0.0:
             raise ValueError("n_stones must be >= 1 and max_seconds > 0")
-
-
-def check_agent_spec(spec: str) -> None:
-    """Raise ValueError unless ``spec`` names an HZD agent or a learned one."""
-    if spec not in HZD_SPECS and spec.partition(":")[0] not in ALGOS:
-        raise ValueError(f"unknown agent {spec!r}: expected one of {sorted(HZD_SPECS)}, "
-                         "'ppo', 'ppo:PATH' or 'sac:PATH'")
-
-
-def make_agent(spec: str) -> HZDAgent | LearnedAgent:
-    """The agent of a spec: an HZD agent or a :class:`~agents.learning.LearnedAgent`."""
-    check_agent_spec(spec)
-    return hzd_agent(HZD_SPECS[spec]) if spec in HZD_SPECS else load_agent(spec)
 
 
 def episode_seeds(seed: int, episodes: int) -> list[int]:
@@ -127,12 +113,11 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(episodes)]
 
 
-def run_episode(task: EpisodeTask) -> dict[str, Any]:
+def run_task(task: EpisodeTask) -> dict[str, Any]:
     """Run one episode and return its record (see the module docstring)."""
-    from agents.experiment import run_episode as run
-
-    env = make_env(task.physics, task.scenario, task.payload_range, task.n_stones,
-                   task.max_seconds, task.filter_on)
+    env = make_env(task.physics, scenario=task.scenario, payload_range=task.payload_range,
+                   n_stones=task.n_stones, max_seconds=task.max_seconds,
+                   filter_on=task.filter_on)
     agent = make_agent(task.agent)
     base = env.unwrapped
     forward_weight = base.weights["forward_reward_weight"]
@@ -150,7 +135,7 @@ def run_episode(task: EpisodeTask) -> dict[str, Any]:
             applied.append(env.last_result.u)
 
     start = time.perf_counter()
-    log = run(env, agent, seed=task.seed, max_time=task.max_seconds, on_tick=on_tick)
+    log = run_episode(env, agent, seed=task.seed, max_time=task.max_seconds, on_tick=on_tick)
     wall = time.perf_counter() - start
     env.close()
     ticks = len(log.u)
@@ -192,12 +177,12 @@ def _init_worker() -> None:
 
 def _run_local(tasks: Sequence[EpisodeTask], workers: int) -> Iterator[dict[str, Any]]:
     if workers <= 1:
-        yield from map(run_episode, tasks)
+        yield from map(run_task, tasks)
         return
     # spawn: the workers must not inherit a parent's torch threads or open files.
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                              initializer=_init_worker) as pool:
-        for future in as_completed([pool.submit(run_episode, t) for t in tasks]):
+        for future in as_completed([pool.submit(run_task, t) for t in tasks]):
             yield future.result()
 
 
@@ -211,7 +196,7 @@ def _run_ray(tasks: Sequence[EpisodeTask], workers: int,
                  include_dashboard=False, log_to_driver=False,
                  runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
     try:
-        remote = ray.remote(num_cpus=1)(run_episode)
+        remote = ray.remote(num_cpus=1)(run_task)
         pending = [remote.remote(t) for t in tasks]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)

@@ -1,0 +1,136 @@
+"""Gait and bounds subcommands: ``gait optimize``, ``gait verify``, ``calibrate``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from agents.cli.common import write_json
+
+
+def cmd_gait_optimize(args: argparse.Namespace) -> int:
+    """Optimize the periodic gait, verify it in closed loop and save it."""
+    from agents.gait_design.optimize import GaitSpec, optimize_gait
+    from agents.gait_design.verify import verify_gait
+    from stepstone_gym.gait import Gait
+
+    overrides = {k: v for k, v in (("max_F_over_N", args.max_F_over_N),
+                                   ("min_N_over_mg", args.min_N_over_mg),
+                                   ("max_torque", args.max_torque)) if v is not None}
+    for key, value in (("step_length", args.step_length), ("speed", args.speed)):
+        if value is not None:
+            overrides[key] = tuple(float(v) for v in value.split(":"))
+    spec = GaitSpec(degree=args.degree, max_iter=args.max_iter, **overrides)
+    x0 = None
+    if args.start_from:
+        # Continuation from a feasible design: far more reliable than the hand-built
+        # initial guess when the requirements change.
+        from stepstone_gym.gait import load_gait
+
+        x0 = np.asarray(load_gait(args.start_from).info["decision_vector"])
+    gait, ev, ok = optimize_gait(spec, x0=x0, verbose=not args.quiet)
+    print(f"optimizer: {gait.info['optimizer']['message']} (constraints met: {ok})")
+    if not ok:
+        print("gait optimize: the optimum violates the design constraints", file=sys.stderr)
+        return 1
+    report = verify_gait(gait)
+    info = dict(gait.info, verification=report)
+    gait = Gait(alpha=gait.alpha, theta_plus=gait.theta_plus, theta_minus=gait.theta_minus,
+                info=info)
+    out = Path(args.out)
+    gait.save(out)
+    print(f"wrote {out}")
+    _print_verify(report)
+    return 0
+
+
+def _print_verify(report: dict) -> None:
+    keys = ["fixed_point_residual", "hzd_fixed_point_residual", "poincare_eig_max",
+            "step_length_m", "speed_mps", "step_duration_s", "peak_torque_Nm",
+            "min_N_over_mg", "max_F_over_N", "min_swing_clearance_m"]
+    for k in keys:
+        print(f"{k:>28}: {report[k]:.6g}")
+    eig = ", ".join(f"{v:.3g}" for v in report["poincare_eigenvalue_magnitudes"])
+    print(f"{'|eig| of the Poincare Jacobian':>28}: {eig}")
+
+
+def cmd_gait_verify(args: argparse.Namespace) -> int:
+    """Verify a gait in the closed-loop hybrid simulation."""
+    from agents.gait_design.verify import verify_gait
+    from stepstone_gym.gait import load_gait
+
+    gait = load_gait(args.gait)
+    report = verify_gait(gait, warmup_steps=args.warmup)
+    _print_verify(report)
+    write_json(args.json, report)
+    if args.store:
+        from importlib import resources
+
+        from stepstone_gym.gait import GAIT_FILE, Gait
+
+        path = Path(args.gait or resources.files("stepstone_gym") / "data" / GAIT_FILE)
+        Gait(alpha=gait.alpha, theta_plus=gait.theta_plus, theta_minus=gait.theta_minus,
+             info=dict(gait.info, verification=report)).save(path)
+        print(f"stored the verification in {path}")
+    return 0 if report["poincare_eig_max"] < 1.0 else 1
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Calibrate the uncertainty bounds over a payload range."""
+    from safety_filter.rabbit import calibrate
+    from stepstone_gym.gait import load_gait
+
+    unc = calibrate(payload_range=(args.payload_min, args.payload_max),
+                    payload_x_range=(-args.payload_x, args.payload_x), n_states=args.samples,
+                    margin=args.margin, seed=args.seed,
+                    gait=load_gait(args.gait) if args.gait else None)
+    env = unc.envelope()
+    for name, b in env.items():
+        r = b.box()
+        print(f"{name:>8}: |Delta1| <= {np.abs(np.r_[b.Delta1_lo, b.Delta1_hi]).max():9.3g}   "
+              f"max Delta2 radius {r.Delta2_max.max():.3g}   (envelope over {len(unc.bins)} "
+              "phase bins)")
+    unc.save(args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def add_subcommands(sub: argparse._SubParsersAction) -> None:
+    """Add the gait and calibration subcommands to the ``stepstone`` parser."""
+    g = sub.add_parser("gait", help="design or verify the periodic HZD gait")
+    gsub = g.add_subparsers(dest="gait_command", required=True)
+    o = gsub.add_parser("optimize", help="optimize the gait and save it")
+    o.add_argument("--out", default="gait.json")
+    o.add_argument("--degree", type=int, default=5)
+    o.add_argument("--max-iter", type=int, default=200)
+    o.add_argument("--step-length", default=None, help="LO:HI, m")
+    o.add_argument("--speed", default=None, help="LO:HI, m/s")
+    o.add_argument("--max-F-over-N", dest="max_F_over_N", type=float, default=None)
+    o.add_argument("--min-N-over-mg", dest="min_N_over_mg", type=float, default=None)
+    o.add_argument("--max-torque", type=float, default=None, help="N m")
+    o.add_argument("--start-from", default=None,
+                   help="gait JSON whose decision vector starts the optimization")
+    o.add_argument("--quiet", action="store_true")
+    o.set_defaults(func=cmd_gait_optimize)
+    v = gsub.add_parser("verify", help="closed-loop verification of a gait")
+    v.add_argument("--gait", default=None, help="gait JSON (default: the shipped gait)")
+    v.add_argument("--warmup", type=int, default=30, help="steps to the closed-loop fixed point")
+    v.add_argument("--json", default=None)
+    v.add_argument("--store", action="store_true",
+                   help="write the verification (closed-loop fixed point) into the gait file")
+    v.set_defaults(func=cmd_gait_verify)
+
+    c = sub.add_parser("calibrate", help="uncertainty bounds from the model")
+    c.add_argument("--payload-min", type=float, default=0.0)
+    c.add_argument("--payload-max", type=float, default=15.0)
+    c.add_argument("--payload-x", type=float, default=0.0,
+                   help="payload x offset range +/- this, m")
+    c.add_argument("--samples", type=int, default=8000)
+    c.add_argument("--margin", type=float, default=0.1)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--gait", default=None, help="gait JSON whose tube is sampled")
+    c.add_argument("--out", default="rabbit_uncertainty.json")
+    c.set_defaults(func=cmd_calibrate)

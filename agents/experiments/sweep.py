@@ -1,0 +1,74 @@
+"""``stepstone sweep``: the paper's experiment over payloads, controllers and physics.
+
+Runs :func:`agents.experiments.reproduce.reproduce` on the paper's stones for every
+combination and formats the reports as the README's markdown tables.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+from agents.experiments.reproduce import ReproduceSettings, reproduce, summary_cell
+
+
+def _sweep_one(job: tuple[ReproduceSettings, str]) -> dict:
+    settings, physics = job
+    return reproduce(settings, physics=physics)[1]
+
+
+def sweep(
+    payloads: Sequence[float], controllers: Sequence[str] = ("robust", "nominal"),
+    physics: Sequence[str] = ("hybrid",), gait_library: bool = True, steps: int = 10,
+    workers: int = 1,
+) -> list[dict]:
+    """``reproduce`` on the paper's stones for every (physics, controller, payload).
+
+    Args:
+        payloads: true payloads, kg.
+        controllers: "robust" and/or "nominal".
+        physics: "hybrid" and/or "mujoco".
+        gait_library: switch gaits (else the shipped gait alone).
+        steps: stones per run.
+        workers: processes (runs are independent and deterministic).
+
+    Returns:
+        The reports, in the order physics, controller, payload.
+    """
+    jobs = [(ReproduceSettings(controller=c, payload_kg=float(p), steps=steps,
+                               gait_library=gait_library), ph)
+            for ph in physics for c in controllers for p in payloads]
+    if workers <= 1:
+        return [_sweep_one(job) for job in jobs]
+    # spawn: a fresh interpreter per worker (no inherited MuJoCo or torch state).
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+        return list(ex.map(_sweep_one, jobs))
+
+
+def sweep_table(reports: Sequence[dict]) -> str:
+    """The reports of :func:`sweep` as a markdown table, and the largest payloads.
+
+    One row per payload, one column per (controller, physics), then the gaits the
+    robust controller chose where the library ran.
+    """
+    columns = list(dict.fromkeys((r["controller"], r["physics"]) for r in reports))
+    payloads = list(dict.fromkeys(r["payload_kg"] for r in reports))
+    by = {(r["controller"], r["physics"], r["payload_kg"]): r for r in reports}
+    gait_cols = [c for c in columns
+                 if c[0] == "robust" and any("gait_choices" in by.get((*c, p), {})
+                                             for p in payloads)]
+    head = ["payload"] + [f"{c}, {ph}" for c, ph in columns] + \
+        [f"gaits, {c} {ph}" for c, ph in gait_cols]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for p in payloads:
+        cells = [f"{p:g} kg"] + [summary_cell(by[(*c, p)]) for c in columns]
+        cells += [" ".join(map(str, by[(*c, p)].get("gait_choices", []))) for c in gait_cols]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    for c, ph in columns:
+        ok = [p for p in payloads
+              if by[(c, ph, p)]["total_violations"] == 0 and by[(c, ph, p)]["failure"] is None]
+        best = f"{max(ok):g} kg" if ok else "none"
+        lines.append(f"largest payload with zero violations, {c} on {ph}: {best}")
+    return "\n".join(lines)

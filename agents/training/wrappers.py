@@ -1,0 +1,133 @@
+"""Gymnasium wrappers of the training stack: the residual on the HZD torque, action repeat.
+
+The training stack, innermost first::
+
+    RabbitStonesEnv (1 kHz ticks, TimeLimit)
+      -> SafetyFilterWrapper   (filter on: replaces every 1 kHz action by the robust-QP one)
+      -> ResidualHZD           (residual mode: u = u_HZD(obs) + scale * a, each tick)
+      -> ActionRepeat          (the policy acts every ``repeat`` ticks: 1 kHz / repeat)
+      -> Monitor               (SB3 episode statistics)
+
+The filter sits right around the environment, so it acts at every 1 kHz tick even
+under action repeat, and it filters the torque actually sent to the robot (the HZD
+torque plus the residual). In ``direct`` mode there is no :class:`ResidualHZD`: the
+policy's action is the normalized torque itself.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from agents.hzd import HZDAgent
+from agents.learned import compose_residual
+from stepstone_gym import robot
+
+# Per-tick info entries that ActionRepeat adds up over the repeated ticks.
+SUMMED_INFO = ("cost", "reward_forward", "reward_landing", "reward_alive", "reward_torque",
+               "reward_constraint")
+
+
+class ActionRepeat(gymnasium.Wrapper):
+    """Apply each action for ``repeat`` ticks: the policy runs at 1 kHz / repeat.
+
+    Rewards and the per-tick entries of :data:`SUMMED_INFO` (``cost`` included, and
+    each ``cost_breakdown`` entry) are summed over the ticks; the repetition stops at
+    the first termination or truncation. The returned info is the last tick's with:
+
+    * the sums above;
+    * ``ticks``: the number of ticks applied (<= repeat);
+    * ``touchdowns``: one ``{"step_index", "landing_position", "landing_margin"}``
+      dict per touchdown among the ticks, and ``touchdown`` / ``landing_position`` /
+      ``landing_margin`` of the last one, so that no landing event is lost;
+    * ``filter_interventions``: ticks where the safety filter changed the action
+      (only when the stack has a filter, i.e. the ticks' info has ``"filter"``).
+
+    Args:
+        env: the environment (1 kHz ticks).
+        repeat: ticks per action, >= 1.
+    """
+
+    def __init__(self, env: gymnasium.Env, repeat: int) -> None:
+        if isinstance(repeat, bool) or not isinstance(repeat, (int, np.integer)) or repeat < 1:
+            raise ValueError(f"repeat must be a positive integer, got {repeat!r}")
+        super().__init__(env)
+        self.repeat = int(repeat)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply ``action`` for up to ``repeat`` ticks (see the class docstring)."""
+        total = 0.0
+        sums = {}
+        breakdown: dict[str, float] = {}
+        touchdowns = []
+        interventions = 0
+        ticks = 0
+        while ticks < self.repeat:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            ticks += 1
+            total += float(reward)
+            for key in SUMMED_INFO:
+                if key in info:
+                    sums[key] = sums.get(key, 0.0) + float(info[key])
+            for key, value in info.get("cost_breakdown", {}).items():
+                breakdown[key] = breakdown.get(key, 0.0) + float(value)
+            if info.get("touchdown"):
+                touchdowns.append({key: info[key] for key in
+                                   ("step_index", "landing_position", "landing_margin")})
+            if "filter" in info:
+                interventions += bool(info["filter"]["intervened"])
+            if terminated or truncated:
+                break
+        info = dict(info, **sums, ticks=ticks, touchdowns=touchdowns)
+        if breakdown:
+            info["cost_breakdown"] = breakdown
+        if touchdowns:
+            info.update(touchdown=True, landing_position=touchdowns[-1]["landing_position"],
+                        landing_margin=touchdowns[-1]["landing_margin"])
+        if "filter" in info:
+            info["filter_interventions"] = interventions
+        return obs, total, terminated, truncated, info
+
+
+class ResidualHZD(gymnasium.Wrapper):
+    """The policy's action is a bounded correction of the HZD torque.
+
+    Every tick: ``u = clip(u_HZD(obs) + residual_scale * a, -1, 1)``
+    (:func:`compose_residual`), with ``u_HZD`` the HZD agent's normalized torque for the
+    current observation and ``a`` in [-1, 1]^4 the policy's action. A zero action
+    reproduces the HZD agent exactly.
+
+    Args:
+        env: the environment (1 kHz ticks; possibly already safety-filtered).
+        residual_scale: largest correction, normalized torque (0.1 = 15 N m), in (0, 2].
+        hzd: the HZD agent, reading the environment's observation layout; default
+            ``HZDAgent.paper()`` (robust, 24-entry observations).
+    """
+
+    def __init__(self, env: gymnasium.Env, residual_scale: float = 0.1,
+                 hzd: HZDAgent | None = None) -> None:
+        if not (np.isfinite(residual_scale) and 0.0 < residual_scale <= 2.0):
+            raise ValueError(f"residual_scale must be in (0, 2], got {residual_scale!r}")
+        super().__init__(env)
+        self.residual_scale = float(residual_scale)
+        self.hzd = hzd or HZDAgent.paper()
+        self.action_space = spaces.Box(-1.0, 1.0, (robot.NU,), dtype=np.float32)
+        self._obs: np.ndarray | None = None
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset the environment and remember the observation for the HZD agent."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs = obs
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One tick with the HZD torque plus the scaled correction ``action``."""
+        u_hzd, _ = self.hzd.predict(self._obs)
+        obs, reward, terminated, truncated, info = self.env.step(
+            compose_residual(u_hzd, action, self.residual_scale))
+        self._obs = obs
+        return obs, reward, terminated, truncated, info

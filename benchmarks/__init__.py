@@ -1,0 +1,1 @@
+"""The project's benchmarks (``make bench``); they import the library, never the reverse."""

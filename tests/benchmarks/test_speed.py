@@ -1,0 +1,20 @@
+"""The throughput measurements behind ``make bench`` (keys and consistency, not speed)."""
+
+import pytest
+
+from benchmarks.speed import measure_env_speed, measure_filtered_speed, measure_walker2d_speed
+
+
+def test_speed_measurements():
+    ours = measure_env_speed("mujoco", 0.3)
+    assert ours["ticks"] > 0 and ours["ticks_per_s"] > 0 and ours["dt"] == 1e-3
+    walker = measure_walker2d_speed(0.3)
+    assert walker["steps_per_s"] > 0 and walker["dt"] == pytest.approx(0.008)
+    assert walker["sim_s_per_wall_s"] == pytest.approx(walker["steps_per_s"] * 0.008)
+
+
+def test_measure_filtered_speed_keys():
+    r = measure_filtered_speed(seconds=0.3)
+    assert r["filtered_env_ticks_per_s"] > 0 and r["filtered_ticks"] > 0
+    assert 0.0 < r["filter_share_of_tick"] < 1.0
+    assert r["filter_us_per_tick"] < r["filtered_step_us_per_tick"]
