@@ -18,6 +18,11 @@ condition ``J_st qdd + Jdot_st qd = 0``. Eliminating ``lam`` gives the affine fo
 * swing foot relative to the stance foot, ``p = (l_f, h_f)`` (m), ``p_dot`` (m/s) and
   ``p_ddot = e + E u`` (e: (2,), E: (2, 4)), in m/s^2.
 
+Unknown payload (:class:`PayloadResponse`): a point mass m >= 0 added at the payload
+point P changes these forms exactly through the force ``F_p(u) = -V Phi(m) z(u)`` it
+exerts on the robot, with ``z(u)`` affine in u and ``Phi(m) = diag(m / (1 + m s_i))``
+(derivation: :func:`stepstone_gym.planar.payload_response`).
+
 Impact (Westervelt et al.): rigid, plastic, instantaneous; the swing foot sticks with
 an impulse ``Lambda`` and the old stance foot leaves the ground. The state is kept in
 leg-fixed coordinates, so "relabeling" is the stance flag flipping; the stance-ordered
@@ -39,6 +44,7 @@ from stepstone_gym.robot import Leg
 GRAVITY = 9.81  # m/s^2, as in the MJCF
 ROTOR_INERTIA = 50.0**2 * 3.32e-4  # kg m^2, reflected through the harmonic drive
 _ZERO_QD = np.zeros(robot.NQ)
+PAYLOAD_SITE = 2  # the kernels' site number of the payload point (after the two feet)
 
 
 class StanceDynamics(NamedTuple):
@@ -71,6 +77,137 @@ class StanceDynamics(NamedTuple):
     v_sw: np.ndarray
     e: np.ndarray
     E: np.ndarray
+
+
+class PayloadResponse(NamedTuple):
+    """How the stance dynamics of one state respond to a point mass added at P.
+
+    P is the payload point (the payload body's centre of mass, welded to the torso);
+    "nominal" is the model's own dynamics, whatever payload it already carries, and m
+    (kg) the mass added at P. With ``z(u) = V' (p_ddot_nom(u) + g_tilde)`` and
+    ``Phi(m) = diag(phi_i(m))``, ``phi_i(m) = m / (1 + m s_i)`` (:meth:`phi`), the mass
+    pushes on the robot at P with ``F_p(u) = -V Phi(m) z(u)`` (N, :meth:`force`), and
+    exactly, for every m >= 0 (derivation: :func:`stepstone_gym.planar.payload_response`):
+
+    * ``qdd = a + b u + R_qdd F_p(u)``;
+    * ``(F, N) = c + d u + Gamma F_p(u)``;
+    * swing foot ``p_ddot = e + E u + R_sw F_p(u)``
+
+    with the nominal a, ..., E of :class:`StanceDynamics` (:func:`added_mass_dynamics`).
+
+    Attributes:
+        stance: the stance leg.
+        p: P's world position (x, z), (2,), m.
+        Jp: its Jacobian, (2, 7), m per m or rad.
+        jdp: its ``Jdot qd``, (2,), m/s^2.
+        pdd0, Pdd: its nominal acceleration ``p_ddot_nom = pdd0 + Pdd @ u``, (2,),
+            m/s^2, and (2, 4), m/s^2 per N m.
+        g_tilde: ``(0, 9.81)``, minus the gravitational acceleration, (2,), m/s^2.
+        s: eigenvalues of ``S = Jp N Jp'``, descending, (2,), 1/kg (N: the
+            constrained inverse inertia, (7, 7)); positive unless the stance leg is
+            straight with P on its line.
+        V: orthonormal eigenvectors of S as columns, (2, 2).
+        R_qdd: ``N Jp'``, the acceleration per unit force at P, (7, 2), m/s^2 or
+            rad/s^2 per N.
+        Gamma: ``-(J M^-1 J')^-1 J M^-1 Jp'``, the contact force per unit force at P,
+            (2, 2), N per N.
+        R_sw: ``J_rel N Jp'``, the swing foot's acceleration per unit force at P,
+            (2, 2), m/s^2 per N.
+
+    """
+
+    stance: Leg
+    p: np.ndarray
+    Jp: np.ndarray
+    jdp: np.ndarray
+    pdd0: np.ndarray
+    Pdd: np.ndarray
+    g_tilde: np.ndarray
+    s: np.ndarray
+    V: np.ndarray
+    R_qdd: np.ndarray
+    Gamma: np.ndarray
+    R_sw: np.ndarray
+
+    def phi(self, mass: float) -> np.ndarray:
+        """``phi_i(m) = m / (1 + m s_i)``, (2,), kg, increasing in m; ``1 / s_i`` at inf.
+
+        Args:
+            mass: added mass m >= 0, kg (inf: the limit of an arbitrarily heavy load).
+        """
+        mass = float(mass)
+        if not mass >= 0.0:
+            raise ValueError(f"the added mass must be >= 0 kg, got {mass}")
+        if np.isinf(mass):
+            return 1.0 / self.s
+        return mass / (1.0 + mass * self.s)
+
+    def phi_bounds(self, m_lo: float, m_hi: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of Phi over added masses in [m_lo, m_hi], kg.
+
+        Each ``phi_i`` increases with m (``dphi_i/dm = 1 / (1 + m s_i)^2 > 0``), so
+        ``phi_lo <= phi(m) <= phi_hi`` entrywise for every m in the interval.
+
+        Args:
+            m_lo: smallest added mass, kg (>= 0).
+            m_hi: largest, kg (>= m_lo; inf allowed).
+
+        Returns:
+            phi_lo, phi_hi, (2,) each, kg.
+        """
+        if not float(m_lo) <= float(m_hi):
+            raise ValueError(f"need m_lo <= m_hi, got [{m_lo}, {m_hi}] kg")
+        return self.phi(m_lo), self.phi(m_hi)
+
+    def z(self) -> tuple[np.ndarray, np.ndarray]:
+        """``z(u) = V' (p_ddot_nom(u) + g_tilde) = z0 + Z @ u``: z0 (2,), Z (2, 4), m/s^2."""
+        return self.V.T @ (self.pdd0 + self.g_tilde), self.V.T @ self.Pdd
+
+    def force(self, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The load's force on the robot at P, ``F_p(u) = -V diag(phi) z(u) = f0 + Fu @ u``.
+
+        Args:
+            phi: ``phi_i``, (2,), kg (:meth:`phi` of the added mass).
+
+        Returns:
+            f0 (2,), N, and Fu (2, 4), N per N m.
+        """
+        z0, Z = self.z()
+        VPhi = self.V * np.asarray(phi, dtype=float)  # V diag(phi)
+        return -VPhi @ z0, -VPhi @ Z
+
+
+def added_mass_dynamics(
+    sd: StanceDynamics, response: PayloadResponse, mass: float
+) -> StanceDynamics:
+    """The exact stance dynamics with ``mass`` added at P, from the nominal ones.
+
+    M and bias gain the point mass's ``m Jp' Jp`` and ``m Jp' (jdp + g_tilde)``; the
+    affine forms gain the response to ``F_p(u)`` (see :class:`PayloadResponse`). The
+    kinematics (p_sw, v_sw) do not change.
+
+    Args:
+        sd: the nominal dynamics at a state.
+        response: the payload response at the same state.
+        mass: added mass, kg (finite, >= 0).
+
+    Returns:
+        The dynamics of the model with ``mass`` more at P.
+    """
+    if sd.stance != response.stance:
+        raise ValueError("sd and response are for different stance legs")
+    mass = float(mass)
+    if not np.isfinite(mass):
+        raise ValueError(f"the added mass must be finite, got {mass}")
+    f0, Fu = response.force(response.phi(mass))
+    Jp = response.Jp
+    return sd._replace(
+        M=sd.M + mass * Jp.T @ Jp,
+        bias=sd.bias + mass * Jp.T @ (response.jdp + response.g_tilde),
+        a=sd.a + response.R_qdd @ f0, b=sd.b + response.R_qdd @ Fu,
+        c=sd.c + response.Gamma @ f0, d=sd.d + response.Gamma @ Fu,
+        e=sd.e + response.R_sw @ f0, E=sd.E + response.R_sw @ Fu,
+    )
 
 
 @dataclass(frozen=True)
@@ -119,10 +256,14 @@ class RabbitModel:
         )
         self.mj_data = mujoco.MjData(m)
         foot_site = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in robot.FOOT_SITE]
-        # The feet as the kernels' sites 0 and 1 (Leg order): body (without the world)
-        # and position in the body frame.
-        self._sites = tuple((int(m.site_bodyid[s]) - 1, m.site_pos[s, [0, 2]].copy())
-                            for s in foot_site)
+        payload = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.PAYLOAD_BODY)
+        # The kernels' sites, as body (without the world) and position in the body
+        # frame: the feet (Leg order), then the payload's centre of mass. That one is
+        # addressed in the payload body, whose position set_payload moves, so the
+        # packed site follows every payload change with the body positions.
+        feet = tuple((int(m.site_bodyid[s]) - 1, m.site_pos[s, [0, 2]].copy())
+                     for s in foot_site)
+        self._sites = (*feet, (payload - 1, m.body_ipos[payload, [0, 2]].copy()))
         self.B = np.zeros((robot.NQ, robot.NU))
         for i in range(m.nu):
             self.B[m.jnt_dofadr[m.actuator_trnid[i, 0]], i] = m.actuator_gear[i, 0]
@@ -166,6 +307,8 @@ class RabbitModel:
         self._tree = tree
         self.mass = float(np.sum(self.mj_model.body_mass))
         self._ip, self._fp = tree.pack(self.B, self._sites)
+        self._g_tilde = np.array((0.0, -tree.gravity))
+        self._g_tilde.setflags(write=False)
 
     # ------------------------------------------------------------------ queries
     def _set_state(self, q: np.ndarray, qd: np.ndarray | None) -> None:
@@ -179,7 +322,7 @@ class RabbitModel:
 
     def foot_positions(self, q: np.ndarray) -> np.ndarray:
         """World (x, z) of the left and right foot points, (2, 2), m."""
-        return planar.sites(np.asarray(q, dtype=float), _ZERO_QD, self._ip, self._fp)[0]
+        return planar.sites(np.asarray(q, dtype=float), _ZERO_QD, self._ip, self._fp)[0][:2]
 
     def stance_dynamics(self, q: np.ndarray, qd: np.ndarray, stance: Leg) -> StanceDynamics:
         """Affine stance dynamics, contact force and swing-foot motion at (q, qd).
@@ -197,6 +340,39 @@ class RabbitModel:
             1 - int(stance), self._ip, self._fp)
         return StanceDynamics(stance=stance, M=M, bias=bias, B=self.B, a=a, b=b, c=c, d=d,
                               p_sw=p_sw, v_sw=v_sw, e=e, E=E)
+
+    def stance_and_payload(
+        self, q: np.ndarray, qd: np.ndarray, stance: Leg
+    ) -> tuple[StanceDynamics, PayloadResponse]:
+        """:meth:`stance_dynamics` and :meth:`payload_response` in one compiled call.
+
+        Args:
+            q: qpos, (7,), m and rad.
+            qd: qvel, (7,), m/s and rad/s.
+            stance: the pinned leg.
+
+        Returns:
+            The nominal affine forms and their response to a mass added at P.
+        """
+        (M, bias, a, b, c, d, p_sw, v_sw, e, E, p, Jp, jdp, pdd0, Pdd, s, V, R_qdd, Gamma,
+         R_sw) = planar.payload_response(
+            np.asarray(q, dtype=float), np.asarray(qd, dtype=float), int(stance),
+            1 - int(stance), PAYLOAD_SITE, self._ip, self._fp)
+        return (StanceDynamics(stance=stance, M=M, bias=bias, B=self.B, a=a, b=b, c=c, d=d,
+                               p_sw=p_sw, v_sw=v_sw, e=e, E=E),
+                PayloadResponse(stance=stance, p=p, Jp=Jp, jdp=jdp, pdd0=pdd0, Pdd=Pdd,
+                                g_tilde=self._g_tilde, s=s, V=V, R_qdd=R_qdd, Gamma=Gamma,
+                                R_sw=R_sw))
+
+    def payload_response(self, q: np.ndarray, qd: np.ndarray, stance: Leg) -> PayloadResponse:
+        """The response of the stance dynamics at (q, qd) to a mass added at P.
+
+        Args:
+            q: qpos, (7,), m and rad.
+            qd: qvel, (7,), m/s and rad/s.
+            stance: the pinned leg.
+        """
+        return self.stance_and_payload(q, qd, stance)[1]
 
     def acceleration(
         self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, stance: Leg
@@ -246,10 +422,11 @@ class RabbitModel:
             (F, N) at the start (2,), N; q, qd at the end (7,) each; the feet there,
             (2, 2), m.
         """
-        return planar.tick(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
-                           np.asarray(u, dtype=float), float(duration), int(substeps),
-                           int(stance), float(foot_xz[0]), float(foot_xz[1]), self._ip,
-                           self._fp)
+        lam, q1, qd1, pos = planar.tick(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+                                        np.asarray(u, dtype=float), float(duration),
+                                        int(substeps), int(stance), float(foot_xz[0]),
+                                        float(foot_xz[1]), self._ip, self._fp)
+        return lam, q1, qd1, pos[:2]
 
     def swing_foot(self, q: np.ndarray, qd: np.ndarray, stance: Leg):
         """Swing foot position and velocity relative to the stance foot, (2,), (2,)."""

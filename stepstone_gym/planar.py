@@ -127,7 +127,8 @@ class PlanarTree:
         Args:
             B: actuation map, (nv, nu).
             sites: (body index, position (x, z) in the body frame) of each point the
-                kernels address by number (here: the feet, in Leg order).
+                kernels address by number (here: the feet, in Leg order, then the
+                payload).
         """
         nb, nv = self.parent.shape[0], self.nv
         ip = np.concatenate([[nb, nv, B.shape[1], len(sites)], self.parent,
@@ -333,6 +334,25 @@ def _inv2(A):
     return out
 
 
+@njit(cache=True)
+def _eig_sym2(S):
+    """Eigen-decomposition ``S = V diag(s) V'`` of the symmetric part of S (2, 2).
+
+    One Jacobi rotation by ``t = atan2(2 S01, S00 - S11) / 2`` diagonalizes it
+    exactly; its first column belongs to the larger eigenvalue. Returns s (2,),
+    descending, and the orthonormal V (2, 2).
+    """
+    s00, s11, s01 = S[0, 0], S[1, 1], 0.5 * (S[0, 1] + S[1, 0])
+    t = 0.5 * np.arctan2(2.0 * s01, s00 - s11)
+    ct, st = np.cos(t), np.sin(t)
+    V = np.empty((2, 2))
+    V[0, 0], V[0, 1] = ct, -st
+    V[1, 0], V[1, 1] = st, ct
+    cs2 = 2.0 * ct * st * s01
+    s = np.array((ct * ct * s00 + cs2 + st * st * s11, st * st * s00 - cs2 + ct * ct * s11))
+    return s, V
+
+
 # ------------------------------------------------------------------ packed entry points
 @njit(cache=True)
 def _unpack(ip, fp):
@@ -377,6 +397,45 @@ def _model(q, qd, ip, fp):
     return B, site_body, site_pos, M, bias, kin
 
 
+# Inlined: a numba call that returns six arrays costs stance_dynamics 0.2 us a tick.
+@njit(cache=True, inline="always")
+def _pinned(M, bias, G, J_st, jd_st, J_rel, jd_rel):
+    """Pinned-foot dynamics under the generalized force ``G w``, affine in w (k,).
+
+    Solves ``M qdd + bias = G w + J_st' lam`` with ``J_st qdd + jd_st = 0``: with
+    ``A = J_st M^-1 J_st'``, ``lam = A^-1 (J_st M^-1 (bias - G w) - jd_st)`` and
+    ``qdd = M^-1 (G w - bias + J_st' lam)``.
+
+    Args:
+        M: mass matrix, (nv, nv).
+        bias: bias forces, (nv,).
+        G: input map, (nv, k).
+        J_st: stance foot Jacobian, (2, nv).
+        jd_st: its ``Jdot qd``, (2,).
+        J_rel: Jacobian of the swing foot relative to the stance foot, (2, nv).
+        jd_rel: its ``Jdot qd``, (2,).
+
+    Returns:
+        a (nv,), b (nv, k): ``qdd = a + b w``; c (2,), d (2, k): ``lam = c + d w``;
+        e (2,), E (2, k): the swing foot's relative acceleration ``e + E w``.
+    """
+    nv, k = G.shape
+    rhs = np.empty((nv, 2 + k + 1))
+    rhs[:, :2] = J_st.T
+    rhs[:, 2:2 + k] = G
+    rhs[:, -1] = bias
+    X = _chol_solve(_cholesky(M), rhs)
+    MiJt, MiG, Mib = X[:, :2], X[:, 2:2 + k], X[:, -1]
+    Lam = _inv2(_mm(J_st, MiJt))
+    c = _mv(Lam, _mv(J_st, Mib) - jd_st)
+    d = -_mm(Lam, _mm(J_st, MiG))
+    a = _mv(MiJt, c) - Mib
+    b = MiG + _mm(MiJt, d)
+    e = _mv(J_rel, a) + jd_rel
+    E = _mm(J_rel, b)
+    return a, b, c, d, e, E
+
+
 @njit(cache=True)
 def stance_dynamics(q, qd, stance, swing, ip, fp):
     """Pinned-foot dynamics affine in u (see :mod:`stepstone_gym.model`).
@@ -396,22 +455,87 @@ def stance_dynamics(q, qd, stance, swing, ip, fp):
     o, phi, Jo, Jphi, om, ao = kin
     p_st, J_st, jd_st = point(site_body[stance], site_pos[stance], o, phi, Jo, Jphi, om, ao)
     p_sw, J_sw, jd_sw = point(site_body[swing], site_pos[swing], o, phi, Jo, Jphi, om, ao)
-    nv, nu = B.shape
-    rhs = np.empty((nv, 2 + nu + 1))
-    rhs[:, :2] = J_st.T
-    rhs[:, 2:2 + nu] = B
-    rhs[:, -1] = bias
-    X = _chol_solve(_cholesky(M), rhs)
-    MiJt, MiB, Mib = X[:, :2], X[:, 2:2 + nu], X[:, -1]
-    Lam = _inv2(_mm(J_st, MiJt))
-    c = _mv(Lam, _mv(J_st, Mib) - jd_st)
-    d = -_mm(Lam, _mm(J_st, MiB))
-    a = _mv(MiJt, c) - Mib
-    b = MiB + _mm(MiJt, d)
     J_rel = J_sw - J_st
-    e = _mv(J_rel, a) + (jd_sw - jd_st)
-    E = _mm(J_rel, b)
+    a, b, c, d, e, E = _pinned(M, bias, B, J_st, jd_st, J_rel, jd_sw - jd_st)
     return M, bias, a, b, c, d, p_sw - p_st, _mv(J_rel, qd), e, E
+
+
+@njit(cache=True)
+def payload_response(q, qd, stance, swing, payload, ip, fp):
+    """:func:`stance_dynamics` and its exact response to a point mass added at a site.
+
+    The added mass m >= 0 sits at the point P of site ``payload``, with Jacobian
+    ``Jp`` (2, nv) and ``Jdot_p qd = jdp``. It adds ``m Jp' Jp`` to M and
+    ``m Jp' (jdp + g~)`` to the bias, ``g~ = (0, -gravity)`` (:func:`mass_bias`
+    carries ``-g`` per unit mass). Moved to the right-hand side, these two terms are
+    the generalized force ``Jp' F_p`` of the force that the mass exerts on the robot
+    at P::
+
+        M qdd + bias = B u + J' lam + Jp' F_p,   F_p = -m (p_ddot + g~),
+        J qdd + Jdot qd = 0,                     p_ddot = Jp qdd + jdp,
+
+    J being the stance foot's Jacobian. For a given F_p this is the nominal pinned
+    system with two more input columns ``Jp'`` next to B (one :func:`_pinned` solve), so
+
+    * ``qdd = a + b u + R_qdd F_p``, ``R_qdd = N Jp'`` with the constrained inverse
+      inertia ``N = M^-1 - M^-1 J' (J M^-1 J')^-1 J M^-1``;
+    * ``lam = c + d u + Gamma F_p``, ``Gamma = -(J M^-1 J')^-1 J M^-1 Jp'``;
+    * swing foot ``p_ddot = e + E u + R_sw F_p``, ``R_sw = J_rel N Jp'``;
+    * at P, ``p_ddot = p_ddot_nom + S F_p`` with ``S = Jp N Jp'`` and the nominal
+      acceleration ``p_ddot_nom = Jp (a + b u) + jdp = pdd0 + Pdd u``.
+
+    Substituting the last line into the mass's own law ``F_p = -m (p_ddot + g~)``
+    gives ``(I + m S) F_p = -m (p_ddot_nom + g~)``. With ``M = L L'``,
+    ``N = L^-T (I - Pi) L^-1`` for the orthogonal projector Pi onto the range of
+    ``L^-1 J'``, so N and S are symmetric positive semidefinite and ``I + m S`` is
+    invertible for every m >= 0. With ``S = V diag(s) V'`` (V orthonormal),
+    ``(I + m S)^-1 = V diag(1 / (1 + m s_i)) V'`` (the Woodbury identity for this
+    rank-2 update of the inertia) and, exactly for every m >= 0::
+
+        F_p = -V Phi(m) z,   Phi(m) = diag(phi_1, phi_2),   phi_i(m) = m / (1 + m s_i),
+        z = V' (p_ddot_nom + g~),
+
+    affine in u through ``p_ddot_nom``, and in m only through the two increasing
+    ``phi_i`` (``dphi_i/dm = 1 / (1 + m s_i)^2``), from 0 at m = 0 towards ``1 / s_i``
+    (s in 1/kg, phi in kg).
+
+    S is singular exactly when a force v at P has the generalized force of some force
+    at the stance foot (``Jp' v`` in the range of ``J'``): for a point P of the torso,
+    a straight stance leg with P on its line. A force along that line goes to the
+    ground directly: ``s_i = 0``, ``phi_i = m``, and the formulas above still hold.
+
+    Args:
+        q: qpos, (nv,).
+        qd: qvel, (nv,).
+        stance: site number of the stance foot.
+        swing: site number of the swing foot.
+        payload: site number of P.
+        ip: the packed model's integers (:meth:`PlanarTree.pack`).
+        fp: its floats.
+
+    Returns:
+        :func:`stance_dynamics`'s ten outputs, then p (2,): P's world position (m);
+        Jp (2, nv); jdp (2,); pdd0 (2,), Pdd (2, nu); s (2,), descending; V (2, 2),
+        eigenvectors as columns; R_qdd (nv, 2); Gamma (2, 2); R_sw (2, 2).
+    """
+    B, site_body, site_pos, M, bias, kin = _model(q, qd, ip, fp)
+    o, phi, Jo, Jphi, om, ao = kin
+    p_st, J_st, jd_st = point(site_body[stance], site_pos[stance], o, phi, Jo, Jphi, om, ao)
+    p_sw, J_sw, jd_sw = point(site_body[swing], site_pos[swing], o, phi, Jo, Jphi, om, ao)
+    p, Jp, jdp = point(site_body[payload], site_pos[payload], o, phi, Jo, Jphi, om, ao)
+    nv, nu = B.shape
+    G = np.empty((nv, nu + 2))
+    G[:, :nu] = B
+    G[:, nu:] = Jp.T
+    J_rel = J_sw - J_st
+    a, bG, c, dG, e, EG = _pinned(M, bias, G, J_st, jd_st, J_rel, jd_sw - jd_st)
+    # Contiguous copies: the same layouts as stance_dynamics' outputs.
+    b, R_qdd = np.ascontiguousarray(bG[:, :nu]), np.ascontiguousarray(bG[:, nu:])
+    d, Gamma = np.ascontiguousarray(dG[:, :nu]), np.ascontiguousarray(dG[:, nu:])
+    E, R_sw = np.ascontiguousarray(EG[:, :nu]), np.ascontiguousarray(EG[:, nu:])
+    s, V = _eig_sym2(_mm(Jp, R_qdd))
+    return (M, bias, a, b, c, d, p_sw - p_st, _mv(J_rel, qd), e, E,
+            p, Jp, jdp, _mv(Jp, a) + jdp, _mm(Jp, b), s, V, R_qdd, Gamma, R_sw)
 
 
 @njit(cache=True)

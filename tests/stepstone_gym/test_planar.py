@@ -9,21 +9,29 @@ from stepstone_gym.model import RabbitModel
 
 
 def _mujoco_terms(model: RabbitModel, q, qd):
-    """M, bias, and per foot (position, Jacobian, Jdot qd) from MuJoCo."""
+    """M, bias, and per packed site (position, Jacobian, Jdot qd) from MuJoCo.
+
+    The sites: the feet, then the payload body's centre of mass.
+    """
     m, d = model.mj_model, model.mj_data
     d.qpos[:], d.qvel[:] = q, qd
     mujoco.mj_forward(m, d)
     M = np.zeros((robot.NQ, robot.NQ))
     mujoco.mj_fullM(m, d, M)
-    feet = []
+    points = []
     for name, body in zip(robot.FOOT_SITE, robot.TIBIA_BODY, strict=True):
         sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
         bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+        points.append((d.site_xpos[sid], bid))
+    pid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.PAYLOAD_BODY)
+    points.append((d.xipos[pid], pid))
+    terms = []
+    for pos, bid in points:
         jac, jdot = np.zeros((3, robot.NQ)), np.zeros((3, robot.NQ))
-        mujoco.mj_jacSite(m, d, jac, None, sid)
-        mujoco.mj_jacDot(m, d, jdot, None, d.site_xpos[sid], bid)
-        feet.append((d.site_xpos[sid, [0, 2]].copy(), jac[[0, 2]], (jdot @ qd)[[0, 2]]))
-    return M, d.qfrc_bias.copy(), feet
+        mujoco.mj_jac(m, d, jac, None, pos, bid)
+        mujoco.mj_jacDot(m, d, jdot, None, pos, bid)
+        terms.append((pos[[0, 2]].copy(), jac[[0, 2]], (jdot @ qd)[[0, 2]]))
+    return M, d.qfrc_bias.copy(), terms
 
 
 @pytest.mark.parametrize("payload,rotor", [(0.0, False), (12.0, True)])
@@ -33,13 +41,13 @@ def test_kernels_match_mujoco(payload, rotor):
     rng = np.random.default_rng(3)
     for _ in range(25):
         q, qd = rng.normal(size=robot.NQ), 2.0 * rng.normal(size=robot.NQ)
-        M_ref, bias_ref, feet = _mujoco_terms(model, q, qd)
+        M_ref, bias_ref, points = _mujoco_terms(model, q, qd)
         M, bias, kin = planar.mass_bias(q, qd, tree.parent, tree.body_pos, tree.jnt_type,
                                         tree.jnt_dof, tree.jnt_axis, tree.mass, tree.com,
                                         tree.inertia, tree.armature, tree.gravity)
         np.testing.assert_allclose(M, M_ref, atol=1e-12)
         np.testing.assert_allclose(bias, bias_ref, atol=1e-10)
-        for (pos_ref, J_ref, jd_ref), (body, r) in zip(feet, model._sites, strict=True):
+        for (pos_ref, J_ref, jd_ref), (body, r) in zip(points, model._sites, strict=True):
             pos, J, jd = planar.point(body, r, *kin)
             np.testing.assert_allclose(pos, pos_ref, atol=1e-12)
             np.testing.assert_allclose(J, J_ref, atol=1e-12)
