@@ -31,24 +31,32 @@ HZD_SPECS = {"hzd": "robust", "hzd-nominal": "nominal"}
 def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None = None,
               backend: str | None = None, gait: Gait | None = None,
               library: Sequence[LibraryGait] | None = None,
-              stones: StoneSequence | None = None) -> HZDAgent | GaitLibraryAgent:
+              stones: StoneSequence | None = None,
+              bounds: str | None = None) -> HZDAgent | GaitLibraryAgent:
     """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not.
 
     Args:
         controller: "robust" or "nominal".
-        uncertainty: bounds of the robust QP (one gait; see :meth:`HZDAgent.paper`).
+        uncertainty: calibrated bounds of the robust QP on one gait (implies
+            ``bounds="calibrated"``).
         backend: QP backend name (default: DAQP).
         gait: the controller's gait (default: the shipped one).
-        library: switch among these gaits (:mod:`agents.gait_library`; their own
-            bounds, so ``uncertainty`` and ``gait`` are then ignored).
+        library: switch among these gaits (:mod:`agents.gait_library`; with calibrated
+            bounds, each gait's own, so ``uncertainty`` and ``gait`` are then ignored).
         stones: the stone profiles the library agent plans on (default: the paper's).
+        bounds: "certified" (default without ``uncertainty``) or "calibrated" (the
+            shipped calibration of the shipped gait when ``uncertainty`` is None).
     """
+    bounds = bounds or ("calibrated" if uncertainty is not None else "certified")
+    config = HZDConfig.paper(controller, backend, bounds)
+    calibrated = config.robust and bounds == "calibrated"
     if library is None:
-        return HZDAgent.paper(controller, uncertainty=uncertainty, backend=backend, gait=gait)
-    config = HZDConfig.paper(controller, backend)
-    if config.robust and any(e.uncertainty is None for e in library):
-        raise ValueError("a robust gait library needs bounds for every gait")
-    entries = library if config.robust else [LibraryGait(e.gait, None) for e in library]
+        if calibrated and uncertainty is None:
+            uncertainty = RabbitUncertainty.load()
+        return HZDAgent(config, uncertainty=uncertainty if calibrated else None, gait=gait)
+    if calibrated and any(e.uncertainty is None for e in library):
+        raise ValueError("a gait library with calibrated bounds needs them for every gait")
+    entries = library if calibrated else [LibraryGait(e.gait, None) for e in library]
     return GaitLibraryAgent(entries, stones or paper_stones(), config)
 
 

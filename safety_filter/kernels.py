@@ -61,6 +61,51 @@ def robust_rows(A, l, r0, s0, a, b, w, sign, Delta1_center, Delta2_center, Delta
 
 
 @njit(cache=True)
+def factor_rows(A, l, r0, t0, a, b, w, sign, C, theta_lo, theta_hi, zeta0, Zeta):
+    """Write the worst-case rows of one parametric block into the QP data, in place.
+
+    With ``g = sign * w @ C`` (n_g, n_f), the parameters' centre ``c`` and radius ``r``
+    and the factors ``zeta(mu) = zeta0 + Zeta mu``, row ``r0 + i`` becomes
+    ``a_i + b_i . mu + sum_j c_j g_ij zeta_j(mu) - sum_j r_j |g_ij| t_j >= 0``
+    (see :mod:`safety_filter.robust_qp`, "Parametric uncertainty").
+
+    Args:
+        A: QP rows, (m, n), written in place.
+        l: lower bounds, (m,), written in place.
+        r0: first row of the block.
+        t0: first column of the auxiliary variables t.
+        a: row offsets, (n_g,).
+        b: row gains on mu, (n_g, m_in).
+        w: channel weights, (n_g, k).
+        sign: sign of the rows' uncertain part ``sign * w . (z_true - z_nom)``.
+        C: the channel's sensitivity, (k, n_f).
+        theta_lo: lower parameter bounds, (n_f,).
+        theta_hi: upper parameter bounds, (n_f,).
+        zeta0: factors at mu = 0, (n_f,).
+        Zeta: factors per unit mu, (n_f, m_in).
+    """
+    n_g, m_in = b.shape
+    k, n_f = C.shape
+    for i in range(n_g):
+        r = r0 + i
+        known = a[i]
+        for c in range(m_in):
+            A[r, c] = b[i, c]
+        for j in range(n_f):
+            g = 0.0
+            for q in range(k):
+                g += w[i, q] * C[q, j]
+            g *= sign
+            centre = 0.5 * (theta_lo[j] + theta_hi[j])
+            radius = 0.5 * (theta_hi[j] - theta_lo[j])
+            known += centre * g * zeta0[j]
+            for c in range(m_in):
+                A[r, c] += centre * g * Zeta[j, c]
+            A[r, t0 + j] = -radius * abs(g)
+        l[r] = -known
+
+
+@njit(cache=True)
 def residuals(H, f, A, l, u, x):
     """Objective ``x'Hx/2 + f.x`` and the largest bound violation of ``A x``.
 
@@ -115,7 +160,8 @@ def assembled_ok(H, f, A, u0, l, u, r_in0, r_in1, n_checked):
 
 
 @njit(cache=True)
-def solution_values(x, m_in, s0, with_s, U, u0, u_min, u_max, A, l, n_rows):
+def solution_values(x, m_in, s0, with_s, t0, zeta0, Zeta, U, u0, u_min, u_max, A, l,
+                    n_rows):
     """What a QP solution means for the filter, in one pass.
 
     Args:
@@ -123,6 +169,9 @@ def solution_values(x, m_in, s0, with_s, U, u0, u_min, u_max, A, l, n_rows):
         m_in: number of virtual inputs.
         s0: first column of the auxiliary variables s (used if ``with_s``).
         with_s: whether the rows have |mu| terms.
+        t0: first column of the auxiliary variables t of the parametric factors.
+        zeta0: the factors at mu = 0, (n_f,) (n_f = 0: none).
+        Zeta: the factors per unit mu, (n_f, m_in).
         U: physical input per unit mu, (m_u, m_in).
         u0: physical input at mu = 0, (m_u,).
         u_min: lower input bounds, (m_u,).
@@ -133,10 +182,17 @@ def solution_values(x, m_in, s0, with_s, U, u0, u_min, u_max, A, l, n_rows):
 
     Returns:
         mu (m_in,); u = u0 + U mu clipped to the bounds (m_u,); the row values
-        ``A z - l`` at z = [mu, 0, |mu|] (the worst case at this mu, without delta or
-        slack), (n_rows,); and ``min(u - u_min, u_max - u)`` (m_u,).
+        ``A z - l`` at z = [mu, 0, |mu|, |zeta(mu)|] (the worst case at this mu, without
+        delta or slack), (n_rows,); and ``min(u - u_min, u_max - u)`` (m_u,).
     """
     mu = x[:m_in].copy()
+    n_f = zeta0.shape[0]
+    t = np.empty(n_f)
+    for j in range(n_f):
+        acc = zeta0[j]
+        for c in range(m_in):
+            acc += Zeta[j, c] * mu[c]
+        t[j] = abs(acc)
     m_u = u0.shape[0]
     u = np.empty(m_u)
     input_margin = np.empty(m_u)
@@ -154,6 +210,8 @@ def solution_values(x, m_in, s0, with_s, U, u0, u_min, u_max, A, l, n_rows):
             acc += A[r, j] * mu[j]
             if with_s:
                 acc += A[r, s0 + j] * abs(mu[j])
+        for j in range(n_f):
+            acc += A[r, t0 + j] * t[j]
         values[r] = acc
     return mu, u, values, input_margin
 

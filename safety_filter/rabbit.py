@@ -24,13 +24,43 @@ analogues for the CBF and contact constraints, eq. 35-36). For the outputs
 ``z_nom = mu``, so ``Delta1 = Lf2_y,true + LgLf_y,true u*`` and
 ``Delta2 = LgLf_y,true U - I`` exactly as in eq. (30).
 
-Bounds. :func:`calibrate` evaluates ``Delta1, Delta2`` between the true robot (payload
-sampled over the declared range, and its position if randomized) and the nominal model
-on states sampled in a tube around the gait, and stores for every entry the box
-``[lo, hi]`` widened by a relative margin. A box is split into a centre ``c`` (a known
-bias, added to the nominal rows exactly) and a radius ``r`` (handed to the QP core as a
-symmetric :class:`~safety_filter.robust_qp.Uncertainty`). The worst case over the box is
-then still enforced exactly: ``min_{|xi|<=1} w.(c + r xi) = w.c - |w|.r``.
+Certified bounds (the default). The uncertainty is parametric: a point payload of
+unknown mass ``m`` in a declared interval ``[m_lo, m_hi]``, welded to the torso at the
+model's payload point P. The payload's force on the robot at P is exactly
+``F_p(u) = -V Phi(m) z(u)`` with ``z(u) = V' (p_ddot_nom(u) + g_tilde)``,
+``Phi = diag(phi_i)``, ``phi_i(m) = m / (1 + m s_i)`` (Woodbury identity on the pinned
+dynamics; :class:`~stepstone_gym.model.PayloadResponse`), and every channel responds to
+it linearly: ``z_true - z_nom = R F_p`` with ``R = J_y R_qdd`` (outputs), ``R_sw``
+(swing foot), ``W Gamma`` (contact rows). So with ``u = u* + U mu``::
+
+    z_true(mu) - z_nom(mu) = C diag(phi) zeta(mu),   C = -R V,
+    zeta(mu) = V' (pdd0 + Pdd (u* + U mu) + g_tilde),
+
+which is the QP core's parametric form with the two parameters ``phi_i`` (the
+"factors"): each ``phi_i`` increases with ``m``, so ``m in [m_lo, m_hi]`` gives
+``phi_i in [phi_i(m_lo), phi_i(m_hi)]`` exactly, and the core enforces the worst case
+over that box. Why the bound holds: at the current state the nominal terms, ``R``,
+``V``, ``s`` and ``zeta`` are computed, not estimated; the only unknown is ``m``; the
+box over ``(phi_1, phi_2)`` contains the curve ``m -> (phi_1(m), phi_2(m))``; the core's
+worst case over the box is exact. So every robust row is a lower bound of the true row
+for every payload of the declared set, at every state (on the gait or far from it),
+up to floating-point round-off (:func:`check_bounds` falsifies this). What it does not
+cover: a payload elsewhere than P (an uncertain offset, :class:`PayloadSet`), a payload
+with rotational inertia, a model error other than the payload (e.g. unmodelled joint
+friction), and the zero-order hold between ticks (the rows hold at the tick's start).
+The box over the two ``phi_i`` is conservative where the two are tied by the same
+``m``: the bound is exact at the box's vertices only.
+
+Calibrated bounds (``bounds="calibrated"``, the earlier method, kept as an option).
+:func:`calibrate` evaluates ``Delta1, Delta2`` between the true robot (payload sampled
+over the declared range, and its position if randomized) and the nominal model on states
+sampled in a tube around the gait, and stores for every entry the box ``[lo, hi]``
+widened by a relative margin. A box is split into a centre ``c`` (a known bias, added to
+the nominal rows exactly) and a radius ``r`` (handed to the QP core as a symmetric
+:class:`~safety_filter.robust_qp.Uncertainty`). The worst case over the box is then
+still enforced exactly, ``min_{|xi|<=1} w.(c + r xi) = w.c - |w|.r``, but the box itself
+is an estimate: states outside the tube, or samples the calibration missed, can exceed
+it.
 """
 
 from __future__ import annotations
@@ -46,16 +76,26 @@ import numpy as np
 
 from safety_filter import kernels
 from safety_filter.barriers import TwoCircleBarrier
-from safety_filter.robust_qp import Uncertainty
+from safety_filter.robust_qp import (
+    ConstraintGroup,
+    Factors,
+    RobustCBFCLFQP,
+    RobustQPConfig,
+    Uncertainty,
+)
 from stepstone_gym import robot
 from stepstone_gym.footstep import R1_DEFAULT, R2_DEFAULT
 from stepstone_gym.gait import Gait, load_gait
-from stepstone_gym.model import RabbitModel, StanceDynamics
+from stepstone_gym.model import PayloadResponse, RabbitModel, StanceDynamics
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneWindow
 from stepstone_gym.validation import check_payload_range
 
 CHANNELS = {"output": robot.NU, "swing": 2, "contact": 3}
+#: How a robust QP bounds the model error (module docstring): "certified" (exact, per
+#: state, from the declared payload set) or "calibrated" (boxes sampled on a tube).
+BOUNDS = ("certified", "calibrated")
+N_FACTORS = 2  # the certified bounds' parameters phi_1, phi_2
 K_F = 0.8  # friction coefficient of the contact rows (paper sec. 6)
 
 
@@ -328,6 +368,49 @@ def _widen(lo: np.ndarray, hi: np.ndarray, margin: float):
     return c - r, c + r
 
 
+# ------------------------------------------------------------------ certified bounds
+@dataclass(frozen=True)
+class PayloadSet:
+    """The declared uncertainty of the certified bounds (module docstring).
+
+    A point mass of unknown mass in ``payload_range`` added at the nominal model's
+    payload point P (the torso's centre of mass by default). A payload whose position is
+    uncertain too is not covered: use the calibrated bounds for it.
+
+    Attributes:
+        payload_range: (m_lo, m_hi), kg.
+    """
+
+    payload_range: tuple[float, float] = (0.0, 15.0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "payload_range", check_payload_range(self.payload_range))
+
+    def factors(self, response: PayloadResponse, J_y: np.ndarray, u_star: np.ndarray,
+                U: np.ndarray, W_contact: np.ndarray) -> Factors:
+        """The parametric uncertainty of one tick, for :meth:`RobustCBFCLFQP.solve`.
+
+        Args:
+            response: the nominal model's payload response at the state.
+            J_y: the outputs' Jacobian, (4, 7) (``y_dot = J_y qd``).
+            u_star: IO-linearizing torque, (4,), N m.
+            U: (LgLf_y)^-1, (4, 4).
+            W_contact: the contact rows on (F, N), (3, 2).
+
+        Returns:
+            ``phi`` bounds (2,) kg, ``zeta(mu) = zeta0 + Zeta mu`` (m/s^2) and the
+            sensitivities ``C = -R V`` of the three channels.
+        """
+        phi_lo, phi_hi = response.phi_bounds(*self.payload_range)
+        V, Pdd = response.V, response.Pdd
+        zeta0 = V.T @ (response.pdd0 + Pdd @ u_star + response.g_tilde)
+        Zeta = V.T @ (Pdd @ U)
+        return Factors(theta_lo=phi_lo, theta_hi=phi_hi, zeta0=zeta0, Zeta=Zeta,
+                       sensitivity={"output": -(J_y @ (response.R_qdd @ V)),
+                                    "swing": -(response.R_sw @ V),
+                                    "contact": -(W_contact @ (response.Gamma @ V))})
+
+
 # ------------------------------------------------------------------ constraint rows
 @dataclass(frozen=True)
 class ConstraintSettings:
@@ -355,20 +438,26 @@ class RabbitConstraints:
 
     Args:
         settings: the constraint parameters.
-        uncertainty: calibrated bounds, handed to the QP core bin by bin (robust mode).
-            None: nominal rows only.
+        bounds: the robust rows' uncertainty: a :class:`PayloadSet` (certified, per
+            state), calibrated :class:`RabbitUncertainty` boxes (handed to the QP core
+            bin by bin), or None (nominal rows only).
     """
 
     def __init__(self, settings: ConstraintSettings,
-                 uncertainty: RabbitUncertainty | None = None) -> None:
+                 bounds: PayloadSet | RabbitUncertainty | None = None) -> None:
+        if bounds is not None and not isinstance(bounds, (PayloadSet, RabbitUncertainty)):
+            raise ValueError("bounds must be a PayloadSet, a RabbitUncertainty or None, got "
+                             f"{type(bounds).__name__}")
         self.settings = settings
         self.barrier = TwoCircleBarrier(settings.R1, settings.R2)
-        self.uncertainty = uncertainty
+        self.bounds = bounds
+        self.payload_set = bounds if isinstance(bounds, PayloadSet) else None
+        self.uncertainty = bounds if isinstance(bounds, RabbitUncertainty) else None
         self._bin = -1  # none selected yet: the first set_phase returns every box
-        self._boxes = [] if uncertainty is None else [
-            {name: b.box() for name, b in bin_.items()} for bin_ in uncertainty.bins
+        self._boxes = [] if self.uncertainty is None else [
+            {name: b.box() for name, b in bin_.items()} for bin_ in self.uncertainty.bins
         ]
-        if uncertainty is not None and settings.k_f != K_F:
+        if self.uncertainty is not None and settings.k_f != K_F:
             raise ValueError(f"the calibrated contact channel is for k_f = {K_F}")
         # Rows on lam = (F, N): N - delta_N >= 0, k_f N - F >= 0, k_f N + F >= 0.
         self._W_contact = contact_rows_matrix(settings.k_f)
@@ -376,6 +465,11 @@ class RabbitConstraints:
         self._I2 = np.eye(2)
         self._zero2 = np.zeros(2)
         self._a_contact = np.array([-settings.delta_N, 0.0, 0.0])
+
+    def factors(self, response: PayloadResponse, J_y: np.ndarray, u_star: np.ndarray,
+                U: np.ndarray) -> Factors:
+        """The certified bounds' parametric uncertainty of one tick (see PayloadSet)."""
+        return self.payload_set.factors(response, J_y, u_star, U, self._W_contact)
 
     def set_phase(self, s: float) -> dict[str, Uncertainty]:
         """Select the uncertainty bin of phase s.
@@ -444,6 +538,7 @@ class TickData:
         clf_row: (a, b, w) of the CLF, or None without a CLF.
         V: CLF value (0 without a CLF).
         barriers: (h1, h2, B1, B2), or None without footstep rows.
+        factors: the certified bounds' parametric uncertainty, or None.
     """
 
     y: np.ndarray
@@ -454,12 +549,13 @@ class TickData:
     clf_row: tuple | None
     V: float
     barriers: tuple[float, float, float, float] | None
+    factors: Factors | None = None
 
 
 def assemble_tick(
     constraints: RabbitConstraints, qp, gait: Gait, sd: StanceDynamics, q: np.ndarray,
     qd: np.ndarray, phase: float, window: StoneWindow | None, footstep: bool, contact: bool,
-    clf=None, robust: bool = False,
+    clf=None, robust: bool = False, response: PayloadResponse | None = None,
 ) -> TickData:
     """Build the rows of one tick from a nominal model query and select its uncertainty.
 
@@ -477,8 +573,15 @@ def assemble_tick(
         contact: include the contact rows.
         clf: a :class:`~safety_filter.clf.RESCLF`, or None for no CLF row.
         robust: pass the CLF's uncertainty weight (robust QP).
+        response: the nominal model's payload response at (q, qd); needed by robust
+            rows with certified bounds.
     """
     y, y_dot, u_star, U = io_map(sd, gait, q, qd)
+    factors = None
+    if robust and constraints.payload_set is not None:
+        if response is None:
+            raise ValueError("certified bounds need the payload response of the state")
+        factors = constraints.factors(response, gait.outputs(q, qd, sd.stance)[2], u_star, U)
     for channel, box in constraints.set_phase(phase).items():
         qp.update_uncertainty(channel, box)
     rows = {}
@@ -496,4 +599,30 @@ def assemble_tick(
         a, b, w = constraints.clf(cv.Lf_V, cv.Lg_V, cv.V, cv.lam)
         clf_row = (a, b, w if robust else None)
     return TickData(y=y, y_dot=y_dot, u_star=u_star, U=U, rows=rows, clf_row=clf_row, V=V,
-                    barriers=barriers)
+                    barriers=barriers, factors=factors)
+
+
+def rabbit_qp(bounds: PayloadSet | RabbitUncertainty | None, *, footstep: bool,
+              contact: bool, use_clf: bool, clf_penalty: float, backend: str,
+              infeasible_policy: str) -> RobustCBFCLFQP:
+    """The QP core for RABBIT's rows, robust when ``bounds`` is given.
+
+    Groups: ``footstep`` (2 rows, swing channel, priority 1) and ``contact`` (3 rows,
+    contact channel, priority 2: relaxed after the footstep rows); the CLF on the output
+    channel. Certified bounds make the three channels parametric (two factors).
+    """
+    groups = []
+    if footstep:
+        groups.append(ConstraintGroup("footstep", 2, channel="swing", priority=1))
+    if contact:
+        groups.append(ConstraintGroup("contact", 3, channel="contact", priority=2))
+    robust = bounds is not None
+    certified = isinstance(bounds, PayloadSet)
+    return RobustCBFCLFQP(RobustQPConfig(
+        m_in=robot.NU, m_u=robot.NU, groups=groups,
+        uncertainty=bounds.cores() if robust and not certified else {},
+        factor_channels=CHANNELS if certified else {}, n_factors=N_FACTORS if certified else 0,
+        use_clf=use_clf, clf_channel="output" if use_clf and robust else None,
+        clf_penalty=clf_penalty, robust=robust, backend=backend,
+        infeasible_policy=infeasible_policy,
+    ))

@@ -39,6 +39,29 @@ representation: for a given ``mu`` such an ``s`` exists iff the robust condition
 (Remark 2). The variables ``s`` exist only if some channel in use has a nonzero
 ``Delta2_max``.
 
+Parametric uncertainty
+----------------------
+Boxes on Delta1, Delta2 are bounds that must be estimated. When the uncertainty is a
+few unknown constant parameters, the error of a channel is often known *exactly* up to
+them: ``z_true(mu) - z_nom(mu) = C diag(theta) zeta(mu)`` with ``n_f`` unknown scalars
+``theta_j`` in known intervals ``[theta_lo_j, theta_hi_j]``, and a sensitivity ``C``
+(k, n_f) and *factors* ``zeta(mu) = zeta0 + Zeta @ mu`` (n_f,) that are known at the
+current state (for a payload of unknown mass, :mod:`safety_filter.rabbit` derives them
+exactly from the Woodbury identity). A row's uncertain part is then ``w . (z_true -
+z_nom) = sum_j theta_j g_j zeta_j(mu)`` with ``g = w @ C``. With ``theta_j = c_j + r_j
+xi_j``, ``|xi_j| <= 1`` (centre ``c``, radius ``r``), its worst case is attained
+factor by factor, ``xi_j = -sign(g_j zeta_j(mu))``::
+
+    min_theta r(mu) = a + b . mu + sum_j c_j g_j zeta_j(mu) - sum_j r_j |g_j| |zeta_j(mu)|.
+
+As for ``s``, auxiliary variables ``t`` (n_f,) with ``t >= zeta(mu)``, ``t >= -zeta(mu)``
+and the row ``... - sum_j r_j |g_j| t_j >= 0`` represent this exactly (the coefficients
+of ``t`` are <= 0, so a larger ``t`` only hurts): still a QP, and the bound holds for
+every parameter of the box at *every* state where C, zeta0 and Zeta are exact, with no
+sampling. The factors are shared by all rows of all parametric channels; the caller
+hands them over every tick (:class:`Factors`). A channel is either a box channel
+(:class:`Uncertainty`) or a parametric one (``RobustQPConfig.factor_channels``).
+
 The CLF (eq. 13-17): ``V_dot = Lf_V + Lg_V . (mu + Delta1 + Delta2 mu)`` on the output
 channel (k = m_in), so the condition ``V_dot + lambda V <= delta`` is passed as the row
 ``a = -(Lf_V + lambda V)``, ``b = -Lg_V``, ``w = Lg_V``, ``a + b . mu + delta >= 0``,
@@ -75,7 +98,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -171,6 +194,25 @@ class Uncertainty:
         return self.Delta1_max.shape[0]
 
 
+class Factors(NamedTuple):
+    """One tick's parametric uncertainty (module docstring, "Parametric uncertainty").
+
+    Attributes:
+        theta_lo: lower bounds of the unknown parameters, (n_f,).
+        theta_hi: upper bounds, (n_f,), >= theta_lo.
+        zeta0: the factors at mu = 0, (n_f,).
+        Zeta: the factors per unit mu, (n_f, m_in).
+        sensitivity: parametric channel name -> C, (k, n_f), with ``z_true - z_nom =
+            C diag(theta) (zeta0 + Zeta mu)``.
+    """
+
+    theta_lo: np.ndarray
+    theta_hi: np.ndarray
+    zeta0: np.ndarray
+    Zeta: np.ndarray
+    sensitivity: Mapping[str, np.ndarray]
+
+
 @dataclass(frozen=True)
 class ConstraintGroup:
     """A named block of constraint rows ``a + b . mu >= 0``.
@@ -217,6 +259,10 @@ class RobustQPConfig:
         groups: Constraint groups, in row order.
         uncertainty: Box uncertainty per channel name; each ``Delta2_max`` has m_in
             columns.
+        factor_channels: Parametric channels: name -> dimension k (their bounds come
+            every tick as :class:`Factors`; not also in ``uncertainty``).
+        n_factors: Number ``n_f`` of unknown parameters of the parametric channels
+            (>= 1 when there are any).
         use_clf: Include the (relaxed) CLF row and its relaxation variable ``delta``.
         clf_channel: Channel of the CLF's ``w = Lg_V`` (k = m_in), or None for a CLF
             without uncertainty. Only allowed with ``use_clf``.
@@ -241,6 +287,8 @@ class RobustQPConfig:
     m_u: int
     groups: Sequence[ConstraintGroup] = ()
     uncertainty: Mapping[str, Uncertainty] = field(default_factory=dict)
+    factor_channels: Mapping[str, int] = field(default_factory=dict)
+    n_factors: int = 0
     use_clf: bool = True
     clf_channel: str | None = None
     clf_penalty: float = 1e3
@@ -274,18 +322,32 @@ class RobustQPConfig:
                     f"columns, got shape {box.Delta2_max.shape}"
                 )
         object.__setattr__(self, "uncertainty", MappingProxyType(uncertainty))
+        factor_channels = dict(self.factor_channels)
+        for channel, k in factor_channels.items():
+            if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+                raise InvalidInputError(f"factor_channels[{channel!r}] must be an int >= 1")
+            if channel in uncertainty:
+                raise InvalidInputError(f"channel {channel!r} is both a box and a parametric "
+                                        "channel")
+        object.__setattr__(self, "factor_channels", MappingProxyType(factor_channels))
+        if isinstance(self.n_factors, bool) or not isinstance(self.n_factors, int) or (
+                self.n_factors < (1 if factor_channels else 0)):
+            raise InvalidInputError("n_factors must be an int, >= 1 with factor_channels, "
+                                    f"got {self.n_factors!r}")
         object.__setattr__(self, "backend_options", MappingProxyType(dict(self.backend_options)))
         if self.clf_channel is not None:
             if not self.use_clf:
                 raise InvalidInputError("clf_channel is given but use_clf is False")
             box = uncertainty.get(self.clf_channel)
-            if box is not None and box.k != self.m_in:
+            k = box.k if box is not None else factor_channels.get(self.clf_channel)
+            if k is not None and k != self.m_in:
                 raise InvalidInputError(
                     f"the CLF channel {self.clf_channel!r} must have k = m_in = {self.m_in}, "
-                    f"got k = {box.k}"
+                    f"got k = {k}"
                 )
         if self.robust:
-            missing = sorted(set(self.channels_in_use()) - set(uncertainty))
+            missing = sorted(set(self.channels_in_use()) - set(uncertainty)
+                             - set(factor_channels))
             if missing:
                 raise InvalidInputError(f"robust QP: no uncertainty given for channels {missing}")
         _positive("clf_penalty", self.clf_penalty)
@@ -368,9 +430,10 @@ class _RowBlock:
     """Position of a block of rows (a group or the CLF) and its robust terms.
 
     ``k`` is the channel dimension (None without channel or when nominal mode names a
-    channel without bounds). ``box`` is None when the block has no robust terms;
-    ``with_s`` says whether it has ``|mu|`` terms. ``sign`` is that of its uncertain
-    part, ``sign * w . (Delta1 + Delta2 mu)`` (-1 for the CLF).
+    channel without bounds). ``box`` is the block's box uncertainty, ``factor`` whether
+    its channel is parametric (worst case over :class:`Factors`); a block with neither
+    has no robust terms. ``with_s`` says whether it has ``|mu|`` terms. ``sign`` is that
+    of its uncertain part, ``sign * w . (z_true - z_nom)`` (-1 for the CLF).
     """
 
     name: str
@@ -381,12 +444,13 @@ class _RowBlock:
     k: int | None
     sign: float = 1.0
     box: Uncertainty | None = None
+    factor: bool = False
     with_s: bool = False
 
     @property
     def robust(self) -> bool:
         """Whether the rows carry worst-case terms."""
-        return self.box is not None
+        return self.box is not None or self.factor
 
 
 def _as_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
@@ -437,10 +501,14 @@ class RobustCBFCLFQP:
         self.config = config
         m_in = config.m_in
         channels = config.channels_in_use() if config.robust else ()
-        self._needs_s = any(config.uncertainty[c].Delta2_max.any() for c in channels)
+        self._needs_s = any(config.uncertainty[c].Delta2_max.any() for c in channels
+                            if c in config.uncertainty)
+        self._needs_t = any(c in config.factor_channels for c in channels)
+        n_f = config.n_factors if self._needs_t else 0
         self._i_delta = m_in if config.use_clf else -1
         self._s0 = m_in + int(config.use_clf)
-        self.n = self._s0 + (m_in if self._needs_s else 0)
+        self._t0 = self._s0 + (m_in if self._needs_s else 0)
+        self.n = self._t0 + n_f
 
         row = 0
         self._blocks: list[_RowBlock] = []
@@ -455,6 +523,9 @@ class RobustCBFCLFQP:
         row += config.m_u
         r_s = row
         row += 2 * m_in if self._needs_s else 0
+        # |zeta(mu)| <= t rows: t - Zeta mu >= zeta0, then t + Zeta mu >= -zeta0 (per tick).
+        self._r_t = slice(row, row + 2 * n_f)
+        row += 2 * n_f
         self.m = row
 
         n, m = self.n, self.m
@@ -479,6 +550,12 @@ class RobustCBFCLFQP:
             self._A[lower, mu] = 1.0
             self._A[lower, s] = 1.0
             self._l[lower] = 0.0
+        if n_f:
+            t = self._t0 + np.arange(n_f)
+            self._H[t, t] = config.aux_regularization
+            self._A[self._r_t.start + np.arange(2 * n_f), np.tile(t, 2)] = 1.0
+        self._zeta0 = np.zeros(n_f)
+        self._Zeta = np.zeros((n_f, m_in))
 
         self._zero_slacks = {}
         self._nan_slacks = {}
@@ -500,12 +577,15 @@ class RobustCBFCLFQP:
     def _row_block(self, name: str, r0: int, n_rows: int, channel: str | None) -> _RowBlock:
         config = self.config
         box = None if channel is None else config.uncertainty.get(channel)
+        k_factor = None if channel is None else config.factor_channels.get(channel)
         label = "clf" if name == "clf" else f"rows[{name!r}]"
-        block = _RowBlock(name, label, r0, r0 + n_rows, channel, None if box is None else box.k,
+        block = _RowBlock(name, label, r0, r0 + n_rows, channel,
+                          box.k if box is not None else k_factor,
                           sign=-1.0 if name == "clf" else 1.0)
         if box is not None and config.robust:
             block.box = box
             block.with_s = self._needs_s and bool(box.Delta2_max.any())
+        block.factor = k_factor is not None and config.robust
         return block
 
     def update_uncertainty(self, channel: str, box: Uncertainty) -> None:
@@ -531,7 +611,7 @@ class RobustCBFCLFQP:
                 f"got {box.Delta2_max.shape}"
             )
         blocks = [b for b in (*self._blocks, self._clf_block)
-                  if b.channel == channel and b.robust]
+                  if b.channel == channel and b.box is not None]
         if any(not b.with_s for b in blocks) and box.Delta2_max.any():
             raise InvalidInputError(f"uncertainty[{channel!r}] was configured without Delta2 terms")
         for block in blocks:
@@ -566,6 +646,7 @@ class RobustCBFCLFQP:
         u_max: np.ndarray,
         rows: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray | None]],
         clf: tuple[float, np.ndarray, np.ndarray | None] | None = None,
+        factors: Factors | None = None,
     ) -> QPResult:
         """Solve one tick of the safety filter.
 
@@ -586,6 +667,8 @@ class RobustCBFCLFQP:
                 ``a = -(Lf_V + lambda V)`` (scalar), ``b = -Lg_V`` (m_in,) and
                 ``w = Lg_V`` (m_in,), or None without ``clf_channel``. Required iff
                 ``use_clf``.
+            factors: this tick's parametric uncertainty; required iff robust rows use a
+                parametric channel.
 
         Returns:
             The filter result; check ``result.ok`` before using ``result.u``.
@@ -597,7 +680,8 @@ class RobustCBFCLFQP:
             SolverError: The backend failed and the policy is ``"raise"``.
         """
         start = time.perf_counter()
-        u0, U, u_min, u_max = self._assemble(H_mu, f_mu, u0, U, u_min, u_max, rows, clf)
+        u0, U, u_min, u_max = self._assemble(H_mu, f_mu, u0, U, u_min, u_max, rows, clf,
+                                             factors)
         config = self.config
         H, f, A, l, u = self._H, self._f, self._A, self._l, self._u
 
@@ -638,6 +722,7 @@ class RobustCBFCLFQP:
         u_max: object,
         rows: Mapping[str, tuple[object, object, object]],
         clf: tuple[object, object, object] | None,
+        factors: Factors | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Validate the tick's data and write it into the preallocated QP arrays.
 
@@ -660,6 +745,7 @@ class RobustCBFCLFQP:
         np.subtract(u_min, u0, out=l[r_in])
         np.subtract(u_max, u0, out=u[r_in])
 
+        self._factors = self._set_factors(factors)
         if len(rows) != len(self._blocks):
             self._raise_group_mismatch(rows)
         for block in self._blocks:
@@ -690,6 +776,32 @@ class RobustCBFCLFQP:
             self._raise_invalid(H_mu, f_mu, u0, U, u_min, u_max, rows, clf)
         return u0, U, u_min, u_max
 
+    def _set_factors(self, factors: Factors | None) -> Factors | None:
+        """Validate the tick's factors and write the ``|zeta(mu)| <= t`` rows."""
+        if not self._needs_t:
+            if factors is not None:
+                raise InvalidInputError("no robust parametric channel: factors must be None")
+            return None
+        if not isinstance(factors, Factors):
+            raise InvalidInputError("robust rows on a parametric channel need factors="
+                                    "Factors(...)")
+        n_f, m_in = self.config.n_factors, self.config.m_in
+        theta_lo = _as_array("factors.theta_lo", factors.theta_lo, (n_f,))
+        theta_hi = _as_array("factors.theta_hi", factors.theta_hi, (n_f,))
+        zeta0 = _as_array("factors.zeta0", factors.zeta0, (n_f,))
+        Zeta = _as_array("factors.Zeta", factors.Zeta, (n_f, m_in))
+        if not (np.isfinite(theta_lo).all() and np.isfinite(theta_hi).all()
+                and (theta_lo <= theta_hi).all()):
+            raise InvalidInputError("factors need finite theta_lo <= theta_hi")
+        # zeta0 and Zeta are checked with the assembled data (they enter A and l).
+        r = self._r_t.start
+        self._A[r:r + n_f, :m_in] = -Zeta
+        self._l[r:r + n_f] = zeta0
+        self._A[r + n_f:r + 2 * n_f, :m_in] = Zeta
+        self._l[r + n_f:r + 2 * n_f] = -zeta0
+        self._zeta0, self._Zeta = zeta0, Zeta
+        return factors
+
     def _weights(self, block: _RowBlock, w: object, n_g: int) -> np.ndarray | None:
         """Validate a block's uncertainty weights; None when they are not used."""
         if block.channel is None:
@@ -710,6 +822,16 @@ class RobustCBFCLFQP:
         if w is None:
             self._A[r0:r1, : self.config.m_in] = b
             np.negative(a, out=self._l[r0:r1])
+            return
+        if block.factor:
+            fac = self._factors
+            C = fac.sensitivity.get(block.channel)
+            if C is None:
+                raise InvalidInputError(f"factors.sensitivity lacks channel {block.channel!r}")
+            C = _as_array(f"factors.sensitivity[{block.channel!r}]", C,
+                          (block.k, self.config.n_factors))
+            kernels.factor_rows(self._A, self._l, r0, self._t0, a, b, w, block.sign, C,
+                                fac.theta_lo, fac.theta_hi, self._zeta0, self._Zeta)
             return
         box = block.box
         kernels.robust_rows(self._A, self._l, r0, self._s0, a, b, w, block.sign,
@@ -779,8 +901,8 @@ class RobustCBFCLFQP:
         # instead of passing it on. Margins use |mu| rather than s: the true worst case
         # at this mu (s >= |mu|).
         mu, u_cmd, values, input_margin = kernels.solution_values(
-            x, m_in, self._s0, self._needs_s, U, u0, u_min, u_max, self._A, self._l,
-            self._n_margin_rows)
+            x, m_in, self._s0, self._needs_s, self._t0, self._zeta0, self._Zeta, U, u0,
+            u_min, u_max, self._A, self._l, self._n_margin_rows)
         margins = {block.name: values[block.r0 : block.r1] for block in self._blocks}
         if config.use_clf:
             r_clf = self._clf_block.r0

@@ -27,7 +27,7 @@ from agents.factory import hzd_agent
 from agents.gait_library import GaitLibraryAgent, shipped_library
 from agents.hzd import CONTROLLERS, HZDAgent
 from safety_filter.barriers import TwoCircleBarrier
-from safety_filter.rabbit import RabbitUncertainty
+from safety_filter.rabbit import BOUNDS, RabbitUncertainty
 from stepstone_gym import robot
 from stepstone_gym.footstep import footstep_barriers
 from stepstone_gym.gait import Gait
@@ -50,6 +50,7 @@ class ReproduceSettings:
         k_f: the friction bound on |F/N|.
         gait_library: the default agent switches among the shipped gaits
             (:mod:`agents.gait_library`); False: the shipped gait alone, as in the paper.
+        bounds: the robust controller's "certified" (default) or "calibrated" bounds.
     """
 
     controller: str = "robust"  # or "nominal"
@@ -58,9 +59,11 @@ class ReproduceSettings:
     delta_N_ratio: float = 0.1
     k_f: float = 0.8
     gait_library: bool = True
+    bounds: str = "certified"
 
     def __post_init__(self) -> None:
         check_choice("controller", self.controller, CONTROLLERS)
+        check_choice("bounds", self.bounds, BOUNDS)
         object.__setattr__(self, "payload_kg", check_number("payload_kg", self.payload_kg,
                                                             minimum=0.0))
         object.__setattr__(self, "steps", check_int("steps", self.steps, minimum=1))
@@ -74,10 +77,11 @@ def settings_agent(settings: ReproduceSettings, stones: StoneSequence | None = N
     The shipped gait library, or one gait when ``settings.gait_library`` is False; the
     other arguments as for :func:`agents.factory.hzd_agent`.
     """
-    library = (shipped_library(robust=settings.controller == "robust")
-               if settings.gait_library else None)
+    calibrated = settings.controller == "robust" and settings.bounds == "calibrated"
+    library = shipped_library(robust=calibrated) if settings.gait_library else None
     return hzd_agent(settings.controller, uncertainty, backend=backend, gait=gait,
-                     library=library, stones=stones)
+                     library=library, stones=stones,
+                     bounds="calibrated" if uncertainty is not None else settings.bounds)
 
 
 def count_violations(log: RunLog, settings: ReproduceSettings,

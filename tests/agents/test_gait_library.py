@@ -5,13 +5,9 @@ import pytest
 
 from agents.experiments.reproduce import ReproduceSettings, reproduce
 from agents.gait_design.verify import start_state
-from agents.gait_library import (
-    GaitLibraryAgent,
-    RolloutPlanner,
-    plan_by_rollout,
-    shipped_library,
-)
-from agents.hzd import HZDConfig, HZDController
+from agents.gait_library import GaitLibraryAgent
+from safety_filter.controller import HZDConfig, HZDController
+from safety_filter.library import RolloutPlanner, plan_by_rollout, shipped_library
 from safety_filter.rabbit import calibrate
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel

@@ -34,24 +34,45 @@ def test_inverse_apply_matches_numpy_and_flags_singular_matrices(rng):
 
 
 def test_solution_values_evaluate_mu_abs_mu_rows_and_clip(rng):
-    m_in, s0, m = 4, 5, 12
-    x = rng.normal(size=9)
-    A, l = rng.normal(size=(m, 9)), rng.normal(size=m)
+    m_in, s0, t0, n_f, m = 4, 5, 9, 2, 12
+    x = rng.normal(size=11)
+    A, l = rng.normal(size=(m, 11)), rng.normal(size=m)
     U, u0 = rng.normal(size=(4, 4)), rng.normal(size=4)
+    zeta0, Zeta = rng.normal(size=n_f), rng.normal(size=(n_f, m_in))
     u_min, u_max = np.full(4, -0.5), np.full(4, 0.5)
     mu, u, values, input_margin = kernels.solution_values(
-        x, m_in, s0, True, U, u0, u_min, u_max, A, l, 10)
-    z = np.zeros(9)
+        x, m_in, s0, True, t0, zeta0, Zeta, U, u0, u_min, u_max, A, l, 10)
+    z = np.zeros(11)
     z[:m_in], z[s0:s0 + m_in] = x[:m_in], np.abs(x[:m_in])
+    z[t0:] = np.abs(zeta0 + Zeta @ x[:m_in])  # the worst case, not the solver's t
     u_ref = np.clip(U @ x[:m_in] + u0, u_min, u_max)
     np.testing.assert_array_equal(mu, x[:m_in])
     np.testing.assert_allclose(u, u_ref, rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(values, (A @ z - l)[:10], rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(input_margin, np.minimum(u_ref - u_min, u_max - u_ref))
-    _, _, values_no_s, _ = kernels.solution_values(x, m_in, s0, False, U, u0, u_min, u_max,
-                                                   A, l, 10)
+    _, _, values_no_s, _ = kernels.solution_values(
+        x[:9], m_in, s0, False, 9, np.zeros(0), np.zeros((0, m_in)), U, u0, u_min, u_max,
+        A[:, :9], l, 10)
     np.testing.assert_allclose(values_no_s, (A[:, :m_in] @ x[:m_in] - l)[:10], rtol=1e-13,
                                atol=1e-13)
+
+
+def test_factor_rows_are_the_worst_case_over_the_parameter_box(rng):
+    """Each row's bound equals the minimum of the row over the box's vertices."""
+    n_g, m_in, k, n_f, t0 = 3, 4, 2, 2, 6
+    a, b, w = rng.normal(size=n_g), rng.normal(size=(n_g, m_in)), rng.normal(size=(n_g, k))
+    C, zeta0, Zeta = rng.normal(size=(k, n_f)), rng.normal(size=n_f), rng.normal(size=(n_f, m_in))
+    lo, hi = np.array([0.0, 1.0]), np.array([2.0, 4.0])
+    for sign in (1.0, -1.0):
+        A, l = np.zeros((n_g, t0 + n_f)), np.zeros(n_g)
+        kernels.factor_rows(A, l, 0, t0, a, b, w, sign, C, lo, hi, zeta0, Zeta)
+        for mu in rng.normal(size=(20, m_in)):
+            zeta = zeta0 + Zeta @ mu
+            x = np.r_[mu, np.zeros(t0 - m_in), np.abs(zeta)]
+            bound = A @ x - l
+            vertices = [np.array([t1, t2]) for t1 in (lo[0], hi[0]) for t2 in (lo[1], hi[1])]
+            rows = [a + b @ mu + sign * w @ C @ (theta * zeta) for theta in vertices]
+            np.testing.assert_allclose(bound, np.min(rows, axis=0), rtol=1e-12, atol=1e-12)
 
 
 def test_assembled_ok_finds_each_kind_of_bad_entry(rng):

@@ -1,0 +1,286 @@
+"""Switching among periodic gaits from step to step (the remedy of the paper's Section 6).
+
+The library works on states; :class:`agents.gait_library.GaitLibraryAgent` is the agent on
+observations, and the safety filter (:mod:`safety_filter.wrapper`) uses it as its backup
+controller.
+
+One nominal gait bounds the step lengths the footstep barriers can impose: a stone
+much shorter than the gait's step is landed on, but the next step then starts far from
+the periodic orbit and fails (the paper's first failure mode; "one potential solution
+would be to switch from one walking gait to another"). :class:`GaitLibrary` holds
+several gaits, each with its own robust CBF-CLF-QP (a
+:class:`~safety_filter.controller.HZDController`), and picks one at the start of every
+step.
+
+Selection (:func:`plan_by_rollout`): receding-horizon rollouts. The agent knows the
+stones' motion profiles ``l_i^d(tau)`` (the paper's time-varying barriers are built
+from them) and the *declared* payload set of its uncertainty bounds, not the payload.
+At a step start it simulates, on the rigid hybrid model of each end of the declared set
+(0 and 15 kg for the shipped bounds), the closed loop of its own controllers over the
+next ``horizon`` stones for every plan "gait g now, gait g' afterwards", and scores a
+plan by its smallest landing margin over both models. The shipped gait is kept while
+one of its plans lands every previewed stone on both models; otherwise the best plan's
+first gait runs this step. Only robust landings count: a plan that works for the
+nominal robot but not for the heaviest declared one is rejected.
+
+Simpler rules that fit each gait's step length to the previewed windows (at the orbit's
+step duration, or scaled by the phase rate) were tried and do not pass the paper's
+stones at 15 kg: the switch that is needed (before stone 4, whose window is long) is
+only visible through its effect two steps later.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+
+from safety_filter.controller import HZDConfig, HZDController
+from safety_filter.rabbit import RabbitUncertainty
+from stepstone_gym.gait import Gait
+from stepstone_gym.hybrid import HybridSimulator
+from stepstone_gym.model import RabbitModel
+from stepstone_gym.robot import Leg
+from stepstone_gym.stones import StoneSequence
+
+# The shipped library: (gait file in stepstone_gym/data, uncertainty file in
+# safety_filter/data); the first entry is the shipped gait, where episodes start.
+LIBRARY_FILES = (
+    ("gait.json", "rabbit_uncertainty.json"),
+    ("gait_l038.json", "rabbit_uncertainty_l038.json"),
+    ("gait_l036.json", "rabbit_uncertainty_l036.json"),
+)
+FAILED = -1.0  # score of a rollout that falls, slips or does not land in time, m
+
+
+@dataclass(frozen=True)
+class LibraryGait:
+    """One gait of the library.
+
+    Attributes:
+        gait: the periodic gait.
+        uncertainty: bounds calibrated on this gait's tube (robust controllers), or None.
+    """
+
+    gait: Gait
+    uncertainty: RabbitUncertainty | None
+
+
+def shipped_library(robust: bool = True) -> tuple[LibraryGait, ...]:
+    """The shipped gaits (0.425, 0.380 and 0.360 m steps) with their 0-15 kg bounds.
+
+    Args:
+        robust: load the uncertainty bounds (else the entries carry None).
+    """
+    entries = []
+    for gait_file, unc_file in LIBRARY_FILES:
+        gait = Gait.from_dict(json.loads(
+            (resources.files("stepstone_gym") / "data" / gait_file).read_text()))
+        unc = (RabbitUncertainty.from_dict(json.loads(
+            (resources.files("safety_filter") / "data" / unc_file).read_text()))
+               if robust else None)
+        entries.append(LibraryGait(gait, unc))
+    return tuple(entries)
+
+
+@dataclass(frozen=True)
+class RolloutPlanner:
+    """Settings of the rollout selection (:func:`plan_by_rollout`).
+
+    Attributes:
+        horizon: stones looked ahead, the current one included.
+        payloads: payload masses of the planning models, kg; None: the ends of the
+            controllers' declared payload set (nominal only without bounds).
+        max_step_time: a rollout step that has not landed after this long fails, s.
+        keep_margin: the first entry is kept while one of its plans lands every
+            previewed stone at least this far inside its window, m.
+    """
+
+    horizon: int = 3
+    payloads: tuple[float, ...] | None = None
+    max_step_time: float = 1.0
+    keep_margin: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1:
+            raise ValueError("horizon must be >= 1")
+        if self.payloads is not None and (not self.payloads or min(self.payloads) < 0.0):
+            raise ValueError("payloads must be a non-empty set of masses >= 0")
+        if not self.max_step_time > 0.0:
+            raise ValueError("max_step_time must be > 0")
+
+
+def _rollout_step(ctrl: HZDController, sim: HybridSimulator, stones: StoneSequence,
+                  step: int, max_time: float) -> float:
+    """Run one step from the simulator's state; its landing margin, m (or FAILED)."""
+    while sim.tau < max_time:
+        out = ctrl.control(sim.q, sim.qd, sim.stance, stones.window(step, sim.tau))
+        res = sim.step(out.u)
+        if res.failure is not None:
+            return FAILED
+        if res.touchdown is not None:
+            w = stones.window(step, res.touchdown.duration)
+            length = res.touchdown.step_length
+            return min(length - w.l_min, w.l_max - length)
+    return FAILED
+
+
+def plan_by_rollout(
+    controllers: Sequence[HZDController], sims: Sequence[HybridSimulator],
+    stones: StoneSequence, step: int, q: np.ndarray, qd: np.ndarray, stance: Leg,
+    planner: RolloutPlanner,
+) -> tuple[int, np.ndarray]:
+    """Gait for the step that starts, by closed-loop rollouts on the planning models.
+
+    Plan (g, g') runs gait g on stone ``step`` and g' on the rest of the horizon; each
+    plan is simulated with the controllers themselves on every planning model. Its
+    score is its smallest landing margin over models and stones (a miss ends the
+    rollout). The first entry's plans are tried first; the first entry is kept as soon
+    as one scores at least ``planner.keep_margin`` (the other plans are then not
+    simulated); otherwise the best plan's first gait is chosen. A plan whose margin
+    falls below the best complete score so far is abandoned (it cannot win): its entry
+    holds the margin it had reached, an upper bound of its score.
+
+    Args:
+        controllers: one controller per library entry (used for the rollouts only).
+        sims: one simulator per planning model.
+        stones: the stone profiles.
+        step: index of the step that starts.
+        q: qpos at the step start, (7,).
+        qd: qvel at the step start, (7,).
+        stance: the stance leg.
+        planner: the settings.
+
+    Returns:
+        The chosen entry and the scores of the simulated plans, (n, n) (NaN: not run;
+        abandoned plans: an upper bound below the best score).
+    """
+    n = len(controllers)
+    last = min(step + planner.horizon, len(stones))
+    first: dict[tuple[int, int], tuple[float, tuple]] = {}  # (g, model) -> this step
+
+    # The rollouts start from the observed state made consistent with the rigid model:
+    # the plastic impact of the stance foot removes what velocity it still has (none on
+    # the hybrid physics; MuJoCo's soft contact observes the step start mid-impact).
+    starts = [sim.model.impact(q, qd, stance).qd_plus for sim in sims]
+
+    def plan_score(g: int, g2: int, bound: float) -> float:
+        """The plan's score, or once it drops below ``bound`` the margin it reached."""
+        worst = np.inf
+        for i, sim in enumerate(sims):
+            if (g, i) not in first:
+                sim.reset(q, starts[i], stance)
+                m0 = _rollout_step(controllers[g], sim, stones, step, planner.max_step_time)
+                first[g, i] = m0, (sim.q.copy(), sim.qd.copy(), sim.stance)
+            m0, start = first[g, i]
+            worst = min(worst, m0)
+            if worst < bound:
+                return worst
+            if m0 < 0.0:
+                continue
+            sim.reset(*start)
+            for j in range(step + 1, last):
+                m = _rollout_step(controllers[g2], sim, stones, j, planner.max_step_time)
+                worst = min(worst, m)
+                if worst < bound:
+                    return worst
+                if m < 0.0:
+                    break
+                sim.reset(sim.q.copy(), sim.qd.copy(), sim.stance)
+        return worst
+
+    # Branch and bound: a plan's score only falls as it is simulated further, so one
+    # that drops below the best complete score cannot win and is abandoned there.
+    score = np.full((n, n), np.nan)
+    best = -np.inf
+    for g2 in range(n):
+        score[0, g2] = plan_score(0, g2, best)
+        if score[0, g2] >= planner.keep_margin:
+            return 0, score
+        best = max(best, score[0, g2])
+    for g in range(1, n):
+        for g2 in range(n):
+            score[g, g2] = plan_score(g, g2, best)
+            best = max(best, score[g, g2])
+    return int(np.unravel_index(np.nanargmax(score), score.shape)[0]), score
+
+
+class GaitLibrary:
+    """The HZD controller over a gait library, switching gaits at step starts (on states).
+
+    Holds one controller per gait (the live ones, and twins for the rollouts, so that
+    planning leaves the live QPs' warm starts untouched) and the planning models. Call
+    :meth:`start_step` when a step starts, then :attr:`controller` for that step's
+    gait. It knows the stone profiles it is given and the declared payload set, never
+    the payload.
+
+    Args:
+        entries: the library; the first entry is active before the first step.
+        config: controller settings shared by all gaits; default the paper's robust QP.
+        planner: rollout settings.
+    """
+
+    def __init__(self, entries: Sequence[LibraryGait], config: HZDConfig | None = None,
+                 planner: RolloutPlanner | None = None) -> None:
+        if not entries:
+            raise ValueError("the library needs at least one gait")
+        config = config or HZDConfig.paper()
+        if not config.footstep:
+            raise ValueError("gait selection needs the footstep constraints")
+        self.entries = tuple(entries)
+        self.config = config
+        self.planner = planner = planner or RolloutPlanner()
+
+        def controllers() -> tuple[HZDController, ...]:
+            return tuple(HZDController(config, gait=e.gait, uncertainty=e.uncertainty)
+                         for e in self.entries)
+
+        self.controllers = controllers()
+        self._plan_controllers = controllers()  # rollouts leave the live QPs untouched
+        payloads = planner.payloads
+        if payloads is None:  # the ends of the declared payload set (nominal without one)
+            declared = self.controllers[0].constraints.bounds
+            payloads = tuple(declared.payload_range) if declared is not None else (0.0,)
+        self._sims = []
+        for mass in dict.fromkeys(payloads):
+            model = RabbitModel()
+            model.set_payload(mass)
+            self._sims.append(HybridSimulator(model))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the episode: the next step is step 0, on the first entry."""
+        self.active = 0
+        self.choices: list[int] = []
+        self.scores: list[np.ndarray] = []
+
+    @property
+    def controller(self) -> HZDController:
+        """The active gait's controller."""
+        return self.controllers[self.active]
+
+    def start_step(self, stones: StoneSequence, q: np.ndarray, qd: np.ndarray,
+                   stance: Leg) -> int:
+        """Plan the gait of the step that starts now (step ``len(self.choices)``).
+
+        Args:
+            stones: the stone profiles (the planner previews the next ones).
+            q: qpos at the step start, (7,).
+            qd: qvel, (7,).
+            stance: the new stance leg.
+
+        Returns:
+            The chosen entry (also :attr:`active`).
+        """
+        k = len(self.choices)
+        if k < len(stones):
+            self.active, score = plan_by_rollout(self._plan_controllers, self._sims, stones,
+                                                 k, q, qd, stance, self.planner)
+        else:
+            self.active, score = 0, np.full((len(self.entries),) * 2, np.nan)
+        self.choices.append(self.active)
+        self.scores.append(score)
+        return self.active
