@@ -471,6 +471,10 @@ class RabbitConstraints:
         """The certified bounds' parametric uncertainty of one tick (see PayloadSet)."""
         return self.payload_set.factors(response, J_y, u_star, U, self._W_contact)
 
+    def box(self, channel: str, s: float) -> Uncertainty:
+        """The calibrated box of ``channel`` at phase s (calibrated bounds only)."""
+        return self._boxes[self.uncertainty.bin_index(s)][channel]
+
     def set_phase(self, s: float) -> dict[str, Uncertainty]:
         """Select the uncertainty bin of phase s.
 

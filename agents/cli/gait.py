@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.cli.common import write_json
+from agents.cli.common import payload_range, table, write_json
 
 
 def cmd_gait_optimize(args: argparse.Namespace) -> int:
@@ -98,6 +98,24 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_check_bounds(args: argparse.Namespace) -> int:
+    """Falsification campaign of the robust rows' bounds; exit 1 if one is exceeded."""
+    from safety_filter.certify import check_bounds
+
+    report = check_bounds(samples=args.samples, seed=args.seed,
+                          payload_range=args.payloads, bounds=args.bounds)
+    rows = [{"row": name, **figures} for name, figures in report["by_row"].items()]
+    rows += [{"row": f"[{name}]", **figures} for name, figures in report["by_source"].items()]
+    print(table(rows, [("row", "row", "s"), ("rows_checked", "checked", "d"),
+                       ("exceedances", "exceeded", "d"), ("max_exceedance", "max rel.", ".2e")]))
+    print(f"\n{report['bounds']} bounds, payloads {report['payload_range_kg']} kg: "
+          f"{report['exceedances']} of {report['rows_checked']} rows exceeded their bound "
+          f"(relative tolerance {report['tolerance']:g}); max relative excess "
+          f"{report['max_exceedance']:.3g} ({report['wall_s']:.0f} s)")
+    write_json(args.json, report)
+    return 0 if report["exceedances"] == 0 else 1
+
+
 def add_subcommands(sub: argparse._SubParsersAction) -> None:
     """Add the gait and calibration subcommands to the ``stepstone`` parser."""
     g = sub.add_parser("gait", help="design or verify the periodic HZD gait")
@@ -134,3 +152,12 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--gait", default=None, help="gait JSON whose tube is sampled")
     c.add_argument("--out", default="rabbit_uncertainty.json")
     c.set_defaults(func=cmd_calibrate)
+
+    k = sub.add_parser("check-bounds", help="try to break the robust rows' bounds (sampling)")
+    k.add_argument("--samples", type=int, default=10000, help="(state, payload, mu) samples")
+    k.add_argument("--seed", type=int, default=0)
+    k.add_argument("--payloads", type=payload_range, default=(0.0, 15.0), metavar="LO:HI",
+                   help="the declared payload set, kg")
+    k.add_argument("--bounds", choices=["certified", "calibrated"], default="certified")
+    k.add_argument("--json", default=None, help="write the report here")
+    k.set_defaults(func=cmd_check_bounds)
