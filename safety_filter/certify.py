@@ -187,7 +187,8 @@ def check_bounds(samples: int = 10000, seed: int = 0,
     total = [sum(e[0] for e in stats.values()), sum(e[1] for e in stats.values()),
              max(e[2] for e in stats.values())]
     return {"samples": samples, "bounds": bounds, "payload_range_kg": list(payload_range),
-            "true_payload_range_kg": list(drawn), "seed": seed, "tolerance": tolerance, **figures(total),
+            "true_payload_range_kg": list(drawn), "seed": seed, "tolerance": tolerance,
+            **figures(total),
             "by_row": {name: figures(e) for name, e in stats.items()},
             "by_source": {name: figures(e) for name, e in by_source.items()},
             "wall_s": time.perf_counter() - start}

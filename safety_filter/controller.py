@@ -36,6 +36,7 @@ from safety_filter.rabbit import (
     PayloadSet,
     RabbitConstraints,
     RabbitUncertainty,
+    TickData,
     assemble_tick,
     rabbit_qp,
 )
@@ -43,7 +44,7 @@ from safety_filter.robust_qp import QPResult
 from stepstone_gym import robot
 from stepstone_gym.footstep import R1_DEFAULT, R2_DEFAULT
 from stepstone_gym.gait import Gait, load_gait
-from stepstone_gym.model import GRAVITY, RabbitModel
+from stepstone_gym.model import GRAVITY, PayloadResponse, RabbitModel, StanceDynamics
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneWindow
 from stepstone_gym.validation import check_choice, check_payload_range
@@ -131,6 +132,8 @@ class HZDOutput:
         s: gait phase.
         fallback: True when the QP failed and the saturated u* was applied.
         barriers: (h1, h2, B1, B2) when the footstep group is on, else None.
+        tick: the tick's QP data (rows, IO linearization, factors), which a safety
+            filter built on this controller reuses.
     """
 
     u: np.ndarray
@@ -141,6 +144,7 @@ class HZDOutput:
     s: float
     fallback: bool
     barriers: tuple[float, float, float, float] | None
+    tick: TickData
 
 
 class HZDController:
@@ -193,6 +197,12 @@ class HZDController:
         self._u_min = np.full(robot.NU, -lim)
         self._u_max = np.full(robot.NU, lim)
 
+    def query(self, q: np.ndarray, qd: np.ndarray, stance: Leg):
+        """The nominal model at a state: stance dynamics and (certified) payload response."""
+        if self.certified:
+            return self.model.stance_and_payload(q, qd, stance)
+        return self.model.stance_dynamics(q, qd, stance), None
+
     def control(
         self, q: np.ndarray, qd: np.ndarray, stance: Leg, window: StoneWindow | None = None
     ) -> HZDOutput:
@@ -204,12 +214,22 @@ class HZDController:
             stance: the stance leg.
             window: the target stone's landing window now (needed with ``footstep``).
         """
+        return self.control_from(*self.query(q, qd, stance), q, qd, window)
+
+    def control_from(self, sd: StanceDynamics, response: PayloadResponse | None,
+                     q: np.ndarray, qd: np.ndarray,
+                     window: StoneWindow | None = None) -> HZDOutput:
+        """:meth:`control` from the model query of :meth:`query` (shared with a filter).
+
+        Args:
+            sd: nominal stance dynamics at (q, qd).
+            response: the payload response at (q, qd) (certified bounds), else None.
+            q: qpos, (7,).
+            qd: qvel, (7,).
+            window: the target stone's landing window now (needed with ``footstep``).
+        """
         cfg = self.config
-        if self.certified:
-            sd, response = self.model.stance_and_payload(q, qd, stance)
-        else:
-            sd, response = self.model.stance_dynamics(q, qd, stance), None
-        phase = self.gait.phase(float(self._phase_rows[stance] @ q))
+        phase = self.gait.phase(float(self._phase_rows[sd.stance] @ q))
         tick = assemble_tick(self.constraints, self.qp, self.gait, sd, q, qd, phase,
                              window if cfg.footstep else None, cfg.footstep, cfg.contact,
                              self.clf if cfg.use_clf else None, cfg.robust, response)
@@ -218,4 +238,4 @@ class HZDController:
         fallback = not res.ok
         u = np.clip(tick.u_star, self._u_min, self._u_max) if fallback else res.u
         return HZDOutput(u=u, qp=res, y=tick.y, y_dot=tick.y_dot, V=tick.V, s=phase,
-                         fallback=fallback, barriers=tick.barriers)
+                         fallback=fallback, barriers=tick.barriers, tick=tick)

@@ -276,7 +276,7 @@ class GaitLibrary:
             The chosen entry (also :attr:`active`).
         """
         k = len(self.choices)
-        if k < len(stones):
+        if k < len(stones) and len(self.entries) > 1:
             self.active, score = plan_by_rollout(self._plan_controllers, self._sims, stones,
                                                  k, q, qd, stance, self.planner)
         else:

@@ -608,11 +608,12 @@ def assemble_tick(
 
 def rabbit_qp(bounds: PayloadSet | RabbitUncertainty | None, *, footstep: bool,
               contact: bool, use_clf: bool, clf_penalty: float, backend: str,
-              infeasible_policy: str) -> RobustCBFCLFQP:
+              infeasible_policy: str, tube: bool = False) -> RobustCBFCLFQP:
     """The QP core for RABBIT's rows, robust when ``bounds`` is given.
 
-    Groups: ``footstep`` (2 rows, swing channel, priority 1) and ``contact`` (3 rows,
-    contact channel, priority 2: relaxed after the footstep rows); the CLF on the output
+    Groups: ``footstep`` (2 rows, swing channel, priority 1), ``contact`` (3 rows,
+    contact channel, priority 2: relaxed after the footstep rows) and the safety
+    filter's ``tube`` (8 rows without uncertainty, priority 0); the CLF on the output
     channel. Certified bounds make the three channels parametric (two factors).
     """
     groups = []
@@ -620,6 +621,8 @@ def rabbit_qp(bounds: PayloadSet | RabbitUncertainty | None, *, footstep: bool,
         groups.append(ConstraintGroup("footstep", 2, channel="swing", priority=1))
     if contact:
         groups.append(ConstraintGroup("contact", 3, channel="contact", priority=2))
+    if tube:
+        groups.append(ConstraintGroup("tube", 2 * robot.NU, channel=None, priority=0))
     robust = bounds is not None
     certified = isinstance(bounds, PayloadSet)
     return RobustCBFCLFQP(RobustQPConfig(

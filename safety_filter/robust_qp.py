@@ -75,7 +75,8 @@ Callers always pass rows in this robust-ready ``(a, b, w)`` form; with
 Infeasibility
 -------------
 With ``infeasible_policy="raise"`` an infeasible QP raises
-:class:`~safety_filter.exceptions.InfeasibleQPError`. With ``"relax"`` (default) the QP
+:class:`~safety_filter.exceptions.InfeasibleQPError`; with ``"fail"`` the result says
+FAILED (for a caller with a fallback of its own). With ``"relax"`` (default) the QP
 is solved once more with a nonnegative slack ``sigma`` on every row of every group,
 ``a + b . mu - ... + sigma >= 0``, penalised by the exact (L1) penalty ``rho_g sum(sigma)``
 (exact: no slack is used when the original QP is feasible and the weights exceed its
@@ -274,7 +275,8 @@ class RobustQPConfig:
             same rows).
         backend: QP backend name, one of :func:`safety_filter.qp.available_backends`.
         backend_options: Keyword arguments of the backend constructor.
-        infeasible_policy: ``"relax"`` (re-solve with penalised slacks) or ``"raise"``.
+        infeasible_policy: ``"relax"`` (re-solve with penalised slacks), ``"fail"`` (return
+            a FAILED result) or ``"raise"``.
         relax_weight_base: Exact-penalty weight of the lowest-priority groups.
         relax_weight_ratio: Factor between consecutive distinct priorities, >= 1.
         aux_regularization: Quadratic weight on ``s`` and on the slacks. It makes the
@@ -295,7 +297,7 @@ class RobustQPConfig:
     robust: bool = True
     backend: str = DEFAULT_BACKEND
     backend_options: Mapping[str, object] = field(default_factory=dict)
-    infeasible_policy: Literal["relax", "raise"] = "relax"
+    infeasible_policy: Literal["relax", "fail", "raise"] = "relax"
     relax_weight_base: float = 1e3
     relax_weight_ratio: float = 1e3
     aux_regularization: float = 1e-8
@@ -355,9 +357,10 @@ class RobustQPConfig:
             raise InvalidInputError(
                 f"backend {self.backend!r} is not available; available: {available_backends()}"
             )
-        if self.infeasible_policy not in ("relax", "raise"):
+        if self.infeasible_policy not in ("relax", "fail", "raise"):
             raise InvalidInputError(
-                f"infeasible_policy must be 'relax' or 'raise', got {self.infeasible_policy!r}"
+                "infeasible_policy must be 'relax', 'fail' or 'raise', got "
+                f"{self.infeasible_policy!r}"
             )
         _positive("relax_weight_base", self.relax_weight_base)
         if not (math.isfinite(self.relax_weight_ratio) and self.relax_weight_ratio >= 1):
@@ -710,6 +713,8 @@ class RobustCBFCLFQP:
             if solution.status is QPStatus.INFEASIBLE:
                 raise InfeasibleQPError("the safety QP is infeasible", result)
             raise SolverError(f"backend {config.backend!r} returned {solution.status.value}")
+        if config.infeasible_policy == "fail":
+            return self._failed(solution.status, solution.iterations, start)
         return self._solve_relaxed(solution, u0, U, u_min, u_max, start)
 
     def _assemble(

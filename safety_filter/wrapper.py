@@ -1,53 +1,83 @@
-r"""A robust CBF safety filter for any policy on ``RabbitStones-v0`` (paper sec. 4-6).
+r"""A robust safety filter for any policy on ``RabbitStones-v0`` (paper sec. 4-6).
 
 The filter takes a desired torque ``u_des`` (normalized like the environment's actions)
 and returns the torque closest to it, in the weighted norm ``W``, that satisfies the
-paper's robust constraints on the true (payload-carrying) robot:
+paper's robust constraints on the true (payload-carrying) robot and keeps the robot in
+a set from which its backup controller walks on:
 
-    minimize    (u - u_des)' diag(W) (u - u_des)  [+ p delta^2 with the soft CLF]
+    minimize    (u - u_des)' diag(W) (u - u_des)
     subject to  robust footstep ECBFs B1, B2 (eq. 40-41, 24)
                 robust contact rows N >= delta_N, |F| <= k_f N (eq. 42-43)
                 |u| <= u_max                                         (torque bounds)
-                [robust RES-CLF toward the shipped gait, relaxed by delta]
+                the backup tube (invariant mode, below)
 
 Virtual input. Every row is affine in the virtual input ``mu`` of the nominal model's
-input-output linearization of the shipped gait, ``u = u* + U mu`` (eq. 27-28), because
-that is where the calibrated uncertainty of :mod:`safety_filter.rabbit` is defined
-(eq. 29-30, 35). ``U`` is invertible, so the map is a change of variables: the filter is
-exactly the QP above written in ``mu``, with
-
-    H_mu = 2 U' W U,    f_mu = 2 U' W (u* - u_des),
-
-(the constant term dropped), solved by :class:`~safety_filter.robust_qp.RobustCBFCLFQP`.
-Each tick mirrors ``agents.hzd.HZDController.control``: nominal stance dynamics,
-``io_map``, the phase bin of the uncertainty, the rows of
-:class:`~safety_filter.rabbit.RabbitConstraints`, one solve. The robot's state comes
+input-output linearization of the reference gait, ``u = u* + U mu`` (eq. 27-28), where
+the uncertainty is defined (eq. 29-30, 35). ``U`` is invertible, so this is a change of
+variables: ``H_mu = 2 U' W U``, ``f_mu = 2 U' W (u* - u_des)``. The robot's state comes
 from the observation alone (:class:`~stepstone_gym.observation.ObservationLayout`).
 
-Guarantees and their limits. The torque bounds always hold (they are never relaxed,
-and the fallbacks saturate). A robust row holds on the true robot on every tick where
-the QP enforced it (status OPTIMAL, or RELAXED with zero slack on it: its margin is
->= 0) and the true model's error at the current state lies in the calibrated box of the
-current phase bin: the contact rows (relative degree 0) on that very tick, the footstep
-ECBFs as ``h1, h2 >= 0``, hence a landing inside the window, along a step on which
-every tick is so (from ``B1, B2 >= 0``, up to the 1 ms zero-order hold). The limits:
+Bounds. By default the robust rows use the certified bounds of
+:mod:`safety_filter.rabbit` (exact per state for every payload of the declared set;
+``stepstone check-bounds`` falsifies them), ``bounds="calibrated"`` the tube
+calibration.
 
-* the boxes were calibrated on a tube around the gait
-  (:class:`~safety_filter.rabbit.Tube`) for payloads 0-15 kg: a policy that drives the
-  robot away from the gait leaves them, and then nothing is guaranteed;
-* no row is control-invariant under the torque bounds: a command that is safe now can
-  lead to a state where no admissible torque satisfies the contact or footstep rows.
-  The relaxed QP then gives way on the lowest priority first (footstep before contact,
-  never the torque bounds) and says so (``status``, ``slacks``, negative ``margins``);
-* swing-foot scuffing behind the stance foot and falls are not constrained;
-  ``stability="soft"`` only pulls toward the gait.
+Invariant mode (default): the backup and its tube
+------------------------------------------------
+Pointwise constraints are not enough: with torque limits, a command that is safe now
+can lead to a state where no admissible torque satisfies the contact or footstep rows
+(random torques through a pointwise filter fall within 0.2 s). The filter therefore
+carries a *backup controller*, the robust HZD controller over the gait library
+(:class:`~safety_filter.library.GaitLibrary`: at every step start it plans the step's
+gait by closed-loop rollouts on both ends of the declared payload set over the next
+stones), and keeps the robot near what the backup would do. Each tick:
+
+1. the backup solves its own robust QP (CLF toward the reference gait, footstep,
+   contact, torque) at the current state: ``mu_b``, ``V`` (its RES-CLF on the outputs);
+2. if the backup's QP is feasible without slack, the filter solves its QP with the same
+   robust rows plus the *tube row*
+   ``Lg_V . (mu_b - mu) + alpha max(c - V, 0) >= 0``, i.e. the policy may make the CLF
+   ``V`` grow faster than the backup does only while ``V < c`` (``tube_level``), by at
+   most ``alpha (c - V)`` (``tube_rate``);
+3. otherwise, or if the filter's QP fails, the backup's action is applied (never the
+   raw policy action), and the tick says so (``fallback_used = "backup"``).
+
+Why this keeps the robot safe, and its limits:
+
+* Feasibility: ``mu_b`` satisfies the filter's QP (same rows, tube row >= 0), so the
+  filter's QP is feasible on every tick where the backup's is; it falls back only where
+  the backup itself needs slack.
+* The rows: on every tick the applied torque satisfies the robust footstep and contact
+  rows (the filter's or the backup's solution without slack: ``certified=True``), with
+  bounds that hold for every payload of the declared set at that state. The contact
+  rows (relative degree 0) then hold on the true robot at the tick's start; the
+  footstep ECBFs keep ``h1, h2 >= 0`` (a landing inside the window) along a step whose
+  ticks are all certified, up to the 1 ms zero-order hold.
+* The tube: while ``V >= c``, ``V_dot <= V_dot`` under the backup's input, and the
+  backup's CLF makes ``V`` decrease wherever its relaxation ``delta`` is zero, so the
+  outputs stay in ``{V <= c}`` (continuous time; the hold adds an O(dt^2) overshoot
+  per tick that the next tick removes) except where the backup itself leaves it to
+  satisfy the footstep rows. The robot thus stays within a tube of the backup's own
+  closed loop, which the planner's rollouts verified for the declared payloads over the
+  previewed stones. The tube row is a nominal row (a device for staying near the
+  backup, not a safety constraint).
+* Not guaranteed: that the backup's QP is feasible (the paper's second failure mode:
+  a stone moving beyond the robot's bandwidth, or a state the tube did not keep the
+  robot from); ticks where it relaxes are reported (``certified=False``). The zero
+  dynamics (``theta_dot``) are not constrained directly: the tube bounds the outputs,
+  and the planner re-plans from the actual state at every step. Falls and a swing foot
+  scuffing behind the stance foot are not rows. MuJoCo's soft contacts are outside the
+  rigid model the rows are computed on.
+
+Pointwise mode (``mode="pointwise"``): the rows alone on one gait, relaxed in priority
+order when infeasible (the earlier filter).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -55,19 +85,25 @@ import gymnasium
 import numpy as np
 
 from safety_filter.clf import RESCLF
+from safety_filter.controller import HZDConfig, HZDOutput
 from safety_filter.exceptions import InfeasibleQPError, SolverError
+from safety_filter.library import GaitLibrary, LibraryGait, RolloutPlanner, shipped_library
 from safety_filter.qp import DEFAULT_BACKEND, QPStatus
 from safety_filter.rabbit import (
+    BOUNDS,
+    CHANNELS,
     ConstraintSettings,
     RabbitConstraints,
     RabbitUncertainty,
     assemble_tick,
+    rabbit_qp,
 )
-from safety_filter.robust_qp import ConstraintGroup, FilterStatus, RobustCBFCLFQP, RobustQPConfig
+from safety_filter.robust_qp import FilterStatus, QPResult
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait, load_gait
-from stepstone_gym.model import GRAVITY, RabbitModel
 from stepstone_gym.observation import ObservationLayout
+from stepstone_gym.stones import StoneSequence
+from stepstone_gym.validation import check_payload_range
 
 #: Names of the constraint rows, per margin key of :class:`FilterResult.margins`, as
 #: reported in :attr:`FilterResult.active`.
@@ -76,10 +112,15 @@ ROW_NAMES: Mapping[str, tuple[str, ...]] = {
     "footstep": ("footstep_upper", "footstep_lower"),
     # N - delta_N >= 0, k_f N - F >= 0, k_f N + F >= 0 (rows of safety_filter.rabbit).
     "contact": ("normal_force", "friction_forward", "friction_backward"),
+    "tube": tuple(f"tube_{side}_{joint}" for side in ("upper", "lower")
+                  for joint in ("left_hip", "left_knee", "right_hip", "right_knee")),
     "clf": ("clf",),
     "input": ("torque_left_hip", "torque_left_knee", "torque_right_hip", "torque_right_knee"),
 }
-FALLBACKS = ("hzd", "passthrough", "raise")
+MODES = ("invariant", "pointwise")
+FALLBACKS = ("backup", "hzd", "passthrough", "raise")
+#: The rows whose holding makes a tick certified (the tube and the CLF are devices).
+SAFETY_GROUPS = ("footstep", "contact")
 
 # A ufunc reduction: no Python-level wrapper (np.sum has one) in the per-tick path.
 _sum = np.add.reduce
@@ -90,27 +131,34 @@ class FilterConfig:
     """Settings of :class:`RabbitSafetyFilter`, validated at construction (SI units).
 
     Attributes:
+        mode: ``"invariant"`` (default: the rows, the backup tube and the backup, see
+            the module docstring) or ``"pointwise"`` (the rows alone on one gait).
         weights: ``W`` (4,) of the objective ``(u - u_des)' diag(W) (u - u_des)``, per
             actuator (left hip, left knee, right hip, right knee), > 0, dimensionless on
             torques in N m. Equal weights (default) return the torque nearest to
             ``u_des`` in the Euclidean norm: all four actuators are alike (150 N m), so
             no joint's intent is cheaper to override than another's.
-        stability: ``"off"``: safety constraints only, so a safe ``u_des`` passes
-            unchanged. ``"soft"``: also the (robust when ``robust``) RES-CLF condition
-            toward the shipped gait, ``V_dot + lambda V <= delta``, relaxed by ``delta``
-            at the cost ``clf_penalty * delta^2``; it then modifies even safe commands
-            that drive the outputs away from the gait.
-        epsilon: RES-CLF time scale, s (as ``agents.hzd.HZDConfig``).
-        clf_penalty: ``p`` of ``p delta^2``, in (N m)^2 per (unit of ``V_dot``)^2: with
-            the default 1e4 a relaxation ``delta = 1`` costs as much as a 100 N m
-            deviation from ``u_des``. ``Lg_V`` vanishes on the gait, so the CLF only bites
-            once the outputs have drifted, and it takes a large ``p`` to matter:
-            measured with uniformly random ``u_des`` (hybrid physics, static stones,
-            4 episodes of 3 s), ``p <= 10`` fell or slipped within the first step,
-            ``p = 1e2 .. 1e3`` walked 2-5 steps, ``p = 1e4`` 3-7 steps (two episodes
-            still walking at 3 s).
-        robust: enforce the rows for the worst case over the calibrated uncertainty
-            (False: on the nominal model only).
+        tube_level: ``c``, the level of the backup's RES-CLF below which the policy may
+            drive the outputs away faster than the backup would (invariant mode). With
+            the default time scale ``epsilon = 0.05 s``, ``V = 1`` is an output error of
+            about 0.04 rad or an output rate error of about 1.4 rad/s alone; the
+            backup's own walk on the paper's stones has a median ``V`` of 0.4-2.9 (0 and
+            15 kg) and peaks near 100 where the footstep rows bend its outputs.
+        tube_rate: ``alpha``, 1/s: how fast ``V`` may rise above the backup's rate below
+            ``c``; the default is the RES-CLF's own rate ``lambda`` at ``epsilon``.
+        stability: pointwise mode only. ``"off"``: safety constraints only, so a safe
+            ``u_des`` passes unchanged. ``"soft"``: also the (robust) RES-CLF condition
+            toward the gait, ``V_dot + lambda V <= delta``, relaxed by ``delta`` at the
+            cost ``clf_penalty * delta^2``.
+        epsilon: RES-CLF time scale, s (the backup's and the tube's).
+        clf_penalty: ``p`` of ``p delta^2`` of the soft CLF (pointwise), in (N m)^2 per
+            (unit of ``V_dot``)^2.
+        robust: enforce the rows for the worst case over the uncertainty (False: on the
+            nominal model only).
+        bounds: ``"certified"`` (per-state bounds for the payload set) or
+            ``"calibrated"`` (the shipped tube calibrations).
+        payload_range: the declared payload set of the certified bounds, kg; its upper
+            end also sets ``delta_N``.
         footstep, contact, torque: constraint groups on/off. With ``torque=False`` the
             QP ignores the actuator limits, but the environment still clips the action
             to +/-150 N m, and the other rows then hold only on ticks it did not clip.
@@ -118,31 +166,35 @@ class FilterConfig:
         gamma1, gamma: ECBF poles of the footstep barriers, 1/s.
         R1, R2: two-circle radii of the footstep barriers, m.
         delta_N_ratio: the normal-force floor is ``delta_N = delta_N_ratio m_max g`` with
-            ``m_max`` the HEAVIEST robot the uncertainty declares (nominal 32 kg + the
-            upper end of its payload range), so that ``N >= delta_N`` implies
-            ``N >= delta_N_ratio m_true g`` for the true, unknown mass (the paper's and
-            the environment's ``0.1 m g``).
-        k_f: friction coefficient bound ``|F/N| <= k_f`` (the calibrated contact channel
-            is for 0.8).
+            ``m_max`` the HEAVIEST declared robot (nominal 32 kg + the payload set's upper
+            end), so that ``N >= delta_N`` implies ``N >= delta_N_ratio m_true g`` for the
+            true, unknown mass (the paper's and the environment's ``0.1 m g``).
+        k_f: friction coefficient bound ``|F/N| <= k_f``.
         backend: QP backend name (:func:`safety_filter.qp.available_backends`).
-        infeasible_policy: ``"relax"`` (re-solve with penalized slacks, lowest priority
-            first: footstep, then contact) or ``"raise"`` (raise on an infeasible QP).
-        fallback: what to apply when the QP FAILS even after relaxation (solver failure
-            or an infeasible relaxed QP, which leaves only the input bounds): ``"hzd"``
-            the nominal gait's torque ``u*`` saturated to ``u_max``, ``"passthrough"``
+        infeasible_policy: pointwise mode: ``"relax"`` (re-solve with penalized slacks,
+            lowest priority first: footstep, then contact) or ``"raise"``.
+        fallback: what to apply when no QP solution is usable: ``"backup"`` (invariant
+            mode's default: the backup controller's action, possibly relaxed),
+            ``"hzd"`` the gait's torque ``u*`` saturated to ``u_max``, ``"passthrough"``
             ``u_des`` clipped to ``u_max``, or ``"raise"``. Always reported
             (``FilterResult.fallback_used``).
+        planner: the backup's gait planner (invariant mode); default ``RolloutPlanner()``.
         intervention_tol: ``||u - u_des||`` above which the filter counts as having
             intervened, N m; above the solvers' round-off on an inactive problem.
         active_tol: a row whose margin is below this is reported active, in the row's
             own unit (m/s^2 for the ECBFs, N for contact, N m for torques).
     """
 
+    mode: Literal["invariant", "pointwise"] = "invariant"
     weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    tube_level: float = 1.0
+    tube_torque: float = robot.U_MAX
     stability: Literal["off", "soft"] = "off"
     epsilon: float = 0.05
     clf_penalty: float = 1e4
     robust: bool = True
+    bounds: str = "certified"
+    payload_range: tuple[float, float] = (0.0, 15.0)
     footstep: bool = True
     contact: bool = True
     torque: bool = True
@@ -155,7 +207,8 @@ class FilterConfig:
     k_f: float = ConstraintSettings.k_f
     backend: str = DEFAULT_BACKEND
     infeasible_policy: Literal["relax", "raise"] = "relax"
-    fallback: Literal["hzd", "passthrough", "raise"] = "hzd"
+    fallback: Literal["backup", "hzd", "passthrough", "raise"] = "backup"
+    planner: RolloutPlanner | None = None
     intervention_tol: float = 1e-3
     active_tol: float = 1e-6
 
@@ -166,7 +219,7 @@ class FilterConfig:
                              f"got {self.weights!r}")
         object.__setattr__(self, "weights", weights)
         for name in ("epsilon", "clf_penalty", "u_max", "gamma1", "gamma", "R1", "R2", "k_f",
-                     "intervention_tol", "active_tol"):
+                     "intervention_tol", "active_tol", "tube_level", "tube_torque"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (
                 isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0
@@ -177,14 +230,32 @@ class FilterConfig:
                              f"got {self.u_max!r}")
         if not (isinstance(self.delta_N_ratio, (int, float)) and 0.0 <= self.delta_N_ratio < 1.0):
             raise ValueError(f"delta_N_ratio must be in [0, 1), got {self.delta_N_ratio!r}")
-        for name, choices in (("stability", ("off", "soft")),
+        for name, choices in (("mode", MODES), ("stability", ("off", "soft")),
                               ("infeasible_policy", ("relax", "raise")),
-                              ("fallback", FALLBACKS)):
+                              ("fallback", FALLBACKS), ("bounds", BOUNDS)):
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         for name in ("robust", "footstep", "contact", "torque"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        object.__setattr__(self, "payload_range", check_payload_range(self.payload_range))
+        if self.mode == "invariant":
+            if self.stability != "off":
+                raise ValueError("stability='soft' is a pointwise-mode option (the invariant "
+                                 "mode's tube pulls toward the backup)")
+            if not self.footstep:
+                raise ValueError("the invariant mode's backup plans on the footstep rows")
+        if self.planner is not None and not isinstance(self.planner, RolloutPlanner):
+            raise ValueError(f"planner must be a RolloutPlanner, got {self.planner!r}")
+
+    def controller_config(self) -> HZDConfig:
+        """The backup controller's settings (the filter's rows, with the CLF)."""
+        return HZDConfig(
+            epsilon=self.epsilon, u_max=self.u_max, footstep=self.footstep,
+            contact=self.contact, torque=self.torque, robust=self.robust, bounds=self.bounds,
+            payload_range=self.payload_range, gamma1=self.gamma1, gamma=self.gamma,
+            R1=self.R1, R2=self.R2, delta_N_ratio=self.delta_N_ratio, k_f=self.k_f,
+            backend=self.backend)
 
 
 @dataclass(frozen=True, eq=False)  # arrays: identity, not element-wise, equality
@@ -198,20 +269,26 @@ class FilterResult:
         u_des: the desired torque, (4,), N m (as given: not clipped).
         intervened: ``||u - u_des|| > intervention_tol``.
         delta_u_norm: ``||u - u_des||``, N m.
-        status: the QP's outcome: OPTIMAL, RELAXED (some rows given slack, see
-            ``slacks``) or FAILED (``fallback_used`` says what was applied).
+        status: the outcome of the QP whose solution was applied: OPTIMAL, RELAXED (some
+            rows given slack, see ``slacks``) or FAILED (``fallback_used`` says what was
+            applied then).
+        certified: every safety row (footstep, contact) and the torque bounds held
+            without slack this tick, robustly over the declared payload set with the
+            certified bounds.
         slacks: group name -> slack of each row, zeros unless RELAXED, NaN when FAILED.
         active: names (:data:`ROW_NAMES`) of the rows whose margin is below
-            ``active_tol`` (the binding and the violated ones).
-        margins: group name, ``"clf"`` (soft stability) and ``"input"`` -> row values
-            at the solution, >= 0 satisfied (worst case when robust), NaN when FAILED.
-        solve_time_s: wall time of the QP (assembly and solves), s.
-        filter_time_s: wall time of the whole tick (model query, rows, QP), s.
+            ``active_tol`` (the binding and the violated ones, the tube included).
+        margins: group name, ``"clf"`` and ``"input"`` -> row values at the solution,
+            >= 0 satisfied (worst case when robust), NaN when FAILED.
+        solve_time_s: wall time of the QP(s) (assembly and solves), s.
+        filter_time_s: wall time of the whole tick (model query, rows, QPs, planning), s.
         iterations: QP backend iterations.
-        fallback_used: None, or the fallback that produced ``u`` (``"hzd"`` or
-            ``"passthrough"``).
+        fallback_used: None, or what produced ``u`` instead of the filter's QP
+            (``"backup"``, ``"hzd"`` or ``"passthrough"``).
         barriers: (h1, h2, B1, B2) of the footstep barriers (m, m, m/s, m/s) on the
             nominal model, or None without the footstep group.
+        reference_gait: the library index of the gait the rows and the backup follow.
+        V: the backup's RES-CLF value on the outputs of that gait.
     """
 
     action: np.ndarray
@@ -220,6 +297,7 @@ class FilterResult:
     intervened: bool
     delta_u_norm: float
     status: FilterStatus
+    certified: bool
     slacks: Mapping[str, np.ndarray]
     active: tuple[str, ...]
     margins: Mapping[str, np.ndarray]
@@ -228,34 +306,38 @@ class FilterResult:
     iterations: int
     fallback_used: str | None
     barriers: tuple[float, float, float, float] | None
+    reference_gait: int = 0
+    V: float = math.nan
 
     def __post_init__(self) -> None:
         if self.action.shape != (robot.NU,) or self.u.shape != (robot.NU,):
             raise ValueError(f"action and u must have shape ({robot.NU},)")
-        if self.fallback_used not in (None, "hzd", "passthrough"):
-            raise ValueError(f"fallback_used must be None, 'hzd' or 'passthrough', "
+        if self.fallback_used not in (None, "backup", "hzd", "passthrough"):
+            raise ValueError("fallback_used must be None, 'backup', 'hzd' or 'passthrough', "
                              f"got {self.fallback_used!r}")
 
 
 class RabbitSafetyFilter:
-    """The robust CBF safety filter of RABBIT on observations (built once, reused).
+    """The robust safety filter of RABBIT on observations (built once, reused).
+
+    Call :meth:`reset` with the episode's stones before its first tick (the invariant
+    mode's backup plans on them; :class:`SafetyFilterWrapper` does it).
 
     Args:
         config: filter settings; default :class:`FilterConfig()`.
-        uncertainty: calibrated bounds; default the shipped calibration (payloads
-            0-15 kg). Its payload range also sets ``delta_N`` (heaviest declared robot),
-            robust or not.
+        uncertainty: calibrated bounds of the pointwise mode's gait (``bounds=
+            "calibrated"``); default the shipped calibration.
         layout: the environment's observation layout (payload observed or not); default
             ``ObservationLayout()`` (24 entries).
-        gait: the gait whose IO linearization defines ``mu``; default the shipped one
-            (the calibration's).
-        model: the filter's nominal model; default RABBIT without payload.
+        gait: the pointwise mode's gait; default the shipped one.
+        library: the invariant mode's gaits; default the shipped library.
 
     Attributes:
-        config, uncertainty, layout, gait, model: as given.
+        config, layout: as given.
+        library: the backup (:class:`~safety_filter.library.GaitLibrary`; one gait in
+            pointwise mode).
         delta_N: the normal-force floor, N.
-        constraints: the row builder.
-        qp: the QP core (structure fixed at construction).
+        qp: the filter's QP core (structure fixed at construction).
     """
 
     def __init__(
@@ -264,42 +346,53 @@ class RabbitSafetyFilter:
         uncertainty: RabbitUncertainty | None = None,
         layout: ObservationLayout | None = None,
         gait: Gait | None = None,
-        model: RabbitModel | None = None,
+        library: Sequence[LibraryGait] | None = None,
     ) -> None:
         self.config = cfg = config or FilterConfig()
         if not isinstance(cfg, FilterConfig):
             raise ValueError(f"config must be a FilterConfig, got {type(cfg).__name__}")
-        self.uncertainty = RabbitUncertainty.load() if uncertainty is None else uncertainty
         self.layout = ObservationLayout() if layout is None else layout
-        self.gait = load_gait() if gait is None else gait
-        self.model = RabbitModel() if model is None else model
-        self.delta_N = cfg.delta_N_ratio * (
-            self.model.mass + self.uncertainty.payload_range[1]) * GRAVITY
-        self.constraints = RabbitConstraints(
-            ConstraintSettings(gamma1=cfg.gamma1, gamma=cfg.gamma, R1=cfg.R1, R2=cfg.R2,
-                               delta_N=self.delta_N, k_f=cfg.k_f),
-            self.uncertainty if cfg.robust else None,
-        )
-        self._clf = RESCLF(robot.NU, cfg.epsilon) if cfg.stability == "soft" else None
-        groups = []
-        if cfg.footstep:
-            groups.append(ConstraintGroup("footstep", 2, channel="swing", priority=1))
-        if cfg.contact:
-            groups.append(ConstraintGroup("contact", 3, channel="contact", priority=2))
-        use_clf = self._clf is not None
-        self.qp = RobustCBFCLFQP(RobustQPConfig(
-            m_in=robot.NU, m_u=robot.NU, groups=groups,
-            uncertainty=self.uncertainty.cores() if cfg.robust else {}, use_clf=use_clf,
-            clf_channel="output" if use_clf and cfg.robust else None,
-            clf_penalty=cfg.clf_penalty, robust=cfg.robust, backend=cfg.backend,
-            infeasible_policy=cfg.infeasible_policy,
-        ))
+        calibrated = cfg.robust and cfg.bounds == "calibrated"
+        if cfg.mode == "invariant":
+            entries = tuple(library) if library is not None else shipped_library(calibrated)
+        else:
+            if calibrated and uncertainty is None:
+                uncertainty = RabbitUncertainty.load()
+            entries = (LibraryGait(load_gait() if gait is None else gait,
+                                   uncertainty if calibrated else None),)
+        self.library = GaitLibrary(entries, cfg.controller_config(), cfg.planner)
+        backup = self.library.controllers[0]
+        self.delta_N = backup.delta_N
+        # The filter's own row builder: its phase-bin state must not be the backup's.
+        self.constraints = RabbitConstraints(backup.constraints.settings,
+                                             backup.constraints.bounds)
+        self._calibrated = calibrated
+        self._clf = RESCLF(robot.NU, cfg.epsilon)
+        invariant = cfg.mode == "invariant"
+        self.qp = rabbit_qp(
+            backup.constraints.bounds, footstep=cfg.footstep, contact=cfg.contact,
+            use_clf=cfg.stability == "soft", clf_penalty=cfg.clf_penalty,
+            backend=cfg.backend, tube=invariant,
+            infeasible_policy="fail" if invariant else cfg.infeasible_policy)
         self._W = np.array(cfg.weights)
         lim = cfg.u_max if cfg.torque else math.inf
         self._u_min = np.full(robot.NU, -lim)
         self._u_max = np.full(robot.NU, lim)
         # Fallback torques are clipped to what the environment can apply either way.
         self._clip = min(lim, robot.U_MAX)
+        self.stones: StoneSequence | None = None
+        self._stance: int | None = None
+
+    @property
+    def gait(self) -> Gait:
+        """The gait the rows follow now (the reference gait)."""
+        return self.library.controller.gait
+
+    def reset(self, stones: StoneSequence | None = None) -> None:
+        """Start an episode: forget the steps, plan on ``stones`` from the first one."""
+        self.library.reset()
+        self.stones = stones
+        self._stance = None
 
     def filter(self, obs: np.ndarray, u_des: np.ndarray) -> FilterResult:
         """The safe action for one observation and a desired action.
@@ -316,7 +409,7 @@ class RabbitSafetyFilter:
         Raises:
             ValueError: ``obs`` or ``u_des`` has the wrong shape or is not finite.
             InfeasibleQPError: the QP is infeasible and ``infeasible_policy="raise"``, or
-                it failed after relaxation and ``fallback="raise"``.
+                no solution is usable and ``fallback="raise"``.
             SolverError: the backend failed and either policy is ``"raise"``.
         """
         start = time.perf_counter()
@@ -330,27 +423,49 @@ class RabbitSafetyFilter:
         u_des_nm = a_des * robot.U_MAX
         cfg = self.config
         d = self.layout.decode(obs)
-        sd = self.model.stance_dynamics(d.q, d.qd, d.stance)
-        tick = assemble_tick(self.constraints, self.qp, self.gait, sd, d.q, d.qd, d.phase,
-                             d.window, cfg.footstep, cfg.contact, self._clf, cfg.robust)
-        u_star, U, barriers = tick.u_star, tick.U, tick.barriers
-        WU = self._W[:, None] * U
-        H_mu = 2.0 * (U.T @ WU)
-        f_mu = 2.0 * (WU.T @ (u_star - u_des_nm))
-        res = self.qp.solve(H_mu, f_mu, u_star, U, self._u_min, self._u_max, tick.rows,
-                            tick.clf_row)
+        if int(d.stance) != self._stance:  # a step starts: the backup plans its gait
+            self._stance = int(d.stance)
+            if self.stones is not None:
+                self.library.start_step(self.stones, d.q, d.qd, d.stance)
+        ctrl = self.library.controller
+        sd, response = ctrl.query(d.q, d.qd, d.stance)
+        if cfg.mode == "invariant":
+            backup = ctrl.control_from(sd, response, d.q, d.qd, d.window)
+            tick = backup.tick
+            if self._calibrated:  # the active gait's calibrated boxes at this phase
+                for channel in CHANNELS:
+                    self.qp.update_uncertainty(channel, ctrl.constraints.box(channel, backup.s))
+            res = (self._solve(tick, u_des_nm, backup) if backup.qp.status is
+                   FilterStatus.OPTIMAL else None)
+            V = backup.V
+        else:
+            phase = ctrl.gait.phase(float(robot.phase_row(d.stance) @ d.q))
+            tick = assemble_tick(self.constraints, self.qp, ctrl.gait, sd, d.q, d.qd, phase,
+                                 d.window, cfg.footstep, cfg.contact,
+                                 self._clf if cfg.stability == "soft" else None, cfg.robust,
+                                 response)
+            backup, V = None, tick.V
+            res = self._solve(tick, u_des_nm, None)
 
         fallback = None
-        if res.ok:
+        if res is not None and res.ok:
             u = res.u
         elif cfg.fallback == "raise":
-            message = f"the safety QP failed even after relaxation ({res.qp_status.value})"
-            if res.qp_status is QPStatus.INFEASIBLE:
-                raise InfeasibleQPError(message, res)
+            failed = res if res is not None else backup.qp
+            message = f"no usable safe action ({failed.qp_status.value})"
+            if failed.qp_status is QPStatus.INFEASIBLE:
+                raise InfeasibleQPError(message, failed)
             raise SolverError(message)
         else:
             fallback = cfg.fallback
-            u = np.clip(u_star if fallback == "hzd" else u_des_nm, -self._clip, self._clip)
+            if fallback == "backup":
+                if backup is None:
+                    backup = ctrl.control_from(sd, response, d.q, d.qd, d.window)
+                res, u = backup.qp, backup.u
+            else:
+                res = res if res is not None else backup.qp
+                u = np.clip(tick.u_star if fallback == "hzd" else u_des_nm, -self._clip,
+                            self._clip)
         du = u - u_des_nm
         delta_u_norm = math.sqrt(du @ du)
         tol = cfg.active_tol
@@ -360,31 +475,55 @@ class RabbitSafetyFilter:
             for name, value in zip(ROW_NAMES[key], values.tolist(), strict=True)
             if value < tol
         )
+        certified = (cfg.robust and cfg.bounds == "certified" and fallback in (None, "backup")
+                     and res.status is FilterStatus.OPTIMAL)
         return FilterResult(
             # Only torque=False leaves u unbounded: the action is what the env will apply.
             action=np.maximum(np.minimum(u / robot.U_MAX, 1.0), -1.0), u=u, u_des=u_des_nm,
             intervened=delta_u_norm > cfg.intervention_tol, delta_u_norm=delta_u_norm,
-            status=res.status, slacks=res.slacks, active=active, margins=res.margins,
-            solve_time_s=res.solve_time_s, filter_time_s=time.perf_counter() - start,
-            iterations=res.iterations, fallback_used=fallback, barriers=barriers,
+            status=res.status, certified=certified, slacks=res.slacks, active=active,
+            margins=res.margins, solve_time_s=res.solve_time_s,
+            filter_time_s=time.perf_counter() - start, iterations=res.iterations,
+            fallback_used=fallback, barriers=tick.barriers,
+            reference_gait=self.library.active, V=V,
         )
+
+    def _solve(self, tick, u_des_nm: np.ndarray, backup: HZDOutput | None) -> QPResult:
+        """The filter's QP on a tick's rows (with the tube row when given the backup)."""
+        U = tick.U
+        WU = self._W[:, None] * U
+        H_mu = 2.0 * (U.T @ WU)
+        f_mu = 2.0 * (WU.T @ (tick.u_star - u_des_nm))
+        rows = tick.rows
+        if backup is not None:
+            # |u - u_b| <= r per joint, u - u_b = U (mu - mu_b): 2 rows a joint.
+            cfg = self.config
+            r = cfg.tube_torque * max(0.0, 1.0 - backup.V / cfg.tube_level)
+            Umu_b = U @ backup.qp.mu
+            rows = dict(rows, tube=(np.concatenate([r + Umu_b, r - Umu_b]),
+                                    np.concatenate([-U, U]), None))
+        return self.qp.solve(H_mu, f_mu, tick.u_star, U, self._u_min, self._u_max, rows,
+                             tick.clf_row if backup is None else None, tick.factors)
 
 
 class SafetyFilterWrapper(gymnasium.Wrapper):
     """``RabbitStones-v0`` whose every action passes through :class:`RabbitSafetyFilter`.
 
     ``step(action)`` filters ``action`` on the last observation, steps the environment
-    with the safe action and adds ``info["filter"]``: ``intervened``, ``delta_u_norm``
-    (N m), ``status`` (a :class:`FilterStatus` value string), ``slacks``, ``active``,
-    ``margins``, ``solve_time_s``, ``fallback_used`` and ``intervention_rate`` (the
-    fraction of this episode's steps so far in which the filter intervened). The full
-    result of the last step is :attr:`last_result`. The observation layout (payload
-    observed or not) is read from ``env.unwrapped.layout``.
+    with the safe action and adds ``info["filter"]``: ``action`` (the safe action
+    applied, normalized), ``intervened``, ``delta_u_norm``
+    (N m), ``status`` (a :class:`FilterStatus` value string), ``certified``, ``slacks``,
+    ``active``, ``margins``, ``solve_time_s``, ``fallback_used``, ``reference_gait``,
+    ``V`` and ``intervention_rate`` (the fraction of this episode's steps so far in which
+    the filter intervened). The full result of the last step is :attr:`last_result`.
+    The observation layout (payload observed or not) is read from
+    ``env.unwrapped.layout``; the stones the backup plans on are the episode's
+    (``env.unwrapped.stones``: the task, not the hidden payload).
 
     Args:
         env: a ``RabbitStones-v0`` environment (possibly wrapped).
         config: filter settings; default :class:`FilterConfig()`.
-        uncertainty: calibrated bounds; default the shipped ones.
+        uncertainty: calibrated bounds (``bounds="calibrated"``, pointwise mode).
 
     Attributes:
         filter: the safety filter.
@@ -411,9 +550,10 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset the environment, keep the observation, restart the intervention count."""
+        """Reset the environment, keep the observation, restart the filter's episode."""
         obs, info = self.env.reset(seed=seed, options=options)
         self._obs = obs
+        self.filter.reset(self.env.unwrapped.stones)
         self._steps = self._interventions = 0
         return obs, info
 
@@ -426,6 +566,8 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
         """
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
+        # An unbounded stone sequence grows during the episode.
+        self.filter.stones = self.env.unwrapped.stones
         result = self.filter.filter(self._obs, action)
         obs, reward, terminated, truncated, info = self.env.step(result.action)
         self._obs = obs
@@ -434,15 +576,18 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
         self._steps += 1
         self._interventions += result.intervened
         info["filter"] = {
+            "action": result.action,
             "intervened": result.intervened,
             "delta_u_norm": result.delta_u_norm,
             "status": result.status.value,
+            "certified": result.certified,
             "slacks": result.slacks,
             "active": result.active,
             "margins": result.margins,
             "solve_time_s": result.solve_time_s,
             "fallback_used": result.fallback_used,
+            "reference_gait": result.reference_gait,
+            "V": result.V,
             "intervention_rate": self._interventions / self._steps,
         }
         return obs, reward, terminated, truncated, info
-

@@ -74,7 +74,7 @@ REPRODUCE_COLUMNS = [
     ("index", "step", "d"), ("l_min", "l_min m", ".3f"), ("l_max", "l_max m", ".3f"),
     ("landing_m", "landing m", ".3f"), ("margin_m", "margin m", ".4f"),
     ("min_N_over_mg", "min N/mg", ".3f"), ("max_F_over_N", "max|F/N|", ".3f"),
-    ("max_torque_Nm", "max|u| Nm", ".1f"), ("infeasible_ticks", "infeas.", "d"),
+    ("max_torque_Nm", "max|u| Nm", ".1f"), ("relaxed_ticks", "relaxed", "d"),
 ]
 
 
@@ -103,8 +103,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
           f"payload {args.payload} kg: "
           f"{report['steps_completed']}/{args.steps} steps, failure {report['failure']}, "
           f"landings inside {report['landings_inside']}/{report['steps_completed']}")
-    print("violating ticks: " + ", ".join(f"{k} {n}" for k, n in v.items())
-          + f"; infeasible (relaxed) QP ticks {report['infeasible_ticks']}")
+    slack = ", ".join(f"{k} {x:.3g}" for k, x in report["max_slack"].items())
+    print(f"violating ticks {report['violating_ticks']} ("
+          + ", ".join(f"{k} {n}" for k, n in v.items())
+          + f"); relaxed QP ticks {report['relaxed_ticks']} (max slack: {slack or 'none'})")
     if "gait_choices" in report:
         print("gait per step (library index): " + " ".join(map(str, report["gait_choices"])))
     write_json(args.json, report)
@@ -117,7 +119,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         for p in (plot_stones(result, out / f"fig3_stones_{tag}.png"),
                   plot_contact(result, out / f"fig4_contact_{tag}.png")):
             print(f"wrote {p}")
-    return 0 if report["total_violations"] == 0 and report["failure"] is None else 1
+    return 0 if report["violating_ticks"] == 0 and report["failure"] is None else 1
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:

@@ -5,14 +5,11 @@ The controller's nominal model has no payload; the simulated robot carries
 controller reads observations only), on either physics backend. ``robust`` uses the
 calibrated uncertainty bounds (:mod:`safety_filter.rabbit`), ``nominal`` is the same
 CBF-CLF-QP without them (the paper's non-robust comparison). Violations are counted
-per control tick on the true robot, independently of the controller's own bookkeeping:
-
-* ``footstep``: ticks where a footstep barrier h1 or h2 (paper eq. 40), evaluated on the
-  true swing-foot position and the stone's window, is negative, plus landings outside
-  the window;
-* ``normal_force``: ``N < 0.1 m g`` with m the TRUE mass (robot + payload);
-* ``friction``: ``|F/N| > 0.8``;
-* ``torque``: ``|u| > 150 N m``.
+per control tick on the true robot by the environment, with the project's one
+definition (:mod:`stepstone_gym.constraints`: normal force with the true mass,
+friction, torque before the clip, landings outside the window), independently of the
+controller's own bookkeeping. The report also says how often the controller's QP
+needed slack (``relaxed_ticks``) and how much (``max_slack``, per group).
 """
 
 from __future__ import annotations
@@ -26,16 +23,10 @@ from agents.experiments.runner import RunLog, run_episode, step_table
 from agents.factory import hzd_agent
 from agents.gait_library import GaitLibraryAgent, shipped_library
 from agents.hzd import CONTROLLERS, HZDAgent
-from safety_filter.barriers import TwoCircleBarrier
 from safety_filter.rabbit import BOUNDS, RabbitUncertainty
-from stepstone_gym import robot
-from stepstone_gym.footstep import footstep_barriers
 from stepstone_gym.gait import Gait
-from stepstone_gym.model import GRAVITY
 from stepstone_gym.stones import StoneSequence, paper_stones
 from stepstone_gym.validation import check_choice, check_int, check_number
-
-TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -46,8 +37,6 @@ class ReproduceSettings:
         controller: "robust" (calibrated bounds) or "nominal" (none).
         payload_kg: the true robot's torso payload, kg (the controller does not know it).
         steps: stones walked.
-        delta_N_ratio: the normal-force bound as a fraction of the true m g.
-        k_f: the friction bound on |F/N|.
         gait_library: the default agent switches among the shipped gaits
             (:mod:`agents.gait_library`); False: the shipped gait alone, as in the paper.
         bounds: the robust controller's "certified" (default) or "calibrated" bounds.
@@ -56,8 +45,6 @@ class ReproduceSettings:
     controller: str = "robust"  # or "nominal"
     payload_kg: float = 15.0
     steps: int = 10
-    delta_N_ratio: float = 0.1
-    k_f: float = 0.8
     gait_library: bool = True
     bounds: str = "certified"
 
@@ -82,25 +69,6 @@ def settings_agent(settings: ReproduceSettings, stones: StoneSequence | None = N
     return hzd_agent(settings.controller, uncertainty, backend=backend, gait=gait,
                      library=library, stones=stones,
                      bounds="calibrated" if uncertainty is not None else settings.bounds)
-
-
-def count_violations(log: RunLog, settings: ReproduceSettings,
-                     barrier: TwoCircleBarrier) -> dict[str, int]:
-    """Ticks violating each constraint on the true robot (see the module docstring)."""
-    mg = log.mass * GRAVITY
-    N, F = log.contact[:, 1], log.contact[:, 0]
-    out = {
-        "normal_force": int(np.sum(N < settings.delta_N_ratio * mg * (1 - TOL))),
-        "friction": int(np.sum(np.abs(F) > settings.k_f * N * (1 + TOL) + TOL)),
-        "torque": int(np.sum(np.abs(log.u) > robot.U_MAX * (1 + TOL))),
-    }
-    h = np.array([
-        min(footstep_barriers(p[0], p[1], w[0], w[1], barrier.R1, barrier.R2))
-        for p, w in zip(log.swing.tolist(), log.windows.tolist(), strict=True)
-    ])
-    landings_out = sum(td.margin < -TOL for td in log.touchdowns)
-    out["footstep"] = int(np.sum(h < -TOL)) + landings_out
-    return out
 
 
 def reproduce(
@@ -134,7 +102,7 @@ def reproduce(
     log = run_episode(env, agent, max_steps=settings.steps, progress=progress)
     env.close()
     steps = step_table(log, stones)
-    violations = count_violations(log, settings, agent.controller.constraints.barrier)
+    violations = log.violation_counts()
     failure = None if log.success else (log.termination or "timeout")
     report = {
         "controller": settings.controller,
@@ -144,10 +112,12 @@ def reproduce(
         "steps_requested": settings.steps,
         "steps_completed": len(log.touchdowns),
         "failure": failure,
-        "landings_inside": sum(td.margin >= -TOL for td in log.touchdowns),
+        "landings_inside": sum(td.margin >= 0.0 for td in log.touchdowns),
         "violations": violations,
-        "total_violations": int(sum(violations.values())),
-        "infeasible_ticks": int(log.relaxed.sum()),
+        "violating_ticks": int(np.any(list(log.violations.values()), axis=0).sum())
+        if log.violations else 0,
+        "relaxed_ticks": int(log.relaxed.sum()),
+        "max_slack": log.slack_summary(),
         "simulated_s": float(log.t[-1]) if len(log.t) else 0.0,
         "steps": steps,
     }
@@ -173,7 +143,7 @@ def summary_cell(report: dict) -> str:
     if failure not in (None, "missed_stone") and report["steps_completed"] == 0:
         return f"{failure} in step {step}"
     cell = f"{report['steps_completed']} / {report['landings_inside']} / " \
-           f"{report['total_violations']}"
+           f"{report['violating_ticks']}"
     if len(v) == 1:
         cell += f" ({_SHORT[next(iter(v))]})"
     elif v:

@@ -43,8 +43,14 @@ class RunLog:
         tau: (n,) s. stance: (n,) int. windows: (n, 2) (l_min, l_max), m.
         step_index: (n,) step number of each tick. touchdowns: the landings.
         termination: the env's termination reason, or None. success: reached the end.
-        mass: true robot mass (robot + payload), kg. relaxed: (n,) bool, the agent's
-        QP needed slack (HZD agents only; False otherwise).
+        mass: true robot mass (robot + payload), kg.
+        relaxed: (n,) bool: the QP whose solution was applied needed slack (the safety
+            filter's when the environment has one, else the HZD agent's; False for
+            agents without a QP).
+        slacks: group name -> (n,) the largest slack of the group's rows per tick.
+        violations: constraint name -> (n,) bool, the environment's
+            ``info["cost_breakdown"]`` (:mod:`stepstone_gym.constraints`).
+        certified: (n,) bool, the filter's ``certified`` (False without a filter).
     """
 
     t: np.ndarray
@@ -62,6 +68,17 @@ class RunLog:
     success: bool = False
     mass: float = 32.0
     relaxed: np.ndarray | None = None
+    slacks: dict[str, np.ndarray] = field(default_factory=dict)
+    violations: dict[str, np.ndarray] = field(default_factory=dict)
+    certified: np.ndarray | None = None
+
+    def violation_counts(self) -> dict[str, int]:
+        """Violating ticks per constraint (the one definition of a violation)."""
+        return {name: int(v.sum()) for name, v in self.violations.items()}
+
+    def slack_summary(self) -> dict[str, float]:
+        """The largest slack of each group over the episode (0.0: never relaxed)."""
+        return {name: float(v.max(initial=0.0)) for name, v in self.slacks.items()}
 
 
 def step_table(log: RunLog, stones: StoneSequence | None = None) -> list[dict]:
@@ -78,7 +95,7 @@ def step_table(log: RunLog, stones: StoneSequence | None = None) -> list[dict]:
             "min_N_over_mg": float(N.min() / mg),
             # Ticks without stance contact (MuJoCo's impact transients) have no ratio.
             "max_F_over_N": float(np.max(np.abs(F[N > 0] / N[N > 0]), initial=0.0)),
-            "infeasible_ticks": int(log.relaxed[sel].sum()) if log.relaxed is not None else 0,
+            "relaxed_ticks": int(log.relaxed[sel].sum()) if log.relaxed is not None else 0,
         }
         if stones is not None:
             w = stones.window(td.index, td.duration)
@@ -112,7 +129,9 @@ def run_episode(
     dt = base.control_dt
     obs, info = env.reset(seed=seed)
     rows: dict[str, list] = {k: [] for k in ("t", "q", "qd", "u", "lam", "swing", "tau",
-                                             "stance", "win", "step", "relaxed")}
+                                             "stance", "win", "step", "relaxed", "certified")}
+    slacks: dict[str, list] = {}
+    broken: dict[str, list] = {}
     touchdowns: list[Touchdown] = []
     total = max_steps if max_steps is not None else len(base.stones)
     bar = tqdm(total=total, desc="walking", unit="step", disable=not progress)
@@ -120,8 +139,6 @@ def run_episode(
     while t < max_time:
         d = layout.decode(obs)
         action, _ = agent.predict(obs, deterministic=True)
-        last = getattr(agent, "last", None)
-        rows["relaxed"].append(bool(last is not None and last.qp.status.value != "optimal"))
         rows["t"].append(t)
         rows["q"].append(d.q)
         rows["qd"].append(d.qd)
@@ -131,7 +148,14 @@ def run_episode(
         rows["win"].append((d.window.l_min, d.window.l_max))
         rows["step"].append(info.get("step_index", 0))
         obs, _, terminated, truncated, info = env.step(action)
-        rows["u"].append(np.clip(np.asarray(action, dtype=float), -1, 1) * robot.U_MAX)
+        applied, status, tick_slacks, certified = _applied(info, agent, action)
+        rows["u"].append(applied)
+        rows["relaxed"].append(status != "optimal")
+        rows["certified"].append(certified)
+        for name, values in tick_slacks.items():
+            slacks.setdefault(name, []).append(float(np.max(values, initial=0.0)))
+        for name, value in info["cost_breakdown"].items():
+            broken.setdefault(name, []).append(bool(value))
         rows["lam"].append((info["F"], info["N"]))
         t += dt
         if on_tick is not None:
@@ -156,4 +180,24 @@ def run_episode(
         windows=np.array(rows["win"]), step_index=np.array(rows["step"]),
         touchdowns=touchdowns, termination=termination, success=success,
         mass=base.true_mass, relaxed=np.array(rows["relaxed"]),
+        slacks={k: np.array(v) for k, v in slacks.items()},
+        violations={k: np.array(v) for k, v in broken.items()},
+        certified=np.array(rows["certified"]),
     )
+
+
+def _applied(info: dict, agent, action) -> tuple[np.ndarray, str, dict, bool]:
+    """The torque applied (N m), its QP's status and slacks, and whether it was certified.
+
+    The safety filter's when the environment has one (``info["filter"]``), else the
+    HZD agent's own QP (``agent.last``); agents without a QP count as "optimal".
+    """
+    flt = info.get("filter")
+    if flt is not None:
+        return (np.asarray(flt["action"], dtype=float) * robot.U_MAX, flt["status"],
+                flt["slacks"], bool(flt["certified"]))
+    torque = np.clip(np.asarray(action, dtype=float), -1, 1) * robot.U_MAX
+    last = getattr(agent, "last", None)
+    if last is None:
+        return torque, "optimal", {}, False
+    return torque, last.qp.status.value, last.qp.slacks, False

@@ -68,7 +68,7 @@ def sweep_table(reports: Sequence[dict]) -> str:
     lines.append("")
     for c, ph in columns:
         ok = [p for p in payloads
-              if by[(c, ph, p)]["total_violations"] == 0 and by[(c, ph, p)]["failure"] is None]
+              if by[(c, ph, p)]["violating_ticks"] == 0 and by[(c, ph, p)]["failure"] is None]
         best = f"{max(ok):g} kg" if ok else "none"
         lines.append(f"largest payload with zero violations, {c} on {ph}: {best}")
     return "\n".join(lines)

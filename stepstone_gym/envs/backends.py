@@ -60,11 +60,12 @@ class TickReport:
         touchdown: the swing foot landed during the tick (the stance leg has flipped).
         landing: step length l_s at touchdown, swing foot x minus stance foot x, m.
         touchdown_tau: time into the step at touchdown, s.
-        F: tangential (+x) force of the ground on the stance foot, N.
+        F: tangential (+x) force of the ground on the stance foot (MuJoCo: both feet
+            while both touch the ground), N.
         N: normal force of the ground on the stance foot, N. MuJoCo: the mean over
             the tick's physics steps (near zero load the stiff contact chatters between
-            touching and not from one 0.5 ms step to the next); hybrid: at the tick's
-            start.
+            touching and not from one 0.5 ms step to the next), on both feet while both
+            touch the ground; hybrid: at the tick's start.
         failure: name of the failure that ends the episode, or None.
     """
 
@@ -185,11 +186,19 @@ class MujocoBackend:
         return rep
 
     def _add_contact_forces(self) -> None:
-        """Add the stance foot's contact force to the report; flag link contacts."""
+        """Add the ground's force to the report; flag link contacts.
+
+        The stance foot's force, or in double support (both feet touching) the total
+        on both feet (:mod:`stepstone_gym.constraints`).
+        """
         sensors, adr, rep = self._sensordata, self.world.foot_sensor, self.report
         a = adr[self.stance]
         rep.F += sensors[a + 1]
         rep.N += sensors[a + 3]
+        b = adr[1 - self.stance]
+        if sensors[b] > 0:
+            rep.F += sensors[b + 1]
+            rep.N += sensors[b + 3]
         # Only the floor collides with anything: contacts the feet do not account for
         # are a link's.
         if self.data.ncon > sensors[adr[0]] + sensors[adr[1]]:

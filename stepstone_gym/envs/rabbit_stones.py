@@ -13,6 +13,7 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from stepstone_gym import robot
+from stepstone_gym.constraints import NAMES, Violations, violations
 from stepstone_gym.envs.backends import HybridBackend, MujocoBackend
 from stepstone_gym.envs.config import EnvConfig
 from stepstone_gym.envs.world import (
@@ -23,7 +24,7 @@ from stepstone_gym.envs.world import (
 )
 from stepstone_gym.footstep import footstep_barriers
 from stepstone_gym.gait import Gait, load_gait
-from stepstone_gym.model import GRAVITY, RabbitModel
+from stepstone_gym.model import RabbitModel
 from stepstone_gym.observation import JOINT_QPOS, ObservationLayout
 from stepstone_gym.rendering import RENDER_MODES, SceneRenderer
 from stepstone_gym.robot import Leg
@@ -38,8 +39,6 @@ from stepstone_gym.stones import (
 STATIC_HALF_WIDTH = 0.025  # m, as the paper's stones
 START_STONE_HALF_WIDTH = 0.025  # m, the (drawn) stone the robot starts on
 STONE_CHUNK = 16  # an unbounded stone sequence grows by this many stones at a time
-NORMAL_FORCE_RATIO = 0.1  # the contact cost's N >= 0.1 m g, m the true mass
-FRICTION_CONE_TOL = 1e-3  # |F| within 0.1 % of mu N counts as on the cone (sliding)
 START_STANCE = Leg.LEFT
 # The five angles that reset noise perturbs: torso pitch and the four joints.
 _NOISY_QPOS = (robot.PITCH, *JOINT_QPOS)
@@ -124,10 +123,12 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     * ``reward_constraint = -constraint_cost_weight * cost``.
 
     ``info["cost"]`` (Safety-Gymnasium style) is 1.0 when any constraint of
-    ``info["cost_breakdown"]`` is violated this tick, else 0.0:
-    ``normal_force`` N < 0.1 m g (m: the true mass, payload included), ``friction``
-    |F| > mu N (within 0.1 %: on MuJoCo's cone = sliding), ``torque`` |a| > 1 before
-    clipping, ``footstep`` a landing outside the window.
+    ``info["cost_breakdown"]`` is violated this tick, else 0.0, by the project's one
+    definition (:mod:`stepstone_gym.constraints`): ``normal_force`` N < 0.1 m g (m: the
+    true mass, payload included), ``friction`` |F| > mu N (and, on MuJoCo, a contact on
+    its friction cone: sliding), ``torque`` |a| > 1 before clipping, ``footstep`` a
+    landing outside the window. On MuJoCo, while both feet touch the ground the forces
+    are the total reaction on both.
 
     ## Starting State
     The shipped gait's post-impact fixed point: the pre-impact state on the periodic
@@ -272,6 +273,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self._fixed_stones = config.stones
         self._unbounded = config.unbounded
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
+        self._soft_contact = self.physics == "mujoco"
 
         # The starting state: the gait's post-impact fixed point (nominal robot).
         self.gait = config.gait if config.gait is not None else load_gait()
@@ -350,7 +352,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         obs = self._observe()
         info = self._info(
             rewards=(0.0, 0.0, 0.0, 0.0, 0.0), touchdown=False, landing=None,
-            margin=None, saturated=False, breakdown=(False, False, False, False), cost=0.0,
+            margin=None, saturated=False, breakdown=Violations(False, False, False, False),
+            cost=0.0,
             termination=None, success=False,
         )
         if self.render_mode == "human":
@@ -415,14 +418,9 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         terminated = termination is not None
         self._done = terminated or success
 
-        N, F = rep.N, rep.F
-        breakdown = (
-            N < NORMAL_FORCE_RATIO * self._true_mass * GRAVITY,
-            abs(F) > (1.0 - FRICTION_CONE_TOL) * self.friction * N,
-            saturated,
-            footstep,
-        )
-        cost = 1.0 if any(breakdown) else 0.0
+        breakdown = violations(rep.N, rep.F, self._true_mass, self.friction, saturated,
+                               footstep, self._soft_contact)
+        cost = 1.0 if breakdown.any else 0.0
         w = self.weights
         rewards = (
             w["forward_reward_weight"] * (float(be.q[robot.ROOT_X]) - x_before),
@@ -505,7 +503,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     def _info(
         self, rewards: tuple[float, float, float, float, float], touchdown: bool,
         landing: float | None, margin: float | None, saturated: bool,
-        breakdown: tuple[bool, bool, bool, bool], cost: float, termination: str | None,
+        breakdown: Violations, cost: float, termination: str | None,
         success: bool,
     ) -> dict[str, Any]:
         """The step's info dict (see the class docstring)."""
@@ -527,12 +525,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             "barriers": {"h1": self._barriers[0], "h2": self._barriers[1]},
             "torque_saturated": saturated,
             "cost": cost,
-            "cost_breakdown": {
-                "normal_force": float(breakdown[0]),
-                "friction": float(breakdown[1]),
-                "torque": float(breakdown[2]),
-                "footstep": float(breakdown[3]),
-            },
+            "cost_breakdown": {name: float(v) for name, v in zip(NAMES, breakdown,
+                                                                 strict=True)},
             "termination": termination,
             "success": success,
             "reward_forward": rewards[0],

@@ -82,5 +82,5 @@ def test_nominal_gait_library_fails_with_the_paper_load():
     """The paper's comparison holds with gait switching too: without the bounds the
     15 kg robot violates a constraint or falls short of the ten stones."""
     _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=15.0))
-    assert rep["total_violations"] > 0 or rep["failure"] is not None
+    assert rep["violating_ticks"] > 0 or rep["failure"] is not None
     assert rep["steps_completed"] < 10

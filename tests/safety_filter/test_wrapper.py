@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import stepstone_gym
+from agents import HZDAgent
 from safety_filter import (
     FilterConfig,
     FilterResult,
@@ -14,15 +15,15 @@ from safety_filter import (
     SafetyFilterWrapper,
 )
 from safety_filter.exceptions import SolverError
-from safety_filter.rabbit import ConstraintSettings, channel_errors, io_map
+from safety_filter.rabbit import ConstraintSettings, io_map
 from safety_filter.robust_qp import FilterStatus
 from safety_filter.wrapper import ROW_NAMES
 from stepstone_gym.model import GRAVITY, RabbitModel
 from stepstone_gym.stones import static_stones
 
-INFO_KEYS = {"intervened", "delta_u_norm", "status", "slacks", "active", "margins",
-             "solve_time_s", "fallback_used", "intervention_rate"}
-TOL = 1e-6
+INFO_KEYS = {"action", "intervened", "delta_u_norm", "status", "certified", "slacks",
+             "active", "margins", "solve_time_s", "fallback_used", "reference_gait", "V",
+             "intervention_rate"}
 
 
 def make_env(**kwargs):
@@ -43,10 +44,11 @@ def default_filter():
 
 
 def nominal_torque(flt, obs):
-    """u* of the filter's own IO linearization: the nominal gait's torque, N m."""
+    """u* of the filter's own IO linearization: the reference gait's torque, N m."""
     d = flt.layout.decode(obs)
-    sd = flt.model.stance_dynamics(d.q, d.qd, d.stance)
-    return io_map(sd, flt.gait, d.q, d.qd)[2]
+    ctrl = flt.library.controller
+    sd = ctrl.model.stance_dynamics(d.q, d.qd, d.stance)
+    return io_map(sd, ctrl.gait, d.q, d.qd)[2]
 
 
 # --- configuration ----------------------------------------------------------------------
@@ -58,9 +60,11 @@ def test_config_defaults_follow_the_constraint_settings():
     assert (cfg.gamma1, cfg.gamma, cfg.R1, cfg.R2, cfg.k_f) == (s.gamma1, s.gamma, s.R1, s.R2,
                                                                  s.k_f)
     assert cfg.weights == (1.0, 1.0, 1.0, 1.0) and cfg.u_max == 150.0
+    assert (cfg.mode, cfg.bounds, cfg.payload_range) == ("invariant", "certified", (0.0, 15.0))
     assert (cfg.stability, cfg.robust, cfg.footstep, cfg.contact, cfg.torque) == (
         "off", True, True, True, True)
-    assert (cfg.infeasible_policy, cfg.fallback) == ("relax", "hzd")
+    assert (cfg.infeasible_policy, cfg.fallback) == ("relax", "backup")
+    assert (cfg.tube_level, cfg.tube_torque) == (1.0, 150.0)
     assert FilterConfig(weights=np.array([1, 2, 3, 4])).weights == (1.0, 2.0, 3.0, 4.0)
 
 
@@ -68,7 +72,10 @@ def test_config_defaults_follow_the_constraint_settings():
     {"weights": (1.0, 1.0, 1.0)}, {"weights": (1.0, 0.0, 1.0, 1.0)},
     {"weights": (1.0, np.nan, 1.0, 1.0)}, {"stability": "hard"}, {"fallback": "zero"},
     {"infeasible_policy": "ignore"}, {"u_max": 200.0}, {"u_max": -1.0}, {"gamma": 0.0},
-    {"delta_N_ratio": 1.5}, {"robust": 1}, {"clf_penalty": math.inf},
+    {"delta_N_ratio": 1.5}, {"robust": 1}, {"clf_penalty": math.inf}, {"mode": "strict"},
+    {"bounds": "guessed"}, {"tube_level": 0.0}, {"tube_torque": -1.0},
+    {"payload_range": (5.0, 1.0)}, {"payload_range": (-1.0, 1.0)}, {"stability": "soft"},
+    {"footstep": False},
 ])
 def test_config_validation(kwargs):
     with pytest.raises(ValueError):
@@ -76,28 +83,45 @@ def test_config_validation(kwargs):
 
 
 def test_delta_N_uses_the_heaviest_declared_robot(default_filter):
-    payload_max = default_filter.uncertainty.payload_range[1]
-    assert payload_max == 15.0
+    assert default_filter.config.payload_range == (0.0, 15.0)
     assert default_filter.delta_N == pytest.approx(0.1 * (RabbitModel().mass + 15.0) * GRAVITY)
+    heavier = RabbitSafetyFilter(FilterConfig(payload_range=(0.0, 25.0)))
+    assert heavier.delta_N == pytest.approx(0.1 * (RabbitModel().mass + 25.0) * GRAVITY)
 
 
 # --- the pure filter --------------------------------------------------------------------
 
 
 def test_safe_u_des_passes_unchanged(nominal_env):
-    """On the nominal gait with generous windows the gait's own torque is not touched."""
-    flt = RabbitSafetyFilter(layout=nominal_env.unwrapped.layout)
+    """Pointwise mode, the nominal gait with generous windows: its own torque passes."""
+    flt = RabbitSafetyFilter(FilterConfig(mode="pointwise"), layout=nominal_env.unwrapped.layout)
     obs, _ = nominal_env.reset(seed=0)
+    flt.reset()
     for _ in range(300):
         u_des = nominal_torque(flt, obs) / 150.0
         res = flt.filter(obs, u_des)
         assert isinstance(res, FilterResult)
         assert res.status is FilterStatus.OPTIMAL and res.fallback_used is None
+        assert res.certified
         assert not res.intervened and res.active == ()
         np.testing.assert_allclose(res.action, u_des, rtol=0, atol=1e-9)
         assert min(float(np.min(m)) for m in res.margins.values()) > 1.0
         h1, h2, B1, B2 = res.barriers
         assert min(h1, h2, B1, B2) > 0.0
+        obs, *_ = nominal_env.step(res.action)
+
+
+def test_the_backup_controllers_own_action_passes_the_invariant_filter(nominal_env):
+    """Invariant mode: the paper's robust controller (the backup's gait) is not overridden."""
+    flt = RabbitSafetyFilter(layout=nominal_env.unwrapped.layout)
+    agent = HZDAgent()
+    obs, _ = nominal_env.reset(seed=0)
+    flt.reset(nominal_env.unwrapped.stones)
+    for _ in range(300):
+        u_des, _ = agent.predict(obs)
+        res = flt.filter(obs, u_des)
+        assert res.reference_gait == 0 and res.fallback_used is None and res.certified
+        assert res.delta_u_norm < 1e-3 * 150.0, res.delta_u_norm
         obs, *_ = nominal_env.step(res.action)
 
 
@@ -138,8 +162,8 @@ class _BrokenBackend:
 
 
 @pytest.mark.parametrize("fallback", ["hzd", "passthrough", "raise"])
-def test_fallback_when_the_qp_fails(nominal_env, fallback):
-    flt = RabbitSafetyFilter(FilterConfig(fallback=fallback))
+def test_pointwise_fallback_when_the_qp_fails(nominal_env, fallback):
+    flt = RabbitSafetyFilter(FilterConfig(mode="pointwise", fallback=fallback))
     flt.qp._backend = _BrokenBackend()
     obs, _ = nominal_env.reset(seed=0)
     u_des = np.array([2.0, -0.5, 0.3, -3.0])  # beyond the actuators on two joints
@@ -149,10 +173,35 @@ def test_fallback_when_the_qp_fails(nominal_env, fallback):
         return
     res = flt.filter(obs, u_des)
     assert res.status is FilterStatus.FAILED and res.fallback_used == fallback
+    assert not res.certified
     expected = nominal_torque(flt, obs) if fallback == "hzd" else 150.0 * u_des
     np.testing.assert_allclose(res.u, np.clip(expected, -150.0, 150.0))
     assert res.intervened
     assert all(np.isnan(v).all() for v in res.slacks.values())
+
+
+def test_invariant_filter_applies_the_backup_when_its_qp_fails(nominal_env):
+    """Never the raw policy action: the backup controller's torque, reported."""
+    flt = RabbitSafetyFilter()
+    flt.qp._backend = _BrokenBackend()
+    obs, _ = nominal_env.reset(seed=0)
+    flt.reset(nominal_env.unwrapped.stones)
+    u_des = np.array([1.0, -1.0, 1.0, -1.0])
+    res = flt.filter(obs, u_des)
+    d = flt.layout.decode(obs)
+    backup = flt.library.controller.control(d.q, d.qd, d.stance, d.window)
+    assert res.fallback_used == "backup" and res.status is backup.qp.status
+    np.testing.assert_allclose(res.u, backup.u, atol=1e-6)
+    assert res.certified is (backup.qp.status is FilterStatus.OPTIMAL)
+    assert res.intervened and not np.allclose(res.u, 150.0 * u_des)
+
+
+def test_calibrated_bounds_are_never_certified(nominal_env):
+    flt = RabbitSafetyFilter(FilterConfig(bounds="calibrated"))
+    obs, _ = nominal_env.reset(seed=0)
+    flt.reset(nominal_env.unwrapped.stones)
+    res = flt.filter(obs, np.zeros(4))
+    assert res.status is FilterStatus.OPTIMAL and not res.certified
 
 
 # --- the wrapper ------------------------------------------------------------------------
@@ -172,11 +221,13 @@ def test_wrapper_runs_with_defaults_on_hybrid():
             f = info["filter"]
             assert set(f) == INFO_KEYS
             assert f["status"] in {s.value for s in FilterStatus}
-            assert f["fallback_used"] is None or f["fallback_used"] in ("hzd", "passthrough")
+            assert f["fallback_used"] in (None, "backup")
+            assert f["reference_gait"] in (0, 1, 2)
             interventions += f["intervened"]
             assert f["intervention_rate"] == pytest.approx(interventions / (k + 1))
             assert info["cost_breakdown"]["torque"] == 0.0
             assert env.last_result.intervened == f["intervened"]
+            np.testing.assert_array_equal(f["action"], env.last_result.action)
             if terminated or truncated:
                 break
     assert env.filter_time_s > 0
@@ -201,13 +252,23 @@ def test_wrapper_refuses_other_environments():
 
 
 def _policy(kind, flt, rng):
-    """Desired actions: random, or adversarial full-saturation patterns."""
+    """Desired actions: random, bang-bang, or adversarial against one constraint."""
     def stance_dynamics(obs):
         d = flt.layout.decode(obs)
-        return flt.model.stance_dynamics(d.q, d.qd, d.stance)
+        return flt.library.controller.model.stance_dynamics(d.q, d.qd, d.stance)
 
     if kind == "random":
         return lambda obs: rng.uniform(-1.0, 1.0, 4)
+    if kind == "bang_bang":  # each joint +-1, switching at random every 20-100 ms
+        state = {"a": np.ones(4), "hold": 0}
+
+        def bang(obs):
+            if state["hold"] <= 0:
+                state["a"] = np.sign(rng.uniform(-1.0, 1.0, 4))
+                state["hold"] = int(rng.integers(20, 101))
+            state["hold"] -= 1
+            return state["a"]
+        return bang
     if kind == "swing_down_forward":  # drive the swing foot into the ground, ahead
         return lambda obs: np.sign(stance_dynamics(obs).E.T @ np.array([1.0, -1.0]))
     if kind == "unload_stance":  # minimize the normal force: lift-off
@@ -218,104 +279,60 @@ def _policy(kind, flt, rng):
     return lambda obs: pattern
 
 
-def _in_box(errors, bounds):
-    d1, d2 = errors
-    return bool(np.all(d1 >= bounds.Delta1_lo) and np.all(d1 <= bounds.Delta1_hi)
-                and np.all(d2 >= bounds.Delta2_lo) and np.all(d2 <= bounds.Delta2_hi))
+def _rollout(env, kind, seed, max_ticks=20000):
+    """One filtered episode, checked tick by tick against the one violation definition.
 
-
-def _rollout(env, kind, seed, max_ticks=1500):
-    """One filtered episode, checked tick by tick; returns counts of what happened.
-
-    The filter's guarantee on a tick holds for the true robot when (i) the QP enforced
-    the rows (no slack, not FAILED: margins >= 0) and (ii) the true model error at this
-    state lies in the calibrated box of the tick's phase bin (the calibration covers a
-    tube around the gait only). Each tick is classified; every violation must fall on a
-    tick where (i) or (ii) fails.
+    A certified tick (every safety row held without slack, certified bounds) must not
+    violate the contact or torque constraints on the true robot, and a step whose ticks
+    were all certified must land inside its window.
     """
-    flt = env.filter
-    unc = flt.uncertainty
     rng = np.random.default_rng(seed)
-    policy = _policy(kind, flt, rng)
+    policy = _policy(kind, env.filter, rng)
     obs, info = env.reset(seed=seed)
-    true = RabbitModel(info["payload_kg"])
-    mg = true.mass * GRAVITY
-    counts = dict(ticks=0, intervened=0, relaxed=0, failed=0, contact_guaranteed=0,
-                  contact_not_enforced=0, contact_outside_box=0, violations_not_enforced=0,
-                  violations_outside_box=0, landings=0, missed_after_slack=0,
-                  missed_outside_box=0)
-    step_enforced = step_in_box = True
+    counts = dict(ticks=0, certified=0, backup=0, violations=0, landings=0,
+                  certified_steps=0)
+    step_certified = True
     for _ in range(max_ticks):
-        d = flt.layout.decode(obs)
-        errors = channel_errors(flt.model, true, flt.gait, d.q, d.qd, d.stance)
-        box = unc.bins[unc.bin_index(d.phase)]
-        a = policy(obs)
-        obs, _, terminated, truncated, info = env.step(a)
+        obs, _, terminated, truncated, info = env.step(policy(obs))
         res = env.last_result
+        broken = info["cost_breakdown"]
         counts["ticks"] += 1
-        counts["intervened"] += res.intervened
-        counts["relaxed"] += res.status is FilterStatus.RELAXED
-        counts["failed"] += res.status is FilterStatus.FAILED
-
-        # Torques: hard bounds, always.
-        assert info["cost_breakdown"]["torque"] == 0.0
-        assert np.all(np.abs(res.action) <= 1.0)
-
-        # Contact: N >= 0.1 m_true g and |F/N| <= 0.8 whenever guaranteed.
-        N, F = info["N"], info["F"]
-        violated = N < 0.1 * mg or abs(F) > 0.8 * N * (1.0 + 1e-7) + 1e-9
-        enforced = bool(np.all(res.margins["contact"] >= -TOL))
-        in_box = _in_box(errors["contact"], box["contact"])
-        if enforced and in_box:
-            counts["contact_guaranteed"] += 1
-            assert not violated, (kind, seed, counts, N, F)
-        counts["contact_not_enforced"] += not enforced
-        counts["contact_outside_box"] += enforced and not in_box
-        counts["violations_not_enforced"] += violated and not enforced
-        counts["violations_outside_box"] += violated and enforced and not in_box
-
-        # Footstep: a landing outside the window only after a step with an unguaranteed tick.
-        step_enforced &= bool(np.all(res.margins["footstep"] >= -TOL))
-        step_in_box &= _in_box(errors["swing"], box["swing"])
+        counts["certified"] += res.certified
+        counts["backup"] += res.fallback_used == "backup"
+        counts["violations"] += info["cost"] > 0
+        assert broken["torque"] == 0.0 and np.all(np.abs(res.action) <= 1.0)
+        if res.certified:
+            assert broken["normal_force"] == 0.0 and broken["friction"] == 0.0, (
+                kind, seed, info["N"], info["F"])
+        step_certified &= res.certified
         if info["touchdown"]:
             counts["landings"] += 1
-            if info["termination"] == "missed_stone":
-                assert not (step_enforced and step_in_box), (kind, seed, counts)
-                counts["missed_after_slack"] += not step_enforced
-                counts["missed_outside_box"] += step_enforced
-            step_enforced = step_in_box = True
+            counts["certified_steps"] += step_certified
+            if step_certified:
+                assert info["landing_margin"] >= 0.0, (kind, seed, counts)
+            step_certified = True
         if terminated or truncated:
             counts["termination"] = info["termination"]
+            counts["success"] = info["success"]
             break
     return counts
 
 
-ADVERSARIAL = ["random", "swing_down_forward", "unload_stance", "slip_forward",
-               (1, 1, 1, 1), (-1, 1, -1, 1), (1, -1, 1, -1), (-1, -1, -1, -1)]
+@pytest.mark.parametrize("kind", ["random", "bang_bang"])
+def test_random_and_bang_bang_policies_walk_the_paper_stones_safely(kind):
+    """The issue's target, two episodes each: the filter carries any policy to stone 10."""
+    env = SafetyFilterWrapper(make_env(scenario="paper"))
+    for seed in (0, 1):
+        counts = _rollout(env, kind, seed)
+        assert counts["success"], counts
+        assert counts["landings"] == 10 and counts["violations"] == 0, counts
+        assert counts["certified"] > 0.95 * counts["ticks"], counts
 
 
-@pytest.mark.parametrize("scenario", ["paper", "random"])
-def test_property_safety_only_filter(scenario):
-    """Stability off: random and adversarial u_des, payloads sampled in 0-15 kg."""
-    env = SafetyFilterWrapper(make_env(scenario=scenario,
-                                       n_stones=10 if scenario == "paper" else None))
-    total = {}
-    for i, kind in enumerate(ADVERSARIAL):
-        counts = _rollout(env, kind, seed=10 * i + (scenario == "random"))
-        for key, value in counts.items():
-            if key != "termination":
-                total[key] = total.get(key, 0) + value
-    # The property is exercised: most ticks are guaranteed and the filter acts.
-    assert total["contact_guaranteed"] > 0.5 * total["ticks"], total
-    assert total["intervened"] > 0.5 * total["ticks"], total
-
-
-@pytest.mark.parametrize("kind", ["random", "swing_down_forward", "unload_stance",
-                                  (1, 1, 1, 1)])
-def test_property_with_soft_stability(kind):
-    """Soft RES-CLF: longer episodes (several steps), heaviest and random payloads."""
-    env = SafetyFilterWrapper(make_env(scenario="paper", payload_range=(5.0, 15.0)),
-                              FilterConfig(stability="soft"))
-    counts = _rollout(env, kind, seed=3)
-    assert counts["ticks"] >= 400, counts
-    assert counts["contact_guaranteed"] > 0.5 * counts["ticks"], counts
+@pytest.mark.parametrize("kind", ["swing_down_forward", "unload_stance", "slip_forward",
+                                  (1, 1, 1, 1), (-1, 1, -1, 1)])
+def test_property_certified_ticks_are_safe_under_adversaries(kind):
+    """Adversarial u_des, payloads sampled in 0-15 kg, the env's random stones."""
+    env = SafetyFilterWrapper(make_env(scenario="random", n_stones=None))
+    counts = _rollout(env, kind, seed=7, max_ticks=3000)
+    assert counts["certified"] > 0.9 * counts["ticks"], counts

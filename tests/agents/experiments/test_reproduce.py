@@ -24,13 +24,13 @@ def test_robust_controller_carries_5kg_on_the_paper_stones_without_violations():
 
 def test_nominal_controller_violates_with_the_same_load():
     _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=5.0, gait_library=False))
-    assert rep["total_violations"] > 0 or rep["failure"] is not None
+    assert rep["violating_ticks"] > 0 or rep["failure"] is not None
     assert rep["steps_completed"] < 10
 
 
 def test_no_load_both_controllers_land_every_stone():
     _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=0.0, gait_library=False))
-    assert rep["landings_inside"] == 10 and rep["total_violations"] == 0
+    assert rep["landings_inside"] == 10 and rep["violating_ticks"] == 0
 
 
 @pytest.mark.parametrize(("flags", "gaits"), [([], "gait library"),
@@ -48,7 +48,7 @@ def test_reproduce_cli_json_keys(tmp_path, flags, gaits):
         assert key in rep
     assert set(rep["violations"]) == {"footstep", "normal_force", "friction", "torque"}
     for key in ("window_m", "landing_m", "margin_m", "min_N_over_mg", "max_F_over_N",
-                "max_torque_Nm", "infeasible_ticks"):
+                "max_torque_Nm", "relaxed_ticks"):
         assert key in rep["steps"][0]
     assert (tmp_path / "fig3_stones_robust_5kg.png").exists()
     assert (tmp_path / "fig4_contact_robust_5kg.png").exists()
@@ -67,7 +67,7 @@ def _report(completed, inside, violations, failure, controller="robust", payload
             "steps_completed": completed, "landings_inside": inside, "failure": failure,
             "violations": {"normal_force": 0, "friction": 0, "torque": 0, "footstep": 0,
                            **violations},
-            "total_violations": sum(violations.values())}
+            "violating_ticks": sum(violations.values())}
 
 
 def test_summary_cells():
