@@ -3,7 +3,8 @@
 The QP core is robot-agnostic: each control tick it takes affine constraint rows in a
 virtual input ``mu`` and returns a typed :class:`QPResult`.
 
-- :mod:`safety_filter.qp`: pluggable dense QP backends (DAQP, OSQP, quadprog).
+- :mod:`safety_filter.qp`: pluggable dense QP backends (DAQP, OSQP, quadprog and the
+  compiled active-set solver of :mod:`safety_filter.dense_qp`).
 - :mod:`safety_filter.ecbf`: rows of time-varying exponential CBFs of relative degree 2.
 - :mod:`safety_filter.robust_qp`: the unified robust CBF-CLF-QP with infeasibility policy.
 - :mod:`safety_filter.clf`: the RES-CLF; :mod:`safety_filter.barriers`: the two-circle
@@ -29,6 +30,7 @@ from safety_filter.exceptions import (
 from safety_filter.qp import (
     BACKENDS,
     DEFAULT_BACKEND,
+    ActiveSetBackend,
     DAQPBackend,
     OSQPBackend,
     QPBackend,
@@ -50,6 +52,7 @@ from safety_filter.robust_qp import (
 __all__ = [
     "BACKENDS",
     "DEFAULT_BACKEND",
+    "ActiveSetBackend",
     "ConstraintGroup",
     "DAQPBackend",
     "ECBFRow",

@@ -8,8 +8,9 @@ Every backend solves::
 with ``n`` variables and ``m`` rows fixed when the backend is constructed, so each backend
 can allocate its workspace once and reuse it every control tick. A row is one-sided with
 ``l = -inf`` or ``u = +inf`` and an equality with ``l = u``. ``H`` must be symmetric and
-positive semidefinite (DAQP and OSQP handle a singular ``H``; quadprog needs it positive
-definite and reports :class:`~safety_filter.exceptions.SolverError` otherwise).
+positive semidefinite (DAQP and OSQP handle a singular ``H``; quadprog and activeset need
+it positive definite and report :class:`~safety_filter.exceptions.SolverError`
+otherwise).
 
 The solvers' own claims are not trusted: after every solve the base class recomputes the
 bound violation of ``A x`` and downgrades a claimed ``SOLVED`` to ``INACCURATE`` when the
@@ -35,7 +36,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from safety_filter import kernels
+from safety_filter import dense_qp, kernels
 from safety_filter.exceptions import InvalidInputError, SolverError
 
 try:
@@ -515,9 +516,80 @@ class QuadprogBackend(QPBackend):
         return x, QPStatus.SOLVED, int(iterations[0])
 
 
+# Kernel status codes of safety_filter.dense_qp; NOT_POSITIVE_DEFINITE raises instead.
+_ACTIVESET_STATUS = {
+    dense_qp.SOLVED: QPStatus.SOLVED,
+    dense_qp.INFEASIBLE: QPStatus.INFEASIBLE,
+    dense_qp.MAX_ITER: QPStatus.MAX_ITER,
+    dense_qp.NOT_FINITE: QPStatus.ERROR,
+}
+
+
+class ActiveSetBackend(QPBackend):
+    """The project's own compiled Goldfarb-Idnani solver, :mod:`safety_filter.dense_qp`.
+
+    Exact (active set) and allocation-free apart from the returned solution. The final
+    active set of a solve is the warm start of the next; the kernel clears it after any
+    unsuccessful solve, so the tick after a failure starts cold (as with
+    :class:`DAQPBackend`). The factorisation of ``H`` is reused while ``H`` is unchanged.
+    Like quadprog it needs a positive definite ``H`` and raises
+    :class:`~safety_filter.exceptions.SolverError` otherwise.
+
+    Attributes:
+        active: The current warm start, (m,) int8: 0 inactive, -1 lower bound active,
+            +1 upper bound active.
+        y: Multipliers of the last solve, (m,) (``H x + f + A' y = 0``; see
+            :func:`safety_filter.dense_qp.solve`), overwritten by the next solve.
+    """
+
+    name = "activeset"
+
+    def __init__(
+        self,
+        n: int,
+        m: int,
+        *,
+        feas_tol: float = 1e-6,
+        primal_tol: float = dense_qp.DEFAULT_TOL,
+        iter_limit: int = dense_qp.DEFAULT_MAX_ITER,
+    ) -> None:
+        """Allocate the solver workspace.
+
+        Args:
+            n: Number of variables, >= 1.
+            m: Number of constraint rows, >= 1.
+            feas_tol: Relative feasibility tolerance of the verification.
+            primal_tol: The kernel's relative primal feasibility tolerance (a row side
+                counts as violated beyond ``primal_tol * max(1, |bound|)``).
+            iter_limit: Maximum active-set iterations per solve attempt.
+
+        Raises:
+            InvalidInputError: On a bad size or parameter.
+        """
+        super().__init__(n, m, feas_tol=feas_tol)
+        self._primal_tol = _check_positive("primal_tol", primal_tol)
+        self._iter_limit = _check_size("iter_limit", iter_limit, 1)
+        self._work, self._iwork = dense_qp.make_workspace(self.n)
+        self.active = np.zeros(self.m, dtype=np.int8)
+        self.y = np.zeros(self.m)
+
+    def _solve(
+        self, H: np.ndarray, f: np.ndarray, A: np.ndarray, l: np.ndarray, u: np.ndarray
+    ) -> tuple[np.ndarray, QPStatus, int]:
+        x = np.empty(self.n)
+        code, iterations = dense_qp.solve(
+            H, f, A, l, u, self.active, x, self.y, self._work, self._iwork,
+            self._iter_limit, self._primal_tol,
+        )
+        if code == dense_qp.NOT_POSITIVE_DEFINITE:
+            raise SolverError("activeset: H is not positive definite")
+        return x, _ACTIVESET_STATUS[code], iterations
+
+
 #: Registry of backend classes by name; :func:`make_backend` looks names up here.
 BACKENDS: dict[str, type[QPBackend]] = {
-    backend.name: backend for backend in (DAQPBackend, OSQPBackend, QuadprogBackend)
+    backend.name: backend
+    for backend in (DAQPBackend, OSQPBackend, QuadprogBackend, ActiveSetBackend)
 }
 
 
