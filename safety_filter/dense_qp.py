@@ -68,7 +68,9 @@ Guarantees and limits
   times its diagonal entry is rejected with ``NOT_POSITIVE_DEFINITE``. A semidefinite
   ``H`` is not regularised here; add a small multiple of the identity yourself. Only
   the lower triangle of ``H`` enters the factorisation (``H`` is assumed symmetric).
-- NaN or inf in the data (or produced by overflow) ends the solve with ``NOT_FINITE``.
+- NaN or inf in the data (or produced by overflow) ends the solve with ``NOT_FINITE``;
+  arrays whose shapes do not fit together (n taken from ``x``, m from ``l``) with
+  ``BAD_SHAPE``, before anything is read (nothing checks indices in compiled code).
 - On every outcome other than ``SOLVED`` the solver fills ``x`` with NaN and sets
   ``active`` to zero, so the next warm start from it is a cold start.
 
@@ -90,6 +92,7 @@ INFEASIBLE = -1
 MAX_ITER = -2
 NOT_POSITIVE_DEFINITE = -3
 NOT_FINITE = -4
+BAD_SHAPE = -5
 
 #: Bounds of at least this magnitude (and infinities) are absent.
 INF_BOUND = 1e30
@@ -513,10 +516,15 @@ def solve(H, f, A, l, u, active, x, y, work, iwork, max_iter=DEFAULT_MAX_ITER,
 
     Returns:
         ``(status, iterations)``: one of SOLVED, INFEASIBLE, MAX_ITER,
-        NOT_POSITIVE_DEFINITE, NOT_FINITE, and the iterations of all attempts.
+        NOT_POSITIVE_DEFINITE, NOT_FINITE, BAD_SHAPE, and the iterations of all
+        attempts. After BAD_SHAPE no argument has been touched.
     """
     n = x.shape[0]
     m = l.shape[0]
+    if (H.shape != (n, n) or f.shape[0] != n or A.shape != (m, n) or u.shape[0] != m
+            or active.shape[0] != m or y.shape[0] != m
+            or work.shape != (4 * n + _N_VECTORS, n) or iwork.shape[0] != n + 1):
+        return BAD_SHAPE, 0
     status = _factor(H, work, iwork, n)
     iterations = 0
     if status == SOLVED:

@@ -522,6 +522,7 @@ _ACTIVESET_STATUS = {
     dense_qp.INFEASIBLE: QPStatus.INFEASIBLE,
     dense_qp.MAX_ITER: QPStatus.MAX_ITER,
     dense_qp.NOT_FINITE: QPStatus.ERROR,
+    dense_qp.BAD_SHAPE: QPStatus.ERROR,
 }
 
 

@@ -492,3 +492,19 @@ def test_semidefinite_or_indefinite_hessian_is_rejected(H):
     assert status == dense_qp.NOT_POSITIVE_DEFINITE and np.all(np.isnan(x))
     with pytest.raises(SolverError, match="positive definite"):
         ActiveSetBackend(2, 1).solve(H, np.zeros(2), A, l, u)
+
+
+def test_mismatched_shapes_are_refused_untouched():
+    H, f, A, l, u = np.eye(3), np.ones(3), np.eye(3), -np.ones(3), np.ones(3)
+    work, iwork = dense_qp.make_workspace(3)
+    good = (H, f, A, l, u, np.zeros(3, np.int8), np.empty(3), np.empty(3), work, iwork)
+    wrong = {0: np.eye(4), 2: np.eye(4, 3), 4: np.ones(2), 5: np.zeros(2, np.int8),
+             7: np.empty(4), 8: dense_qp.make_workspace(4)[0], 9: np.zeros(3, np.int64)}
+    for position, bad in wrong.items():
+        args = list(good)
+        args[position] = bad
+        x = args[6]
+        x[:] = 7.0
+        assert dense_qp.solve(*args) == (dense_qp.BAD_SHAPE, 0), position
+        assert np.all(x == 7.0)
+    assert dense_qp.solve(*good)[0] == dense_qp.SOLVED
