@@ -421,8 +421,10 @@ def _attempt(H, f, A, l, u, active, x, y, W, rows, max_iter, tol):
                 y[i] = 0.0
             for k in range(q):
                 row = rows[k]
-                # y = -sigma lambda: H x + f + A'y = 0 with y <= 0 at lower bounds.
-                y[row] = W[lam, k] if active[row] > 0 else -W[lam, k]
+                # y = -sigma lambda: H x + f + A'y = 0 with y <= 0 at lower bounds. An
+                # inequality multiplier is >= 0 but for round-off in its recomputation.
+                lam_k = W[lam, k] if l[row] == u[row] else max(W[lam, k], 0.0)
+                y[row] = lam_k if active[row] > 0 else -lam_k
             return SOLVED, iterations
 
         b_plus = l[p] if sigma > 0 else -u[p]
