@@ -40,6 +40,7 @@ import numpy as np
 
 from safety_filter.controller import HZDConfig, HZDController
 from safety_filter.rabbit import RabbitUncertainty
+from safety_filter.robust_qp import FilterStatus
 from stepstone_gym.gait import Gait
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel
@@ -54,6 +55,9 @@ LIBRARY_FILES = (
     ("gait_l036.json", "rabbit_uncertainty_l036.json"),
 )
 FAILED = -1.0  # score of a rollout that falls, slips or does not land in time, m
+# A rollout step that lands but needed slack on some tick scores its margin minus this:
+# below every certified landing, above every failure (margins are within +-0.5 m).
+UNCERTIFIED_PENALTY = 0.5  # m
 
 
 @dataclass(frozen=True)
@@ -97,12 +101,17 @@ class RolloutPlanner:
         max_step_time: a rollout step that has not landed after this long fails, s.
         keep_margin: the first entry is kept while one of its plans lands every
             previewed stone at least this far inside its window, m.
+        certified: a rollout step whose controller needed slack on some tick (its QP
+            relaxed) scores below every step that landed without (by
+            ``UNCERTIFIED_PENALTY``): the plan chosen is, where one exists, one the
+            robust QP carries without relaxing any row, on every planning model.
     """
 
     horizon: int = 3
     payloads: tuple[float, ...] | None = None
     max_step_time: float = 1.0
     keep_margin: float = 0.0
+    certified: bool = True
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -114,17 +123,25 @@ class RolloutPlanner:
 
 
 def _rollout_step(ctrl: HZDController, sim: HybridSimulator, stones: StoneSequence,
-                  step: int, max_time: float) -> float:
-    """Run one step from the simulator's state; its landing margin, m (or FAILED)."""
-    while sim.tau < max_time:
+                  step: int, planner: RolloutPlanner) -> float:
+    """Run one step from the simulator's state; its score, m (see RolloutPlanner).
+
+    The landing margin (min distance to a window edge), less ``UNCERTIFIED_PENALTY``
+    if the controller relaxed a row on some tick (with ``planner.certified``), or
+    FAILED.
+    """
+    relaxed = False
+    while sim.tau < planner.max_step_time:
         out = ctrl.control(sim.q, sim.qd, sim.stance, stones.window(step, sim.tau))
+        relaxed |= out.qp.status is not FilterStatus.OPTIMAL
         res = sim.step(out.u)
         if res.failure is not None:
             return FAILED
         if res.touchdown is not None:
             w = stones.window(step, res.touchdown.duration)
             length = res.touchdown.step_length
-            return min(length - w.l_min, w.l_max - length)
+            margin = min(length - w.l_min, w.l_max - length)
+            return margin - UNCERTIFIED_PENALTY if planner.certified and relaxed else margin
     return FAILED
 
 
@@ -173,7 +190,7 @@ def plan_by_rollout(
         for i, sim in enumerate(sims):
             if (g, i) not in first:
                 sim.reset(q, starts[i], stance)
-                m0 = _rollout_step(controllers[g], sim, stones, step, planner.max_step_time)
+                m0 = _rollout_step(controllers[g], sim, stones, step, planner)
                 first[g, i] = m0, (sim.q.copy(), sim.qd.copy(), sim.stance)
             m0, start = first[g, i]
             worst = min(worst, m0)
@@ -183,7 +200,7 @@ def plan_by_rollout(
                 continue
             sim.reset(*start)
             for j in range(step + 1, last):
-                m = _rollout_step(controllers[g2], sim, stones, j, planner.max_step_time)
+                m = _rollout_step(controllers[g2], sim, stones, j, planner)
                 worst = min(worst, m)
                 if worst < bound:
                     return worst

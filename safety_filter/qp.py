@@ -53,8 +53,11 @@ _max = np.maximum.reduce
 _min = np.minimum.reduce
 _sum = np.add.reduce
 
-#: Backend used when none is named: DAQP is exact (active set) and the fastest measured.
-DEFAULT_BACKEND = "daqp"
+#: Backend used when none is named: the compiled Goldfarb-Idnani solver of
+#: :mod:`safety_filter.dense_qp` (exact, verified against DAQP on random and recorded QPs,
+#: about 2.5x faster per call). DAQP's warm start returned points up to 6e-6 infeasible on
+#: the controller's QPs, which sent ticks to the relaxed QP needlessly.
+DEFAULT_BACKEND = "activeset"
 
 
 class QPStatus(enum.Enum):

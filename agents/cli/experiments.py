@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.cli.common import floats, on_off_list, payload_range, table, write_json
+from safety_filter.qp import DEFAULT_BACKEND
 
 STEP_COLUMNS = [
     ("index", "step", "d"), ("step_length_m", "length m", ".4f"),
@@ -195,7 +196,7 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--payload", type=float, default=0.0, help="torso payload, kg")
     p.add_argument("--physics", choices=["hybrid", "mujoco"], default="hybrid")
     p.add_argument("--gait", default=None, help="gait JSON (default: the shipped gait)")
-    p.add_argument("--backend", default="daqp", help="QP backend")
+    p.add_argument("--backend", default=DEFAULT_BACKEND, help="QP backend")
     p.add_argument("--json", default=None, help="write the results here")
     p.add_argument("--plots", default=None, help="write plots into this folder")
     p.add_argument("--quiet", action="store_true")

@@ -7,7 +7,12 @@ from agents.experiments.reproduce import ReproduceSettings, reproduce
 from agents.gait_design.verify import start_state
 from agents.gait_library import GaitLibraryAgent
 from safety_filter.controller import HZDConfig, HZDController
-from safety_filter.library import RolloutPlanner, plan_by_rollout, shipped_library
+from safety_filter.library import (
+    UNCERTIFIED_PENALTY,
+    RolloutPlanner,
+    plan_by_rollout,
+    shipped_library,
+)
 from safety_filter.rabbit import calibrate
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel
@@ -52,9 +57,16 @@ def test_planner_keeps_the_shipped_gait_where_it_lands(library):
         sims.append(HybridSimulator(model))
     q, qd, stance, _ = start_state(library[0].gait, RabbitModel())
     stones = static_stones(3, 0.425)
-    choice, score = plan_by_rollout(ctrls, sims, stones, 0, q, qd, stance, RolloutPlanner())
+    choice, score = plan_by_rollout(ctrls, sims, stones, 0, q, qd, stance,
+                                    RolloutPlanner(certified=False))
     assert choice == 0
-    assert score[0, 0] > 0.0 and np.isnan(score[1:]).all()
+    assert score[0, 0] > 0.0 and np.isnan(score[1:]).all() and np.isnan(score[0, 1:]).all()
+    # Certified plans only: gait 0 is still kept (one of its plans lands without any
+    # relaxed tick); a plan whose rollout relaxed a row scores below every clean one.
+    choice, score = plan_by_rollout(ctrls, sims, stones, 0, q, qd, stance, RolloutPlanner())
+    assert choice == 0 and np.nanmax(score[0]) > 0.0 and np.isnan(score[1:]).all()
+    ran = score[0][~np.isnan(score[0])]
+    assert np.all((ran > 0.0) | (ran < 0.05 - UNCERTIFIED_PENALTY)), score
 
 
 def test_planner_settings_and_agent_arguments(library):

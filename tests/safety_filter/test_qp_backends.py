@@ -37,9 +37,9 @@ def reference_violation(A, x, l, u):
 
 
 def test_default_backend_is_registered_and_available():
-    assert DEFAULT_BACKEND == "daqp"
+    assert DEFAULT_BACKEND == "activeset"
     assert DEFAULT_BACKEND in ALL
-    assert {"daqp", "osqp"} <= set(ALL)
+    assert {"activeset", "daqp", "osqp"} <= set(ALL)
     assert set(ALL) <= set(BACKENDS)
 
 

@@ -5,7 +5,7 @@ import pytest
 from scipy.linalg import solve_continuous_lyapunov
 
 from safety_filter.exceptions import InvalidInputError
-from safety_filter.qp import QPStatus, available_backends
+from safety_filter.qp import DEFAULT_BACKEND, QPStatus, available_backends
 from safety_filter.robust_qp import (
     ConstraintGroup,
     FilterStatus,
@@ -275,15 +275,23 @@ def test_layout_adds_s_only_for_nonzero_Delta2():
     assert n_vars(np.full((M_IN, M_IN), 0.1), robust=False) == M_IN + 1
 
 
-def test_result_is_failed_only_with_nan_inputs():
+def test_a_solved_tick_reports_everything_and_nan_data_is_refused():
     rng = np.random.default_rng(0)
     uncertainty = make_uncertainty(rng)
-    result = make_qp(uncertainty).solve(**random_tick(rng, uncertainty))
-    assert result.ok and result.backend == "daqp" and result.iterations >= 0
+    qp = make_qp(uncertainty)
+    tick = random_tick(rng, uncertainty)
+    result = qp.solve(**tick)
+    assert result.ok and result.backend == DEFAULT_BACKEND and result.iterations >= 0
     assert 0.0 < result.backend_time_s < result.solve_time_s
     assert set(result.slacks) == {"cbf", "state", "plain"}
     assert all(np.all(s == 0.0) for s in result.slacks.values())
     assert set(result.margins) == {"cbf", "state", "plain", "clf", "input"}
+    a, b, w = tick["rows"]["cbf"]
+    bad = dict(tick, rows=dict(tick["rows"], cbf=(np.where(np.arange(a.size) == 0, np.nan, a),
+                                                  b, w)))
+    with pytest.raises(InvalidInputError, match="NaN"):
+        qp.solve(**bad)
+    assert qp.solve(**tick).ok  # nothing was lost: the next good tick solves
 
 
 def test_nominal_mode_ignores_missing_bounds_and_w():
