@@ -5,7 +5,9 @@ Specs (``stepstone evaluate --agents``, :func:`make_agent`):
 * ``"hzd"``: the paper's robust unified QP on the shipped gait (:class:`HZDAgent`);
 * ``"hzd-nominal"``: the same QP without the uncertainty bounds;
 * ``"ppo"``: the shipped residual policy; ``"ppo:PATH"`` / ``"sac:PATH"``: a policy
-  saved by ``stepstone train`` (:class:`~agents.learned.LearnedAgent`).
+  saved by ``stepstone train`` (:class:`~agents.learned.LearnedAgent`);
+* ``"random"``: uniformly random torques; ``"bang-bang"``: each joint at +-1, switching
+  at random every 20-100 ms (:class:`RandomPolicy`; the safety filter's stress tests).
 
 :func:`hzd_agent` builds the paper's controllers with their options (uncertainty
 file, QP backend, gait, or a gait library over given stones).
@@ -15,17 +17,54 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
+
 from agents.gait_library import GaitLibraryAgent, LibraryGait
 from agents.hzd import HZDAgent, HZDConfig
 from agents.learned import LearnedAgent
 from agents.training.config import ALGOS
 from agents.training.loading import load_agent
 from safety_filter.rabbit import RabbitUncertainty
+from stepstone_gym import robot
 from stepstone_gym.gait import Gait
 from stepstone_gym.stones import StoneSequence, paper_stones
 
 #: Spec -> the paper controller it names.
 HZD_SPECS = {"hzd": "robust", "hzd-nominal": "nominal"}
+#: Spec -> the kind of :class:`RandomPolicy` it names.
+RANDOM_SPECS = {"random": "uniform", "bang-bang": "bang_bang"}
+
+
+class RandomPolicy:
+    """Random torques, ``predict`` like an agent: what a safety filter must survive.
+
+    Args:
+        kind: ``"uniform"`` (each tick uniform in [-1, 1]^4) or ``"bang_bang"`` (each
+            joint at -1 or +1, all redrawn after a hold drawn uniformly in
+            ``hold_ticks``).
+        seed: seeds the draws (same seed, same actions).
+        hold_ticks: (low, high) hold of the bang-bang pattern, ticks (1 ms), inclusive.
+    """
+
+    def __init__(self, kind: str = "uniform", seed: int | None = None,
+                 hold_ticks: tuple[int, int] = (20, 100)) -> None:
+        if kind not in RANDOM_SPECS.values():
+            raise ValueError(f"kind must be one of {tuple(RANDOM_SPECS.values())}, got {kind!r}")
+        self.kind = kind
+        self.hold_ticks = hold_ticks
+        self._rng = np.random.default_rng(seed)
+        self._action = np.zeros(robot.NU, dtype=np.float32)
+        self._hold = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """The next random action, (4,) float32 in [-1, 1]; the observation is ignored."""
+        if self.kind == "uniform":
+            return self._rng.uniform(-1.0, 1.0, robot.NU).astype(np.float32), None
+        if self._hold <= 0:
+            self._action = np.sign(self._rng.uniform(-1.0, 1.0, robot.NU)).astype(np.float32)
+            self._hold = int(self._rng.integers(self.hold_ticks[0], self.hold_ticks[1] + 1))
+        self._hold -= 1
+        return self._action.copy(), None
 
 
 def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None = None,
@@ -61,13 +100,19 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
 
 
 def check_agent_spec(spec: str) -> None:
-    """Raise ValueError unless ``spec`` names an HZD agent or a learned one."""
-    if spec not in HZD_SPECS and spec.partition(":")[0] not in ALGOS:
-        raise ValueError(f"unknown agent {spec!r}: expected one of {sorted(HZD_SPECS)}, "
-                         "'ppo', 'ppo:PATH' or 'sac:PATH'")
+    """Raise ValueError unless ``spec`` names an agent (see the module docstring)."""
+    if (spec not in HZD_SPECS and spec not in RANDOM_SPECS
+            and spec.partition(":")[0] not in ALGOS):
+        raise ValueError(f"unknown agent {spec!r}: expected one of "
+                         f"{sorted(HZD_SPECS) + sorted(RANDOM_SPECS)}, 'ppo', 'ppo:PATH' or "
+                         "'sac:PATH'")
 
 
-def make_agent(spec: str) -> HZDAgent | LearnedAgent:
-    """The agent of a spec (see the module docstring)."""
+def make_agent(spec: str, seed: int | None = None) -> HZDAgent | LearnedAgent | RandomPolicy:
+    """The agent of a spec (see the module docstring); ``seed`` seeds random policies."""
     check_agent_spec(spec)
-    return hzd_agent(HZD_SPECS[spec]) if spec in HZD_SPECS else load_agent(spec)
+    if spec in HZD_SPECS:
+        return hzd_agent(HZD_SPECS[spec])
+    if spec in RANDOM_SPECS:
+        return RandomPolicy(RANDOM_SPECS[spec], seed)
+    return load_agent(spec)

@@ -28,7 +28,7 @@ Per episode (all on the true robot, from the observation and ``info`` only):
 The table gives, per configuration, the mean over episodes of each per-episode value
 (the per-episode mean landing error for ``landing_error_mean_m``; the max over all
 landings for ``landing_error_max_m``) and a 95 % confidence half width
-``1.96 s / sqrt(n)`` over the n episodes that have the value.
+``t_{0.975, n-1} s / sqrt(n)`` (Student's t) over the n episodes that have the value.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ import math
 import multiprocessing
 import os
 import time
+from collections import Counter
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -46,6 +47,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import stats
 from tqdm import tqdm
 
 from agents.envs import make_env
@@ -65,8 +67,12 @@ METRICS = (
     ("steps_completed", "steps", ".2f"),
     ("landing_error_mean_m", "land err mean m", ".4f"),
     ("landing_error_max_m", "land err max m", ".4f"),
-    ("violations_per_1000_ticks", "viol/1000 ticks", ".1f"),
+    ("violation_ticks", "viol ticks", ".2f"),
+    ("violations_per_1000_ticks", "viol/1000 ticks", ".2f"),
     ("intervention_rate", "interv rate", ".3f"),
+    ("certified_rate", "certified", ".4f"),
+    ("backup_rate", "backup", ".3f"),
+    ("relaxed_ticks", "relaxed", ".2f"),
     ("cost_of_transport", "CoT", ".3f"),
     ("speed_mps", "speed m/s", ".3f"),
 )
@@ -118,12 +124,11 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
     env = make_env(task.physics, scenario=task.scenario, payload_range=task.payload_range,
                    n_stones=task.n_stones, max_seconds=task.max_seconds,
                    filter_on=task.filter_on)
-    agent = make_agent(task.agent)
+    agent = make_agent(task.agent, seed=task.seed)
     base = env.unwrapped
     forward_weight = base.weights["forward_reward_weight"]
-    totals = {"cost": 0.0, "distance": 0.0, "interventions": 0}
+    totals = {"cost": 0.0, "distance": 0.0, "interventions": 0, "backup": 0}
     breakdown: dict[str, float] = {}
-    applied = []
 
     def on_tick(info: dict[str, Any]) -> None:
         totals["cost"] += info["cost"]
@@ -132,16 +137,15 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
             breakdown[key] = breakdown.get(key, 0.0) + value
         if task.filter_on:
             totals["interventions"] += info["filter"]["intervened"]
-            applied.append(env.last_result.u)
+            totals["backup"] += info["filter"]["fallback_used"] == "backup"
 
     start = time.perf_counter()
     log = run_episode(env, agent, seed=task.seed, max_time=task.max_seconds, on_tick=on_tick)
     wall = time.perf_counter() - start
     env.close()
     ticks = len(log.u)
-    u = np.array(applied) if task.filter_on else log.u
     dt = base.control_dt
-    energy = float(np.abs(u * log.qd[:, JOINT_SLICE]).sum() * dt) if ticks else 0.0
+    energy = float(np.abs(log.u * log.qd[:, JOINT_SLICE]).sum() * dt) if ticks else 0.0
     distance = totals["distance"]
     errors = []
     for td in log.touchdowns:
@@ -161,6 +165,10 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         "filter_interventions": totals["interventions"] if task.filter_on else None,
         "intervention_rate": totals["interventions"] / ticks if task.filter_on and ticks
         else None,
+        "certified_rate": float(log.certified.mean()) if task.filter_on and ticks else None,
+        "backup_rate": totals["backup"] / ticks if task.filter_on and ticks else None,
+        "relaxed_ticks": int(log.relaxed.sum()),
+        "max_slack": log.slack_summary(),
         "energy_J": energy,
         "cost_of_transport": energy / (log.mass * GRAVITY * distance) if distance > 0 else None,
         "landing_errors_m": errors,
@@ -213,10 +221,11 @@ def _short(spec: str) -> str:
 
 
 def _ci95(values: Sequence[float]) -> float | None:
-    """Half width 1.96 s / sqrt(n) of the normal-approximation 95 % interval."""
+    """Half width ``t_{0.975, n-1} s / sqrt(n)`` of the 95 % Student-t interval."""
     if len(values) < 2:
         return None
-    return float(1.96 * np.std(values, ddof=1) / math.sqrt(len(values)))
+    n = len(values)
+    return float(stats.t.ppf(0.975, n - 1) * np.std(values, ddof=1) / math.sqrt(n))
 
 
 def summarize(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -225,7 +234,9 @@ def summarize(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     rows = []
     for agent, mode in configs:
         eps = [r for r in records if (r["agent"], r["filter"]) == (agent, mode)]
-        row: dict[str, Any] = {"agent": agent, "filter": mode, "episodes": len(eps)}
+        row: dict[str, Any] = {"agent": agent, "filter": mode, "episodes": len(eps),
+                               "terminations": dict(Counter(r["termination"] or "success"
+                                                            for r in eps))}
         for key, _, _ in METRICS:
             field = _EPISODE_VALUE.get(key, key)
             values = [float(r[field]) for r in eps if r[field] is not None]

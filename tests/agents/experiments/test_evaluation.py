@@ -63,17 +63,23 @@ def test_json_csv_and_plots_are_written(result, tmp_path):
 def test_summarize_means_and_confidence_intervals():
     base = {"agent": "a", "filter": "off", "steps_completed": 0, "landing_error_mean_m": None,
             "landing_error_max_m": None, "violations_per_1000_ticks": 0.0,
-            "intervention_rate": None, "cost_of_transport": None, "speed_mps": 1.0}
+            "violation_ticks": 0.0, "intervention_rate": None, "certified_rate": None,
+            "backup_rate": None, "relaxed_ticks": 0, "cost_of_transport": None,
+            "speed_mps": 1.0, "termination": None}
     records = [dict(base, success=True, steps_completed=10, landing_error_mean_m=0.01,
                     landing_error_max_m=0.02),
                dict(base, success=False, steps_completed=4, landing_error_mean_m=0.03,
-                    landing_error_max_m=0.04)]
+                    landing_error_max_m=0.04, termination="fall"),
+               dict(base, success=False, steps_completed=7, landing_error_mean_m=0.02,
+                    landing_error_max_m=0.03, termination="fall")]
     (row,) = summarize(records)
-    assert row["success_rate"] == 0.5 and row["steps_completed"] == 7.0
+    assert row["success_rate"] == pytest.approx(1 / 3) and row["steps_completed"] == 7.0
     assert row["landing_error_mean_m"] == pytest.approx(0.02)
     assert row["landing_error_max_m"] == 0.04
-    assert row["steps_completed_ci95"] == pytest.approx(1.96 * np.std([10, 4], ddof=1) / 2**0.5)
+    # Student's t with n - 1 = 2 degrees of freedom: 4.303 s / sqrt(n), not 1.96.
+    assert row["steps_completed_ci95"] == pytest.approx(4.302653 * 3.0 / 3**0.5, rel=1e-6)
     assert row["cost_of_transport"] is None and row["intervention_rate_ci95"] is None
+    assert row["terminations"] == {"success": 1, "fall": 2}
 
 
 def test_rejects_unknown_agents_and_modes():
