@@ -42,8 +42,8 @@ train: $(STAMP)
 
 # Baseline vs learned on 100 seeded random episodes (the README's table).
 evaluate: $(STAMP)
-	$(BIN)/stepstone evaluate --agents hzd,hzd-nominal,ppo --filter on,off --scenario random --episodes 100 --payloads 0:15 --seed 0 --workers 2 --json runs/eval_random.json --csv runs/eval_random.csv --plots runs/eval_random_plots
-	$(BIN)/stepstone evaluate --agents hzd,hzd-nominal,ppo --filter on,off --scenario paper --episodes 5 --payloads 0:15 --seed 0 --workers 2 --json runs/eval_paper.json --csv runs/eval_paper.csv --plots runs/eval_paper_plots
+	$(BIN)/stepstone evaluate --agents hzd,hzd-nominal,ppo --filter on,off --scenario random --episodes 100 --payload-range 0:15 --seed 0 --workers 2 --json runs/eval_random.json --csv runs/eval_random.csv --plots runs/eval_random_plots
+	$(BIN)/stepstone evaluate --agents hzd,hzd-nominal,ppo --filter on,off --scenario paper --episodes 5 --payload-range 0:15 --seed 0 --workers 2 --json runs/eval_paper.json --csv runs/eval_paper.csv --plots runs/eval_paper_plots
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache

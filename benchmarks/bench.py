@@ -22,6 +22,7 @@ from agents.hzd import HZDController
 from benchmarks.speed import measure_env_speed, measure_filtered_speed, measure_walker2d_speed
 from safety_filter.qp import available_backends
 from safety_filter.rabbit import io_map
+from safety_filter.wrapper import FilterConfig
 from stepstone_gym import robot
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel
@@ -233,6 +234,13 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, False)
     results.update(bench_env(1.0 if quick else 3.0))
     results.update(measure_filtered_speed(seconds=1.0 if quick else 3.0))
+    # The invariant filter (default: backup QP + filter QP per tick, planning at step
+    # starts) against the pointwise filter of the rows alone, same process.
+    pointwise = measure_filtered_speed(seconds=1.0 if quick else 3.0,
+                                       config=FilterConfig(mode="pointwise"))
+    results["filter_us_per_tick_by_mode"] = {
+        "invariant": results["filter_us_per_tick"],
+        "pointwise": pointwise["filter_us_per_tick"]}
     _print(results)
     return results
 

@@ -19,7 +19,7 @@ import gymnasium
 import numpy as np
 
 import stepstone_gym
-from safety_filter.wrapper import SafetyFilterWrapper
+from safety_filter.wrapper import FilterConfig, SafetyFilterWrapper
 
 _ACTION_BATCH = 4096  # random actions drawn at once, so that sampling costs ~nothing
 
@@ -102,18 +102,20 @@ def measure_walker2d_speed(seconds: float = 2.0, seed: int = 0) -> dict[str, Any
 
 
 def measure_filtered_speed(seconds: float = 5.0, physics: str = "hybrid", seed: int = 0,
+                           config: FilterConfig | None = None,
                            **kwargs: Any) -> dict[str, Any]:
     """Ticks per second of the filtered ``RabbitStones-v0`` under random desired actions.
 
-    Uniformly random actions in [-1, 1] run through :class:`SafetyFilterWrapper` with
-    the default filter, in the loop of :func:`measure_env_speed`
-    (resets included in the rate). The keys are prefixed so that they can join other
+    Uniformly random actions in [-1, 1] run through :class:`SafetyFilterWrapper` (the
+    default filter, or ``config``), in the loop of :func:`measure_env_speed` (resets
+    included in the rate). The keys are prefixed so that they can join other
     benchmark figures in one dictionary.
 
     Args:
         seconds: wall time to run, s.
         physics: "mujoco" or "hybrid".
         seed: seeds the environment and the action sampler.
+        config: the filter's settings (default: ``FilterConfig()``).
         **kwargs: further environment arguments.
 
     Returns:
@@ -123,7 +125,7 @@ def measure_filtered_speed(seconds: float = 5.0, physics: str = "hybrid", seed: 
         ``filtered_ticks``, ``filtered_episodes`` and ``filtered_physics``.
     """
     env = SafetyFilterWrapper(gymnasium.make(stepstone_gym.ENV_ID, physics=physics,
-                                             disable_env_checker=True, **kwargs))
+                                             disable_env_checker=True, **kwargs), config)
     try:
         res = _run(env, seconds, seed)
     finally:

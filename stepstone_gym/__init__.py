@@ -6,6 +6,15 @@ hybrid simulator), :mod:`~stepstone_gym.gait` (HZD virtual constraints),
 :mod:`~stepstone_gym.stones` (stone profiles).
 """
 
+import os
+
+# MuJoCo picks its OpenGL backend when it is first imported, and its default (GLFW)
+# needs a display: on a headless machine, offscreen EGL instead. Every module of the
+# package imports mujoco after this line; a user's own setting is never overridden.
+if ("MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY")
+        and not os.environ.get("WAYLAND_DISPLAY")):
+    os.environ["MUJOCO_GL"] = "egl"
+
 __version__ = "0.1.0"
 
 ENV_ID = "stepstone_gym/RabbitStones-v0"
@@ -14,7 +23,9 @@ ENV_ID = "stepstone_gym/RabbitStones-v0"
 def register_envs() -> None:
     """Register ``"stepstone_gym/RabbitStones-v0"`` with Gymnasium (idempotent).
 
-    Called on ``import stepstone_gym`` and by Gymnasium's ``gymnasium.envs`` entry point.
+    Called on ``import stepstone_gym``. Without that import, ``gymnasium.make(
+    "stepstone_gym:stepstone_gym/RabbitStones-v0")`` imports the package itself
+    (Gymnasium 1.x loads no plugin entry points).
     """
     import gymnasium
 

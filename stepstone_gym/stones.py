@@ -49,7 +49,7 @@ import os
 from bisect import bisect_right
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cache
 from importlib import resources
 from typing import Any, ClassVar
@@ -377,6 +377,17 @@ def _profile_from_dict(data: Any) -> Profile:
     return cls(**{arg: data[key] for key, arg in keys.items() if key in data})
 
 
+def _profile_from_fields(data: Mapping[str, Any]) -> Profile:
+    """The profile whose dataclass fields are exactly ``data``'s keys."""
+    for profile in (ConstantProfile, LinearProfile, SineProfile, RampProfile):
+        if set(data) == {f.name for f in fields(profile)}:
+            kwargs = {f.name: data[f.name] for f in fields(profile) if f.init}
+            if profile is RampProfile:
+                kwargs["knots"] = tuple(tuple(knot) for knot in kwargs["knots"])
+            return profile(**kwargs)
+    raise StoneSpecError(f"no profile has the fields {sorted(data)}")
+
+
 @dataclass(frozen=True)
 class StoneWindow:
     """Landing window ``[l_min, l_max]`` (meters) at one instant, with time derivatives.
@@ -510,6 +521,33 @@ class StoneSequence:
             except StoneSpecError as err:
                 raise StoneSpecError(f"{where}: {err}") from None
         return cls(steps=tuple(steps), half_widths=tuple(half_widths))
+
+    @classmethod
+    def coerce(cls, value: Any) -> StoneSequence:
+        """A sequence from any of its forms.
+
+        Itself, a JSON file path, the JSON mapping (:meth:`from_dict`), or the mapping of
+        its dataclass fields (what ``dataclasses.asdict`` and Gymnasium's
+        ``EnvSpec.to_json`` write: ``steps`` as mappings of each profile's fields, and
+        ``half_widths``).
+
+        Raises:
+            StoneSpecError: If ``value`` is none of these or malformed.
+        """
+        if isinstance(value, StoneSequence):
+            return value
+        if isinstance(value, (str, os.PathLike)):
+            return cls.load(value)
+        if isinstance(value, Mapping) and "half_widths" in value:
+            try:
+                steps = [_profile_from_fields(raw) for raw in value["steps"]]
+                return cls(steps=tuple(steps), half_widths=tuple(value["half_widths"]))
+            except (TypeError, KeyError) as err:
+                raise StoneSpecError(f"malformed stone sequence fields: {err}") from None
+        if isinstance(value, Mapping):
+            return cls.from_dict(value)
+        raise StoneSpecError("stones must be a StoneSequence, a JSON path or a mapping, got "
+                             f"{type(value).__name__}")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict; the most common half width goes at the top level.

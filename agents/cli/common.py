@@ -1,12 +1,46 @@
-"""Argument types, the table formatter and JSON output shared by the subcommands."""
+"""What the subcommands share: argument types, the parser class, the table, JSON output.
+
+One grammar for every subcommand: a list is comma-separated (``--payloads 0,5,10``,
+``--physics hybrid,mujoco``, ``--filter on,off``; one value is a list of one), a range
+is ``LO:HI`` (``--payload-range 0:15``), a count of stones is ``--n-stones`` and a
+stones file ``--stones FILE``. Every type below checks its value with the library's
+own validation (:mod:`stepstone_gym.validation`), so a bad value stops the command
+before anything runs, with argparse's one-line error naming the option and exit code
+2. Exit code 1 means "ran, and a constraint was violated or the walk failed".
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
-from stepstone_gym.validation import check_payload_range
+from stepstone_gym.validation import check_number, check_payload_range
+
+__all__ = ["Formatter", "Parser", "choice_list", "existing_file", "integer", "number",
+           "number_list", "number_range", "on_off", "payload_range", "write_json"]
+
+
+class Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Every ``--help`` shows the defaults and keeps the descriptions' line breaks.
+
+    An option without a default (None, a flag) says in its help what happens without it.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default is None or action.default is False:
+            return action.help or ""
+        return super()._get_help_string(action)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with a one-line error: ``prog: error: ... (see prog --help)``, exit 2."""
+
+    def error(self, message: str) -> None:  # noqa: D102 (argparse's own method)
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def write_json(path: str | None, data: dict | list) -> None:
@@ -18,50 +52,104 @@ def write_json(path: str | None, data: dict | list) -> None:
         print(f"wrote {p}")
 
 
-def floats(text: str) -> list[float]:
-    """Comma-separated numbers, e.g. "0,5,10"."""
-    try:
-        return [float(x) for x in text.split(",")]
-    except ValueError:
-        raise SystemExit(f"expected comma-separated numbers, got {text!r}") from None
+def _typed(parse: Callable[[str], Any], what: str) -> Callable[[str], Any]:
+    """An argparse type from a parser: ValueError becomes argparse's one-line error."""
+    def convert(text: str) -> Any:
+        try:
+            return parse(text)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r} ({err})") from None
+    convert.__name__ = what  # argparse names the type in "invalid <name> value"
+    return convert
 
 
-def table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
-    """Format rows as a fixed-width table; columns are (key, header, format)."""
-    head = "  ".join(f"{h:>{max(len(h), 8)}}" for _, h, _ in columns)
-    lines = [head, "-" * len(head)]
-    for r in rows:
-        cells = []
-        for key, h, fmt in columns:
-            v = r.get(key)
-            text = "-" if v is None else format(v, fmt)
-            cells.append(f"{text:>{max(len(h), 8)}}")
-        lines.append("  ".join(cells))
-    return "\n".join(lines)
+def _float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError("not a finite number")
+    return value
 
 
-def on_off(text: str) -> bool:
-    """``on`` -> True, ``off`` -> False (an argparse type)."""
+def number(minimum: float | None = None, maximum: float | None = None,
+           strict: bool = False) -> Callable[[str], float]:
+    """A finite number within bounds (``strict``: > minimum)."""
+    bound = []
+    if minimum is not None:
+        bound.append(f"{'>' if strict else '>='} {minimum:g}")
+    if maximum is not None:
+        bound.append(f"<= {maximum:g}")
+    what = "a finite number" + (" " + " and ".join(bound) if bound else "")
+    return _typed(lambda t: check_number("value", _float(t), minimum, maximum, strict), what)
+
+
+def integer(minimum: int | None = None, maximum: int | None = None) -> Callable[[str], int]:
+    """An integer within bounds."""
+    def parse(text: str) -> int:
+        value = int(text)
+        if (minimum is not None and value < minimum) or (maximum is not None
+                                                          and value > maximum):
+            raise ValueError("out of range")
+        return value
+    bound = " ".join(b for b in (f">= {minimum}" if minimum is not None else "",
+                                 f"<= {maximum}" if maximum is not None else "") if b)
+    return _typed(parse, f"an integer {bound}".rstrip())
+
+
+def number_range(minimum: float | None = None) -> Callable[[str], tuple[float, float]]:
+    """``LO:HI`` with LO <= HI (and >= minimum)."""
+    def parse(text: str) -> tuple[float, float]:
+        lo, sep, hi = text.partition(":")
+        if not sep:
+            raise ValueError("missing ':'")
+        low, high = _float(lo), _float(hi)
+        if low > high or (minimum is not None and low < minimum):
+            raise ValueError("need LO <= HI" + ("" if minimum is None else f", LO >= {minimum:g}"))
+        return low, high
+    return _typed(parse, "LO:HI")
+
+
+def _payload_range(text: str) -> tuple[float, float]:
+    lo, sep, hi = text.partition(":")
+    return check_payload_range((_float(lo), _float(hi) if sep else _float(lo)))
+
+
+payload_range = _typed(_payload_range, "LO:HI in kg with 0 <= LO <= HI")
+
+
+def number_list(minimum: float | None = None) -> Callable[[str], list[float]]:
+    """Comma-separated finite numbers (>= minimum)."""
+    def parse(text: str) -> list[float]:
+        values = [_float(x) for x in text.split(",")]
+        if minimum is not None and min(values) < minimum:
+            raise ValueError(f"every value must be >= {minimum:g}")
+        return values
+    return _typed(parse, "comma-separated numbers")
+
+
+def choice_list(choices: Sequence[str]) -> Callable[[str], tuple[str, ...]]:
+    """A comma-separated list of ``choices`` (at least one, no repeats)."""
+    def parse(text: str) -> tuple[str, ...]:
+        values = tuple(v.strip() for v in text.split(","))
+        bad = [v for v in values if v not in choices]
+        if bad or len(set(values)) != len(values):
+            raise ValueError(f"each of {', '.join(choices)}, once")
+        return values
+    return _typed(parse, "a comma-separated list of " + "|".join(choices))
+
+
+def _on_off(text: str) -> bool:
     if text not in ("on", "off"):
-        raise argparse.ArgumentTypeError(f"expected 'on' or 'off', got {text!r}")
+        raise ValueError("on or off")
     return text == "on"
 
 
-def on_off_list(text: str) -> tuple[str, ...]:
-    """``on``, ``off`` or ``on,off`` as a tuple of modes (an argparse type)."""
-    modes = tuple(m.strip() for m in text.split(",") if m.strip())
-    for mode in modes:
-        on_off(mode)
-    if not modes:
-        raise argparse.ArgumentTypeError("expected on, off or on,off")
-    return modes
+on_off = _typed(_on_off, "on or off")
 
 
-def payload_range(text: str) -> tuple[float, float]:
-    """``LO:HI`` (or one value) in kg as a checked (low, high) pair (an argparse type)."""
-    lo, sep, hi = text.partition(":")
-    try:
-        return check_payload_range((float(lo), float(hi) if sep else float(lo)))
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected LO:HI in kg with 0 <= LO <= HI, got "
-                                         f"{text!r} ({err})") from None
+def _existing_file(text: str) -> str:
+    if not Path(text).is_file():
+        raise ValueError("no such file")
+    return text
+
+
+existing_file = _typed(_existing_file, "an existing file")

@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from agents.cli.common import floats, on_off_list, payload_range, table, write_json
-from safety_filter.qp import DEFAULT_BACKEND
+from agents.cli.common import (
+    Formatter,
+    choice_list,
+    existing_file,
+    integer,
+    number,
+    number_list,
+    payload_range,
+    write_json,
+)
+from agents.experiments.tables import format_table
+from safety_filter.controller import CONTROLLERS
+from safety_filter.qp import DEFAULT_BACKEND, available_backends
+from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 
 STEP_COLUMNS = [
     ("index", "step", "d"), ("step_length_m", "length m", ".4f"),
@@ -37,7 +48,7 @@ def cmd_walk(args: argparse.Namespace) -> int:
     log = run_episode(env, agent, max_steps=args.steps, progress=not args.quiet)
     env.close()
     rows = step_table(log)
-    print(table(rows, STEP_COLUMNS))
+    print(format_table(rows, STEP_COLUMNS))
     failure = None if log.success else (log.termination or "timeout")
     # Post-impact state (first tick of each step) against the closed-loop fixed point.
     x_star = np.asarray(gait.info["verification"]["fixed_point"])
@@ -98,7 +109,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     result, report = reproduce(settings, stones, agent, physics=args.physics,
                                progress=not args.quiet)
     rows = [dict(st, l_min=st["window_m"][0], l_max=st["window_m"][1]) for st in report["steps"]]
-    print(table(rows, REPRODUCE_COLUMNS))
+    print(format_table(rows, REPRODUCE_COLUMNS))
     v = report["violations"]
     print(f"\n{args.controller} controller ({report['gaits']}), {args.physics} physics, "
           f"payload {args.payload} kg: "
@@ -127,12 +138,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Reproduce over payloads, controllers and physics: the README's tables."""
     from agents.experiments.sweep import sweep, sweep_table
 
-    for name in args.physics.split(","):
-        if name not in ("hybrid", "mujoco"):
-            raise SystemExit(f"--physics: hybrid and/or mujoco, got {name!r}")
-    reports = sweep(floats(args.payloads), args.controllers.split(","),
-                    args.physics.split(","), gait_library=not args.single_gait,
-                    steps=args.steps, workers=args.workers)
+    reports = sweep(args.payloads, args.controllers, args.physics,
+                    gait_library=not args.single_gait, steps=args.steps, workers=args.workers)
     print(sweep_table(reports))
     write_json(args.json, reports)
     return 0
@@ -141,14 +148,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Evaluate agents on the same seeded episodes; print and write the table."""
     from agents.experiments.evaluation import evaluate
+    from agents.factory import check_agent_spec
 
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
-    result = evaluate(agents, filter_modes=args.filter, payloads=args.payloads,
+    for spec in agents:
+        check_agent_spec(spec)
+    result = evaluate(agents, filter_modes=args.filter, payloads=args.payload_range,
                       episodes=args.episodes, scenario=args.scenario, seed=args.seed,
                       physics=args.physics, workers=args.workers, backend=args.backend,
                       address=args.address, max_seconds=args.max_seconds,
-                      n_stones=args.stones, progress=not args.quiet)
+                      n_stones=args.n_stones, progress=not args.quiet)
     print(result.format_table())
+    print("(steps: stones landed on per episode; +- : 95 % Student-t half widths)")
     for path in ([result.write_json(args.json)] if args.json else []) + (
             [result.write_csv(args.csv)] if args.csv else []) + (
             result.plot(args.plots) if args.plots else []):
@@ -158,18 +169,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_render(args: argparse.Namespace) -> int:
     """Render an episode of an agent to a video file."""
-    import os
-
-    os.environ.setdefault("MUJOCO_GL", "egl")
     from agents.envs import make_env
-    from agents.factory import hzd_agent
+    from agents.factory import check_agent_spec, make_agent
     from stepstone_gym.rendering import write_video
     from stepstone_gym.stones import paper_stones
 
-    if args.agent not in ("hzd", "hzd-nominal"):
-        print("render: --agent must be hzd or hzd-nominal", file=sys.stderr)
-        return 2
-    agent = hzd_agent("robust" if args.agent == "hzd" else "nominal")
+    check_agent_spec(args.agent)
+    agent = make_agent(args.agent, seed=args.seed)
     env = make_env(args.physics, stones=paper_stones(), payload_kg=args.payload,
                    max_seconds=args.seconds, render_mode="rgb_array", width=args.width,
                    height=args.height)
@@ -191,80 +197,102 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def add_subcommands(sub: argparse._SubParsersAction) -> None:
     """Add the experiment subcommands to the ``stepstone`` parser."""
-    p = sub.add_parser("walk", help="walk RABBIT with the HZD controller")
-    p.add_argument("--steps", type=int, default=100)
-    p.add_argument("--payload", type=float, default=0.0, help="torso payload, kg")
-    p.add_argument("--physics", choices=["hybrid", "mujoco"], default="hybrid")
-    p.add_argument("--gait", default=None, help="gait JSON (default: the shipped gait)")
-    p.add_argument("--backend", default=DEFAULT_BACKEND, help="QP backend")
+    p = sub.add_parser("walk", help="walk RABBIT with the HZD controller (nominal CLF-QP)",
+                       formatter_class=Formatter)
+    p.add_argument("--steps", type=integer(1), default=100, help="touchdowns to walk")
+    p.add_argument("--payload", type=number(0.0), default=0.0, help="torso payload, kg")
+    p.add_argument("--physics", choices=PHYSICS, default="hybrid", help="physics backend")
+    p.add_argument("--gait", type=existing_file, default=None,
+                   help="gait JSON (default: the shipped gait)")
+    p.add_argument("--backend", choices=available_backends(), default=DEFAULT_BACKEND,
+                   help="QP backend")
     p.add_argument("--json", default=None, help="write the results here")
     p.add_argument("--plots", default=None, help="write plots into this folder")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_walk)
 
-    r = sub.add_parser("reproduce", help="the paper's Section 6 experiment")
-    r.add_argument("--controller", choices=["robust", "nominal"], default="robust")
-    r.add_argument("--payload", type=float, default=15.0, help="torso payload, kg")
-    r.add_argument("--steps", type=int, default=10)
-    r.add_argument("--stones", default=None, help="stone profiles JSON (default: the paper's)")
-    r.add_argument("--uncertainty", default=None,
-                   help="uncertainty bounds JSON (default: the shipped 0-15 kg calibration)")
-    r.add_argument("--gait", default=None,
-                   help="gait JSON (default: the shipped gait; recalibrate for another)")
+    r = sub.add_parser("reproduce", help="the paper's Section 6 experiment",
+                       formatter_class=Formatter,
+                       description="Walk the paper's ten moving stones with a torso payload "
+                                   "the controller does not know.\nExit code 1: the run "
+                                   "violated a constraint or did not reach the last stone.")
+    r.add_argument("--controller", choices=CONTROLLERS, default="robust",
+                   help="robust (certified bounds) or nominal (the paper's comparison)")
+    r.add_argument("--payload", type=number(0.0), default=15.0, help="torso payload, kg")
+    r.add_argument("--steps", type=integer(1), default=10, help="stones walked")
+    r.add_argument("--stones", type=existing_file, default=None,
+                   help="stone profiles JSON (default: the paper's ten)")
+    r.add_argument("--uncertainty", type=existing_file, default=None,
+                   help="calibrated bounds JSON of one gait (implies one gait)")
+    r.add_argument("--gait", type=existing_file, default=None,
+                   help="gait JSON (implies one gait)")
     r.add_argument("--single-gait", action="store_true",
                    help="walk on the shipped gait alone (the paper's setup) instead of "
-                        "switching among the shipped gaits (0.425/0.38/0.36 m) by rollouts "
-                        "at each step start (agents.gait_library; the default unless "
-                        "--gait or --uncertainty is given)")
-    r.add_argument("--physics", choices=["hybrid", "mujoco"], default="hybrid")
-    r.add_argument("--backend", default=None, help="QP backend (default: daqp)")
-    r.add_argument("--json", default=None)
-    r.add_argument("--figures", default=None, help="write Fig. 3 / Fig. 4 here")
-    r.add_argument("--quiet", action="store_true")
+                        "switching among the shipped gaits by rollouts at each step start")
+    r.add_argument("--physics", choices=PHYSICS, default="hybrid", help="physics backend")
+    r.add_argument("--backend", choices=available_backends(), default=DEFAULT_BACKEND,
+                   help="QP backend")
+    r.add_argument("--json", default=None, help="write the report here")
+    r.add_argument("--figures", default=None, help="write Fig. 3 / Fig. 4 into this folder")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_reproduce)
 
-    w = sub.add_parser("sweep", help="reproduce over payloads, controllers and physics "
-                                     "(a markdown table)")
-    w.add_argument("--payloads", default="0,5,10,15,20", help="comma-separated kg")
-    w.add_argument("--controllers", default="robust,nominal")
-    w.add_argument("--physics", default="hybrid", help="hybrid, mujoco or both (comma)")
+    w = sub.add_parser("sweep", help="reproduce over payloads, controllers and physics",
+                       formatter_class=Formatter)
+    w.add_argument("--payloads", type=number_list(0.0), default=[0.0, 5.0, 10.0, 15.0, 20.0],
+                   metavar="KG,KG,...", help="true payloads, kg")
+    w.add_argument("--controllers", type=choice_list(CONTROLLERS),
+                   default=("robust", "nominal"), metavar="robust,nominal",
+                   help="controllers")
+    w.add_argument("--physics", type=choice_list(PHYSICS), default=("hybrid",),
+                   metavar="hybrid,mujoco", help="physics backends")
     w.add_argument("--single-gait", action="store_true", help="the shipped gait alone")
-    w.add_argument("--steps", type=int, default=10)
-    w.add_argument("--workers", type=int, default=1, help="processes")
+    w.add_argument("--steps", type=integer(1), default=10, help="stones per run")
+    w.add_argument("--workers", type=integer(1), default=1, help="processes")
     w.add_argument("--json", default=None, help="write every report here")
     w.set_defaults(func=cmd_sweep)
 
-    e = sub.add_parser("evaluate", help="compare agents on the same seeded episodes")
+    e = sub.add_parser("evaluate", help="compare agents on the same seeded episodes",
+                       formatter_class=Formatter)
     e.add_argument("--agents", default="hzd,hzd-nominal",
-                   help="comma-separated: hzd, hzd-nominal, ppo (the shipped policy), "
-                        "ppo:PATH, sac:PATH")
-    e.add_argument("--filter", type=on_off_list, default=("on", "off"), metavar="on,off")
-    e.add_argument("--payloads", type=payload_range, default=(0.0, 15.0), metavar="LO:HI",
-                   help="payload range, kg (sampled per episode)")
-    e.add_argument("--episodes", type=int, default=10)
-    e.add_argument("--scenario", choices=["random", "paper", "static"], default="random")
-    e.add_argument("--stones", type=int, default=10, help="stones per episode")
+                   help="comma-separated: hzd, hzd-nominal, random, bang-bang, ppo (the "
+                        "shipped policy), ppo:PATH, sac:PATH")
+    e.add_argument("--filter", type=choice_list(("on", "off")), default=("on", "off"),
+                   metavar="on,off", help="with and/or without the safety filter")
+    e.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
+                   metavar="LO:HI", help="payload range, kg (sampled per episode)")
+    e.add_argument("--episodes", type=integer(1), default=10, help="episodes per agent")
+    e.add_argument("--scenario", choices=SCENARIOS, default="random", help="stone scenario")
+    e.add_argument("--n-stones", type=integer(1), default=10, help="stones per episode")
     e.add_argument("--seed", type=int, default=0, help="master seed of the episode seeds")
-    e.add_argument("--workers", type=int, default=1, help="parallel episodes")
-    e.add_argument("--backend", choices=["local", "ray"], default="local")
+    e.add_argument("--workers", type=integer(1), default=1, help="parallel episodes")
+    e.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="where the episodes run")
     e.add_argument("--address", default=None, help="Ray cluster address (default: local)")
-    e.add_argument("--physics", choices=["hybrid", "mujoco"], default="hybrid")
-    e.add_argument("--max-seconds", type=float, default=20.0,
+    e.add_argument("--physics", type=choice_list(PHYSICS), default=("hybrid",),
+                   metavar="hybrid,mujoco", help="physics backends")
+    e.add_argument("--max-seconds", type=number(0.0, strict=True), default=20.0,
                    help="episode time limit, simulated s")
     e.add_argument("--json", default=None, help="write the table and the episodes here")
     e.add_argument("--csv", default=None, help="write the table here")
     e.add_argument("--plots", default=None, help="write the figures into this folder")
-    e.add_argument("--quiet", action="store_true")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_evaluate)
 
-    v = sub.add_parser("render", help="render an episode to a video file")
-    v.add_argument("--out", default="walk.mp4")
-    v.add_argument("--agent", default="hzd", help="hzd (robust) or hzd-nominal")
-    v.add_argument("--physics", choices=["hybrid", "mujoco"], default="mujoco")
-    v.add_argument("--payload", type=float, default=0.0)
-    v.add_argument("--seconds", type=float, default=5.0)
-    v.add_argument("--fps", type=float, default=30.0)
-    v.add_argument("--width", type=int, default=480)
-    v.add_argument("--height", type=int, default=360)
-    v.add_argument("--seed", type=int, default=0)
+    v = sub.add_parser("render", help="render an episode to a video file",
+                       formatter_class=Formatter,
+                       description="Headless: MUJOCO_GL=egl is used when no display is "
+                                   "set.")
+    v.add_argument("--out", default="walk.mp4", help="video file (.mp4 or .gif)")
+    v.add_argument("--agent", default="hzd",
+                   help="an agent spec, as in evaluate (hzd, hzd-nominal, ppo, ...)")
+    v.add_argument("--physics", choices=PHYSICS, default="mujoco", help="physics backend")
+    v.add_argument("--payload", type=number(0.0), default=0.0, help="torso payload, kg")
+    v.add_argument("--seconds", type=number(0.0, strict=True), default=5.0,
+                   help="simulated time, s")
+    v.add_argument("--fps", type=number(0.0, 1000.0, strict=True), default=30.0,
+                   help="frames per second of the video")
+    v.add_argument("--width", type=integer(16, 4096), default=480, help="pixels")
+    v.add_argument("--height", type=integer(16, 4096), default=360, help="pixels")
+    v.add_argument("--seed", type=int, default=0, help="reset seed")
     v.set_defaults(func=cmd_render)

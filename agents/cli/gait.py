@@ -8,7 +8,17 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.cli.common import payload_range, table, write_json
+from agents.cli.common import (
+    Formatter,
+    existing_file,
+    integer,
+    number,
+    number_range,
+    payload_range,
+    write_json,
+)
+from agents.experiments.tables import format_table
+from safety_filter.rabbit import BOUNDS
 
 
 def cmd_gait_optimize(args: argparse.Namespace) -> int:
@@ -22,7 +32,7 @@ def cmd_gait_optimize(args: argparse.Namespace) -> int:
                                    ("max_torque", args.max_torque)) if v is not None}
     for key, value in (("step_length", args.step_length), ("speed", args.speed)):
         if value is not None:
-            overrides[key] = tuple(float(v) for v in value.split(":"))
+            overrides[key] = value
     spec = GaitSpec(degree=args.degree, max_iter=args.max_iter, **overrides)
     x0 = None
     if args.start_from:
@@ -83,7 +93,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from safety_filter.rabbit import calibrate
     from stepstone_gym.gait import load_gait
 
-    unc = calibrate(payload_range=(args.payload_min, args.payload_max),
+    unc = calibrate(payload_range=args.payload_range,
                     payload_x_range=(-args.payload_x, args.payload_x), n_states=args.samples,
                     margin=args.margin, seed=args.seed,
                     gait=load_gait(args.gait) if args.gait else None)
@@ -103,10 +113,10 @@ def cmd_check_bounds(args: argparse.Namespace) -> int:
     from safety_filter.certify import check_bounds
 
     report = check_bounds(samples=args.samples, seed=args.seed,
-                          payload_range=args.payloads, bounds=args.bounds)
+                          payload_range=args.payload_range, bounds=args.bounds)
     rows = [{"row": name, **figures} for name, figures in report["by_row"].items()]
     rows += [{"row": f"[{name}]", **figures} for name, figures in report["by_source"].items()]
-    print(table(rows, [("row", "row", "s"), ("rows_checked", "checked", "d"),
+    print(format_table(rows, [("row", "row", "s"), ("rows_checked", "checked", "d"),
                        ("exceedances", "exceeded", "d"), ("max_exceedance", "max rel.", ".2e")]))
     print(f"\n{report['bounds']} bounds, payloads {report['payload_range_kg']} kg: "
           f"{report['exceedances']} of {report['rows_checked']} rows exceeded their bound "
@@ -117,47 +127,65 @@ def cmd_check_bounds(args: argparse.Namespace) -> int:
 
 
 def add_subcommands(sub: argparse._SubParsersAction) -> None:
-    """Add the gait and calibration subcommands to the ``stepstone`` parser."""
-    g = sub.add_parser("gait", help="design or verify the periodic HZD gait")
+    """Add the gait and bounds subcommands to the ``stepstone`` parser."""
+    g = sub.add_parser("gait", help="design or verify the periodic HZD gait",
+                       formatter_class=Formatter)
     gsub = g.add_subparsers(dest="gait_command", required=True)
-    o = gsub.add_parser("optimize", help="optimize the gait and save it")
-    o.add_argument("--out", default="gait.json")
-    o.add_argument("--degree", type=int, default=5)
-    o.add_argument("--max-iter", type=int, default=200)
-    o.add_argument("--step-length", default=None, help="LO:HI, m")
-    o.add_argument("--speed", default=None, help="LO:HI, m/s")
-    o.add_argument("--max-F-over-N", dest="max_F_over_N", type=float, default=None)
-    o.add_argument("--min-N-over-mg", dest="min_N_over_mg", type=float, default=None)
-    o.add_argument("--max-torque", type=float, default=None, help="N m")
-    o.add_argument("--start-from", default=None,
+    o = gsub.add_parser("optimize", help="optimize the gait and save it",
+                        formatter_class=Formatter)
+    o.add_argument("--out", default="gait.json", help="gait JSON to write")
+    o.add_argument("--degree", type=integer(3, 10), default=5, help="Bezier degree")
+    o.add_argument("--max-iter", type=integer(1), default=200, help="SLSQP iterations")
+    o.add_argument("--step-length", type=number_range(0.0), default=None, metavar="LO:HI",
+                   help="step length range, m (default: the design's)")
+    o.add_argument("--speed", type=number_range(0.0), default=None, metavar="LO:HI",
+                   help="speed range, m/s (default: the design's)")
+    o.add_argument("--max-F-over-N", dest="max_F_over_N", type=number(0.0, strict=True),
+                   default=None,
+                   help="largest |F/N| along the orbit (default: the design's)")
+    o.add_argument("--min-N-over-mg", dest="min_N_over_mg", type=number(0.0), default=None,
+                   help="smallest N/(m g) along the orbit (default: the design's)")
+    o.add_argument("--max-torque", type=number(0.0, strict=True), default=None,
+                   help="largest |u| along the orbit, N m (default: the design's)")
+    o.add_argument("--start-from", type=existing_file, default=None,
                    help="gait JSON whose decision vector starts the optimization")
-    o.add_argument("--quiet", action="store_true")
+    o.add_argument("--quiet", action="store_true", help="no optimizer output")
     o.set_defaults(func=cmd_gait_optimize)
-    v = gsub.add_parser("verify", help="closed-loop verification of a gait")
-    v.add_argument("--gait", default=None, help="gait JSON (default: the shipped gait)")
-    v.add_argument("--warmup", type=int, default=30, help="steps to the closed-loop fixed point")
-    v.add_argument("--json", default=None)
+    v = gsub.add_parser("verify", help="closed-loop verification of a gait",
+                        formatter_class=Formatter,
+                        description="Exit code 1: the closed-loop orbit is not stable.")
+    v.add_argument("--gait", type=existing_file, default=None,
+                   help="gait JSON (default: the shipped gait)")
+    v.add_argument("--warmup", type=integer(1), default=30,
+                   help="steps to the closed-loop fixed point")
+    v.add_argument("--json", default=None, help="write the report here")
     v.add_argument("--store", action="store_true",
                    help="write the verification (closed-loop fixed point) into the gait file")
     v.set_defaults(func=cmd_gait_verify)
 
-    c = sub.add_parser("calibrate", help="uncertainty bounds from the model")
-    c.add_argument("--payload-min", type=float, default=0.0)
-    c.add_argument("--payload-max", type=float, default=15.0)
-    c.add_argument("--payload-x", type=float, default=0.0,
+    c = sub.add_parser("calibrate", help="calibrated (sampled) uncertainty bounds",
+                       formatter_class=Formatter)
+    c.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
+                   metavar="LO:HI", help="payload range, kg")
+    c.add_argument("--payload-x", type=number(0.0), default=0.0,
                    help="payload x offset range +/- this, m")
-    c.add_argument("--samples", type=int, default=8000)
-    c.add_argument("--margin", type=float, default=0.1)
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--gait", default=None, help="gait JSON whose tube is sampled")
-    c.add_argument("--out", default="rabbit_uncertainty.json")
+    c.add_argument("--samples", type=integer(1), default=8000, help="sampled states")
+    c.add_argument("--margin", type=number(0.0), default=0.1,
+                   help="relative widening of the boxes")
+    c.add_argument("--seed", type=int, default=0, help="sampling seed")
+    c.add_argument("--gait", type=existing_file, default=None,
+                   help="gait JSON whose tube is sampled (default: the shipped gait)")
+    c.add_argument("--out", default="rabbit_uncertainty.json", help="bounds JSON to write")
     c.set_defaults(func=cmd_calibrate)
 
-    k = sub.add_parser("check-bounds", help="try to break the robust rows' bounds (sampling)")
-    k.add_argument("--samples", type=int, default=10000, help="(state, payload, mu) samples")
-    k.add_argument("--seed", type=int, default=0)
-    k.add_argument("--payloads", type=payload_range, default=(0.0, 15.0), metavar="LO:HI",
-                   help="the declared payload set, kg")
-    k.add_argument("--bounds", choices=["certified", "calibrated"], default="certified")
+    k = sub.add_parser("check-bounds", help="try to break the robust rows' bounds (sampling)",
+                       formatter_class=Formatter,
+                       description="Exit code 1: some bound was exceeded.")
+    k.add_argument("--samples", type=integer(1), default=10000,
+                   help="(state, payload, mu) samples")
+    k.add_argument("--seed", type=int, default=0, help="sampling seed")
+    k.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
+                   metavar="LO:HI", help="the declared payload set, kg")
+    k.add_argument("--bounds", choices=BOUNDS, default="certified", help="which bounds")
     k.add_argument("--json", default=None, help="write the report here")
     k.set_defaults(func=cmd_check_bounds)

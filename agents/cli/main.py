@@ -9,15 +9,22 @@ from __future__ import annotations
 import argparse
 import sys
 
+import stepstone_gym
 from agents.cli import experiments, gait, training
+from agents.cli.common import Formatter, Parser
 
 DESCRIPTION = ("RABBIT on moving stepping stones: the paper's experiment, agent "
-               "evaluation, gait design, uncertainty calibration and training.")
+               "evaluation, gait design, uncertainty bounds and training.")
+EXIT_CODES = ("exit codes: 0 done; 1 ran, and a constraint was violated or a walk failed; "
+              "2 bad input (one line on stderr).")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``stepstone``."""
-    parser = argparse.ArgumentParser(prog="stepstone", description=DESCRIPTION)
+    parser = Parser(prog="stepstone", description=DESCRIPTION, formatter_class=Formatter,
+                    epilog=EXIT_CODES)
+    parser.add_argument("--version", action="version",
+                        version=f"%(prog)s {stepstone_gym.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for group in (experiments, gait, training):
         group.add_subcommands(sub)
@@ -25,9 +32,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``stepstone`` command."""
-    args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    """Entry point of the ``stepstone`` command: 0 done, 1 ran and failed, 2 bad input.
+
+    Bad values are caught by the argument types (argparse's one-line error, exit 2); a
+    value that only the library can judge (a malformed stones file, an infeasible
+    setting) is reported the same way, in one line, without a traceback.
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, OSError) as err:
+        parser.exit(2, f"{parser.prog} {args.command}: error: {err}\n")
 
 
 if __name__ == "__main__":

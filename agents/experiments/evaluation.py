@@ -52,6 +52,7 @@ from tqdm import tqdm
 
 from agents.envs import make_env
 from agents.experiments.runner import run_episode
+from agents.experiments.tables import format_table
 from agents.factory import check_agent_spec, make_agent
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.model import GRAVITY
@@ -153,7 +154,8 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         errors.append(float(0.5 * (l_max - l_min) - td.margin))
     return {
         "agent": task.agent, "filter": "on" if task.filter_on else "off",
-        "episode": task.episode, "seed": task.seed, "payload_kg": float(base.payload_kg),
+        "physics": task.physics, "episode": task.episode, "seed": task.seed,
+        "payload_kg": float(base.payload_kg),
         "start_window_m": [float(v) for v in log.windows[0]] if ticks else None,
         "success": bool(log.success),
         "termination": log.termination or (None if log.success else "timeout"),
@@ -214,8 +216,8 @@ def _run_ray(tasks: Sequence[EpisodeTask], workers: int,
             ray.shutdown()
 
 
-def _short(spec: str) -> str:
-    """A plot label for an agent spec: a learned policy's file name without its folder."""
+def short_name(spec: str) -> str:
+    """A label for an agent spec: a learned policy's file name without its folder."""
     algo, sep, path = spec.partition(":")
     return f"{algo}:{Path(path).name}" if sep else spec
 
@@ -228,13 +230,19 @@ def _ci95(values: Sequence[float]) -> float | None:
     return float(stats.t.ppf(0.975, n - 1) * np.std(values, ddof=1) / math.sqrt(n))
 
 
+def _config(record: dict[str, Any]) -> tuple[str, str, str]:
+    """The configuration of an episode record: (agent, filter, physics)."""
+    return record["agent"], record["filter"], record.get("physics", "hybrid")
+
+
 def summarize(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per-(agent, filter) rows: each metric's mean over episodes and its 95 % CI."""
-    configs = list(dict.fromkeys((r["agent"], r["filter"]) for r in records))
+    """Per-(agent, filter, physics) rows: each metric's mean over episodes and its 95 % CI."""
+    configs = list(dict.fromkeys(_config(r) for r in records))
     rows = []
-    for agent, mode in configs:
-        eps = [r for r in records if (r["agent"], r["filter"]) == (agent, mode)]
-        row: dict[str, Any] = {"agent": agent, "filter": mode, "episodes": len(eps),
+    for agent, mode, physics in configs:
+        eps = [r for r in records if _config(r) == (agent, mode, physics)]
+        row: dict[str, Any] = {"agent": agent, "filter": mode, "physics": physics,
+                               "episodes": len(eps),
                                "terminations": dict(Counter(r["termination"] or "success"
                                                             for r in eps))}
         for key, _, _ in METRICS:
@@ -264,18 +272,25 @@ class Evaluation:
     records: tuple[dict[str, Any], ...]
     table: tuple[dict[str, Any], ...]
 
-    def format_table(self) -> str:
-        """The table as fixed-width text."""
-        columns = [("agent", "agent", "s"), ("filter", "filter", "s"),
-                   ("episodes", "n", "d"), *METRICS]
-        widths = [max(len(h), 6, *(len(str(r[k])) for r in self.table)) if f == "s"
-                  else max(len(h), 6) for k, h, f in columns]
-        lines = ["  ".join(f"{h:>{w}}" for (_, h, _), w in zip(columns, widths, strict=True))]
-        lines.append("-" * len(lines[0]))
+    def format_table(self, markdown: bool = False) -> str:
+        """The table as fixed-width text (or markdown), with the 95 % half widths.
+
+        "steps" is the mean number of stones landed on per episode.
+        """
+        rows = []
         for row in self.table:
-            cells = ["-" if row[k] is None else format(row[k], f) for k, _, f in columns]
-            lines.append("  ".join(f"{c:>{w}}" for c, w in zip(cells, widths, strict=True)))
-        return "\n".join(lines)
+            cells = {"agent": short_name(row["agent"]), "filter": row["filter"],
+                     "physics": row.get("physics", "hybrid"), "episodes": row["episodes"]}
+            for key, _, fmt in METRICS:
+                mean, half = row[key], row[f"{key}_ci95"]
+                cells[key] = None if mean is None else (
+                    format(mean, fmt) + ("" if half is None or key == "landing_error_max_m"
+                                         else f"±{half:{fmt}}"))
+            rows.append(cells)
+        columns = [("agent", "agent", "s"), ("filter", "filter", "s"),
+                   ("physics", "physics", "s"), ("episodes", "n", "d"),
+                   *((key, header, "s") for key, header, _ in METRICS)]
+        return format_table(rows, columns, markdown)
 
     def write_json(self, path: str | Path) -> Path:
         """Write settings, table and records as JSON; return the path."""
@@ -300,7 +315,8 @@ class Evaluation:
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        labels = [f"{_short(r['agent'])}\nfilter {r['filter']}" for r in self.table]
+        labels = [f"{short_name(r['agent'])}\nfilter {r['filter']}\n{r['physics']}"
+                  for r in self.table]
         paths = []
         for key, header, _ in METRICS:
             means = [np.nan if r[key] is None else r[key] for r in self.table]
@@ -318,12 +334,17 @@ class Evaluation:
         fig = Figure(figsize=(7.0, 4.2))
         ax = fig.subplots()
         for row in self.table:
-            eps = [r for r in self.records if (r["agent"], r["filter"]) ==
-                   (row["agent"], row["filter"])]
+            eps = [r for r in self.records if _config(r) == _config(row)]
             x = [r["payload_kg"] for r in eps for _ in r["landing_errors_m"]]
             y = [e for r in eps for e in r["landing_errors_m"]]
             ax.scatter(x, y, s=10, alpha=0.6,
-                       label=f"{_short(row['agent'])} filter {row['filter']}")
+                       label=f"{short_name(row['agent'])} filter {row['filter']} "
+                             f"{row['physics']}")
+        half = max((0.5 * (r["start_window_m"][1] - r["start_window_m"][0])
+                    for r in self.records if r["start_window_m"]), default=None)
+        if half is not None:  # inside the window: below the stones' half width
+            ax.axhspan(0.0, half, color="tab:green", alpha=0.12, zorder=0,
+                       label=f"inside the window (half width {100 * half:.1f} cm)")
         ax.set(xlabel="payload (kg)", ylabel="|landing - window centre| (m)",
                title="landing error vs payload")
         ax.legend(fontsize=8)
@@ -340,7 +361,7 @@ def evaluate(
     episodes: int = 10,
     scenario: str = "random",
     seed: int = 0,
-    physics: str = "hybrid",
+    physics: str | Sequence[str] = "hybrid",
     workers: int = 1,
     backend: str = "local",
     address: str | None = None,
@@ -358,7 +379,7 @@ def evaluate(
         episodes: episodes per configuration.
         scenario: "random", "paper" or "static".
         seed: master seed of the episode seeds.
-        physics: "hybrid" or "mujoco".
+        physics: "hybrid" and/or "mujoco" (one name or a sequence).
         workers: parallel episodes (1: in this process).
         backend: "local" (process pool) or "ray" (``ray.init(address)``; a local Ray
             instance with ``workers`` CPUs when ``address`` is None).
@@ -382,11 +403,12 @@ def evaluate(
     for spec in agents:  # fail here, not in a worker: a missing file or package
         make_agent(spec)
     seeds = episode_seeds(seed, episodes)
-    configs = [(a, m) for a in agents for m in filter_modes]
+    physics = (physics,) if isinstance(physics, str) else tuple(physics)
+    configs = [(a, m, ph) for ph in physics for a in agents for m in filter_modes]
     tasks = [EpisodeTask(agent=a, filter_on=m == "on", episode=i, seed=s, scenario=scenario,
-                         physics=physics, payload_range=(float(payloads[0]), float(payloads[1])),
+                         physics=ph, payload_range=(float(payloads[0]), float(payloads[1])),
                          n_stones=n_stones, max_seconds=float(max_seconds))
-             for i, s in enumerate(seeds) for a, m in configs]
+             for i, s in enumerate(seeds) for a, m, ph in configs]
     start = time.perf_counter()
     results = (_run_ray(tasks, workers, address) if backend == "ray"
                else _run_local(tasks, workers))
@@ -396,11 +418,11 @@ def evaluate(
             records.append(record)
             bar.update(1)
     order = {c: k for k, c in enumerate(configs)}
-    records.sort(key=lambda r: (order[(r["agent"], r["filter"])], r["episode"]))
+    records.sort(key=lambda r: (order[_config(r)], r["episode"]))
     settings = {
         "agents": list(agents), "filter_modes": list(filter_modes),
         "payload_range_kg": list(payloads), "episodes": episodes, "scenario": scenario,
-        "seed": seed, "episode_seeds": seeds, "physics": physics, "n_stones": n_stones,
+        "seed": seed, "episode_seeds": seeds, "physics": list(physics), "n_stones": n_stones,
         "max_seconds": max_seconds, "workers": workers, "backend": backend,
         "cost_of_transport": COT_FORMULA, "wall_s": time.perf_counter() - start,
     }

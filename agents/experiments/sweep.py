@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 
 from agents.experiments.reproduce import ReproduceSettings, reproduce, summary_cell
+from agents.experiments.tables import format_table
 
 
 def _sweep_one(job: tuple[ReproduceSettings, str]) -> dict:
@@ -58,14 +59,18 @@ def sweep_table(reports: Sequence[dict]) -> str:
     gait_cols = [c for c in columns
                  if c[0] == "robust" and any("gait_choices" in by.get((*c, p), {})
                                              for p in payloads)]
-    head = ["payload"] + [f"{c}, {ph}" for c, ph in columns] + \
-        [f"gaits, {c} {ph}" for c, ph in gait_cols]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    table_columns = [("payload", "payload", "s")]
+    table_columns += [(f"{c}, {ph}", f"{c}, {ph}", "s") for c, ph in columns]
+    table_columns += [(f"gaits, {c} {ph}", f"gaits, {c} {ph}", "s") for c, ph in gait_cols]
+    rows = []
     for p in payloads:
-        cells = [f"{p:g} kg"] + [summary_cell(by[(*c, p)]) for c in columns]
-        cells += [" ".join(map(str, by[(*c, p)].get("gait_choices", []))) for c in gait_cols]
-        lines.append("| " + " | ".join(cells) + " |")
-    lines.append("")
+        row = {"payload": f"{p:g} kg"}
+        row.update({f"{c}, {ph}": summary_cell(by[(c, ph, p)]) for c, ph in columns})
+        row.update({f"gaits, {c} {ph}": " ".join(map(str, by[(c, ph, p)].get("gait_choices",
+                                                                              [])))
+                    for c, ph in gait_cols})
+        rows.append(row)
+    lines = [format_table(rows, table_columns, markdown=True), ""]
     for c, ph in columns:
         ok = [p for p in payloads
               if by[(c, ph, p)]["violating_ticks"] == 0 and by[(c, ph, p)]["failure"] is None]

@@ -85,3 +85,7 @@ class TrainConfig:
         if "payload_range" in kw:
             kw["payload_range"] = tuple(kw["payload_range"])
         return cls(**kw)
+
+    def policy_kwargs(self) -> dict[str, Any]:
+        """The SB3 policy's architecture (training and loading build the same network)."""
+        return {"net_arch": [64, 64], "log_std_init": self.log_std_init}

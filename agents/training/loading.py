@@ -1,12 +1,26 @@
-"""Loading a saved policy as a :class:`~agents.learned.LearnedAgent`."""
+"""Loading a saved policy as a :class:`~agents.learned.LearnedAgent`, without unpickling.
+
+An SB3 ``.zip`` holds the network's weights (``policy.pth``, torch tensors) and a
+``data`` entry of pickled Python objects; ``PPO.load`` unpickles the latter, so a
+crafted file runs code on load. Here the model is built from the JSON sidecar's
+settings (algorithm, architecture) and the environment's spaces, and only the weights
+are read (``set_parameters``: ``torch.load(weights_only=True)``, the ``data`` entry
+is never opened).
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
 
 from agents.learned import LearnedAgent
 from agents.training.config import ALGOS, TrainConfig
+from stepstone_gym import robot
+from stepstone_gym.observation import ObservationLayout
 
 SHIPPED_POLICY = Path(__file__).parent.parent / "data" / "ppo_residual.zip"
 
@@ -15,7 +29,8 @@ def load_agent(spec: str) -> LearnedAgent:
     """Load a trained policy: ``"ppo:PATH"``, ``"sac:PATH"`` or ``"ppo"`` (the shipped one).
 
     PATH is the SB3 ``.zip``; its ``.json`` sidecar (written by :func:`train`) gives the
-    mode, action repeat, residual scale and HZD kind.
+    mode, action repeat, residual scale, HZD kind and network. Only the weights are read
+    from the zip (see the module docstring).
 
     Raises:
         ValueError: for an unknown algorithm, or a sidecar of another algorithm.
@@ -33,5 +48,29 @@ def load_agent(spec: str) -> LearnedAgent:
     config = TrainConfig.from_dict(json.loads(sidecar.read_text()))
     if config.algo != algo:
         raise ValueError(f"{model_path} was trained with {config.algo!r}, not {algo!r}")
-    model = (PPO if algo == "ppo" else SAC).load(model_path, device="cpu")
+    env = _SpacesOnly()
+    if algo == "ppo":
+        model = PPO("MlpPolicy", env, policy_kwargs=config.policy_kwargs(), device="cpu")
+    else:
+        model = SAC("MlpPolicy", env, policy_kwargs=config.policy_kwargs(), buffer_size=1,
+                    device="cpu")
+    model.set_parameters(str(model_path), exact_match=True, device="cpu")
     return LearnedAgent(model, config)
+
+
+class _SpacesOnly(gymnasium.Env):
+    """The training stack's spaces, to build a model around loaded weights (never run)."""
+
+    def __init__(self) -> None:
+        layout = ObservationLayout()
+        self.observation_space = gymnasium.spaces.Box(layout.low, layout.high,
+                                                      dtype=np.float64)
+        self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (robot.NU,), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> Any:
+        """Not used: the model is never trained here."""
+        raise NotImplementedError
+
+    def step(self, action: Any) -> Any:
+        """Not used: the model is never trained here."""
+        raise NotImplementedError

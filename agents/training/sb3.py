@@ -167,7 +167,7 @@ def train(
     vec_env = make_vec_env(make_training_env, n_envs=cfg.n_envs, seed=cfg.seed,
                            env_kwargs=env_kwargs,
                            vec_env_cls=SubprocVecEnv if cfg.n_envs > 1 else DummyVecEnv)
-    policy_kwargs = {"net_arch": [64, 64], "log_std_init": cfg.log_std_init}
+    policy_kwargs = cfg.policy_kwargs()
     common = {"learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "seed": cfg.seed,
               "tensorboard_log": str(logs / "tensorboard"), "verbose": 0}
     if cfg.algo == "ppo":

@@ -9,13 +9,14 @@ field is in the environment's docstring (section "Arguments").
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
 from stepstone_gym.envs.world import PHYSICS_TIMESTEP
 from stepstone_gym.gait import Gait
 from stepstone_gym.rendering import RENDER_MODES
-from stepstone_gym.stones import RandomStoneConfig, StoneSequence, paper_stones
+from stepstone_gym.stones import RandomStoneConfig, StoneSequence, StoneSpecError, paper_stones
 from stepstone_gym.validation import (
     check_choice,
     check_int,
@@ -43,7 +44,7 @@ class EnvConfig:
     physics: str = "mujoco"
     scenario: str = "paper"
     n_stones: int | None = 10
-    stones: StoneSequence | None = None
+    stones: StoneSequence | str | Mapping[str, Any] | None = None
     random_stone_config: RandomStoneConfig | None = None
     payload_range: tuple[float, float] = (0.0, 15.0)
     payload_offset_range: tuple[float, float] = (0.0, 0.0)
@@ -65,8 +66,13 @@ class EnvConfig:
     def __post_init__(self) -> None:
         check_choice("physics", self.physics, PHYSICS)
         check_choice("scenario", self.scenario, SCENARIOS)
-        for name, cls in (("gait", Gait), ("stones", StoneSequence),
-                          ("random_stone_config", RandomStoneConfig)):
+        if self.stones is not None:
+            # A path, the JSON mapping or the dataclass fields (EnvSpec.to_json) too.
+            try:
+                self._set("stones", StoneSequence.coerce(self.stones))
+            except StoneSpecError as err:
+                raise ValueError(f"stones: {err}") from None
+        for name, cls in (("gait", Gait), ("random_stone_config", RandomStoneConfig)):
             value = getattr(self, name)
             if value is not None and not isinstance(value, cls):
                 raise ValueError(f"{name} must be a {cls.__name__} or None, "

@@ -109,7 +109,7 @@ def test_ray_backend_gives_the_local_results():
 
 def test_cli_evaluate_writes_json_and_csv(tmp_path, capsys):
     code = main(["evaluate", "--agents", "hzd", "--filter", "off", "--episodes", "1",
-                 "--max-seconds", "0.2", "--scenario", "paper", "--payloads", "5:5",
+                 "--max-seconds", "0.2", "--scenario", "paper", "--payload-range", "5:5",
                  "--json", str(tmp_path / "e.json"), "--csv", str(tmp_path / "e.csv"),
                  "--quiet"])
     assert code == 0

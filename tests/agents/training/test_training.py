@@ -164,3 +164,45 @@ def test_shipped_policy_loads_and_predicts():
     assert action.shape == (4,) and np.all(np.abs(action) <= 1.0)
     with pytest.raises(ValueError, match="trained with 'ppo'"):
         load_agent(f"sac:{SHIPPED_POLICY}")
+
+
+class _PlantsAFile:
+    """Unpickling this writes a file: what a crafted policy zip can do on PPO.load."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def test_a_crafted_policy_file_runs_no_code_on_load(tmp_path):
+    """The loader reads the weights only: a pickled object in the zip is never opened."""
+    import base64
+    import pickle
+    import shutil
+    import zipfile
+
+    marker = tmp_path / "planted.txt"
+    crafted = tmp_path / "ppo_residual.zip"
+    with zipfile.ZipFile(SHIPPED_POLICY) as src, zipfile.ZipFile(crafted, "w") as dst:
+        for item in src.infolist():
+            payload = src.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(payload)
+                data["planted"] = {":type:": "<class 'object'>", ":serialized:": base64.b64encode(
+                    pickle.dumps(_PlantsAFile(marker))).decode()}
+                payload = json.dumps(data).encode()
+            dst.writestr(item, payload)
+    shutil.copy(SHIPPED_POLICY.with_suffix(".json"), crafted.with_suffix(".json"))
+    agent = load_agent(f"ppo:{crafted}")
+    assert not marker.exists()
+    from stable_baselines3 import PPO
+
+    PPO.load(crafted, device="cpu")  # the unpickling loader: the crafted file does act
+    assert marker.exists()
+    shipped = load_agent("ppo")
+    obs = np.zeros(24)
+    obs[10] = 0.76  # a hip height: the decode is irrelevant, the network's output is not
+    np.testing.assert_array_equal(agent.model.predict(obs, deterministic=True)[0],
+                                  shipped.model.predict(obs, deterministic=True)[0])
