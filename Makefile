@@ -4,23 +4,31 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test demo bench lint install clean train evaluate
+.PHONY: test test-quick demo bench lint install clean train evaluate
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
-# torch is pinned first: that CPU wheel is on this machine's disk, while a loose torch
-# requirement (stable-baselines3 asks for one) would pull a multi-GB CUDA build.
-$(STAMP): $(BIN)/python pyproject.toml
-	$(BIN)/pip install -q "torch==2.13.0"
-	$(BIN)/pip install -q -e ".[dev,rl,video,ray]"
+# torch is pinned first, from PyTorch's CPU index where this machine's local CPU wheel is
+# missing: a loose torch requirement (stable-baselines3 asks for one) would pull a
+# multi-GB CUDA build from PyPI. constraints.txt pins what the shipped results need.
+$(STAMP): $(BIN)/python pyproject.toml constraints.txt
+	$(BIN)/pip install -q -c constraints.txt "torch==2.13.0" \
+		--extra-index-url https://download.pytorch.org/whl/cpu --timeout 10 --retries 1
+	$(BIN)/pip install -q -c constraints.txt -e ".[dev,rl,video,ray]"
+	@echo "compiling kernels (first run only, cached in __pycache__)"
+	$(BIN)/python -m benchmarks.warm
 	touch $(STAMP)
 
 install: $(STAMP)
 
 test: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q
+
+# The suite without the tests marked slow (gait optimization, long campaigns).
+test-quick: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -m "not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

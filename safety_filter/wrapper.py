@@ -138,12 +138,19 @@ class FilterConfig:
             torques in N m. Equal weights (default) return the torque nearest to
             ``u_des`` in the Euclidean norm: all four actuators are alike (150 N m), so
             no joint's intent is cheaper to override than another's.
-        tube_level: ``c``, the level of the backup's RES-CLF below which the policy may
-            drive the outputs away faster than the backup would (invariant mode). With
-            the default time scale ``epsilon = 0.05 s``, ``V = 1`` is an output error of
-            about 0.04 rad or an output rate error of about 1.4 rad/s alone; the
-            backup's own walk on the paper's stones has a median ``V`` of 0.4-2.9 (0 and
-            15 kg) and peaks near 100 where the footstep rows bend its outputs.
+        tube_level: ``c``, the level of the backup's RES-CLF at which the policy's
+            authority ends (invariant mode): the applied torque may differ from the
+            backup's by up to ``tube_torque (1 - V / c)`` per joint. With the default
+            time scale ``epsilon = 0.05 s``, ``V = 0.5`` is an output error of about
+            0.03 rad or an output rate error of about 1 rad/s alone; the backup's own
+            walk on the paper's stones has a median ``V`` of 0.4-2.9 (0 and 15 kg) and
+            peaks near 100 where the footstep rows bend its outputs. With ``c = 1``, 3 of
+            300 filtered episodes (random, bang-bang and learned policies, paper stones,
+            0-15 kg) slipped in the step after one where the policy's early deviation left
+            the backup a post-impact state it could not hold; ``c = 0.5`` is measured on
+            fresh seeds in the README.
+        tube_torque: the policy's largest deviation from the backup's torque at
+            ``V = 0``, N m per joint (150: the actuators' range).
         tube_rate: ``alpha``, 1/s: how fast ``V`` may rise above the backup's rate below
             ``c``; the default is the RES-CLF's own rate ``lambda`` at ``epsilon``.
         stability: pointwise mode only. ``"off"``: safety constraints only, so a safe
@@ -187,7 +194,7 @@ class FilterConfig:
 
     mode: Literal["invariant", "pointwise"] = "invariant"
     weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
-    tube_level: float = 1.0
+    tube_level: float = 0.5
     tube_torque: float = robot.U_MAX
     stability: Literal["off", "soft"] = "off"
     epsilon: float = 0.05

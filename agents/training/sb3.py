@@ -66,10 +66,9 @@ def make_training_env(
     return env
 
 
-def _callbacks(config: TrainConfig, log_dir: Path, progress: bool) -> list[Any]:
-    """SB3 callbacks: safety statistics, checkpoints and a tqdm progress bar."""
+def _callbacks(config: TrainConfig, log_dir: Path) -> list[Any]:
+    """SB3 callbacks: safety statistics and checkpoints (SB3 draws the progress bar)."""
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
-    from tqdm import tqdm
 
     class SafetyStats(BaseCallback):
         """Per rollout: filter intervention rate, constraint cost, stones reached."""
@@ -94,24 +93,10 @@ def _callbacks(config: TrainConfig, log_dir: Path, progress: bool) -> list[Any]:
             if self.stones:
                 self.logger.record("rollout/ep_stones_mean", float(np.mean(self.stones)))
 
-    class Progress(BaseCallback):
-        """A tqdm bar over the policy steps."""
-
-        def _on_training_start(self) -> None:
-            self.bar = tqdm(total=config.steps, desc=f"train {config.algo}", unit="step",
-                            disable=not progress)
-
-        def _on_step(self) -> bool:
-            self.bar.update(self.training_env.num_envs)
-            return True
-
-        def _on_training_end(self) -> None:
-            self.bar.close()
-
     checkpoints = CheckpointCallback(
         save_freq=max(1, config.checkpoint_every // config.n_envs),
         save_path=str(log_dir / "checkpoints"), name_prefix=f"{config.algo}_{config.mode}")
-    return [SafetyStats(), checkpoints, Progress()]
+    return [SafetyStats(), checkpoints]
 
 
 def train(
@@ -179,8 +164,8 @@ def train(
                     buffer_size=min(200_000, cfg.steps), policy_kwargs=policy_kwargs, **common)
     start = time.perf_counter()
     try:
-        model.learn(total_timesteps=cfg.steps, callback=_callbacks(cfg, logs, progress),
-                    tb_log_name=f"{cfg.algo}_{cfg.mode}")
+        model.learn(total_timesteps=cfg.steps, callback=_callbacks(cfg, logs),
+                    tb_log_name=f"{cfg.algo}_{cfg.mode}", progress_bar=progress)
     finally:
         vec_env.close()
     wall = time.perf_counter() - start

@@ -32,17 +32,18 @@ def test_shipped_library_gaits_and_their_bounds(library):
         assert e.gait.info["verification"]["poincare_eig_max"] < 1.0
 
 
-@pytest.mark.parametrize("index", [1, 2])
+@pytest.mark.parametrize("index", [0, 1, 2])
 def test_library_bounds_are_the_calibration_of_their_gait(library, index):
     """The shipped files are exactly `stepstone calibrate --gait` (default settings)."""
     entry = library[index]
     fresh = calibrate(gait=entry.gait)
+    np.testing.assert_array_equal(entry.uncertainty.s_edges, fresh.s_edges)
     for shipped_bin, fresh_bin in zip(entry.uncertainty.bins, fresh.bins, strict=True):
+        assert set(shipped_bin) == set(fresh_bin)
         for name, b in shipped_bin.items():
-            np.testing.assert_allclose(b.Delta1_hi, fresh_bin[name].Delta1_hi, rtol=1e-9,
-                                       atol=1e-9)
-            np.testing.assert_allclose(b.Delta2_lo, fresh_bin[name].Delta2_lo, rtol=1e-9,
-                                       atol=1e-9)
+            for field in ("Delta1_lo", "Delta1_hi", "Delta2_lo", "Delta2_hi"):
+                np.testing.assert_allclose(getattr(b, field), getattr(fresh_bin[name], field),
+                                           rtol=1e-9, atol=1e-9, err_msg=f"{name} {field}")
 
 
 def test_planner_keeps_the_shipped_gait_where_it_lands(library):

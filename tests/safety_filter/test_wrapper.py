@@ -64,7 +64,7 @@ def test_config_defaults_follow_the_constraint_settings():
     assert (cfg.stability, cfg.robust, cfg.footstep, cfg.contact, cfg.torque) == (
         "off", True, True, True, True)
     assert (cfg.infeasible_policy, cfg.fallback) == ("relax", "backup")
-    assert (cfg.tube_level, cfg.tube_torque) == (1.0, 150.0)
+    assert (cfg.tube_level, cfg.tube_torque) == (0.5, 150.0)
     assert FilterConfig(weights=np.array([1, 2, 3, 4])).weights == (1.0, 2.0, 3.0, 4.0)
 
 
@@ -318,6 +318,7 @@ def _rollout(env, kind, seed, max_ticks=20000):
     return counts
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["random", "bang_bang"])
 def test_random_and_bang_bang_policies_walk_the_paper_stones_safely(kind):
     """The issue's target, two episodes each: the filter carries any policy to stone 10."""
@@ -329,6 +330,7 @@ def test_random_and_bang_bang_policies_walk_the_paper_stones_safely(kind):
         assert counts["certified"] > 0.95 * counts["ticks"], counts
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["swing_down_forward", "unload_stance", "slip_forward",
                                   (1, 1, 1, 1), (-1, 1, -1, 1)])
 def test_property_certified_ticks_are_safe_under_adversaries(kind):

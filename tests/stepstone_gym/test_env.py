@@ -23,7 +23,8 @@ IMPOSSIBLE = StoneSequence(steps=(ConstantProfile(2.0),), half_widths=(0.01,))
 
 
 def hzd_controller():
-    hzd = pytest.importorskip("agents.hzd")
+    import agents.hzd as hzd
+
     return hzd.HZDController(hzd.HZDConfig())
 
 
@@ -84,7 +85,7 @@ def test_gymnasium_check_env(physics):
 
 @pytest.mark.parametrize("physics", PHYSICS)
 def test_sb3_check_env(physics):
-    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    import stable_baselines3.common.env_checker as sb3_env_checker
     sb3_env_checker.check_env(RabbitStonesEnv(physics=physics), warn=True)
 
 
@@ -144,11 +145,30 @@ def test_same_seed_same_trajectory_bit_for_bit(physics):
 @pytest.mark.parametrize("physics", PHYSICS)
 def test_reward_is_sum_of_terms_and_info_complete(physics):
     env = RabbitStonesEnv(physics=physics)
+    w = env.weights
     rng = np.random.default_rng(0)
     env.reset(seed=0)
     for _ in range(300):
-        _, reward, term, trunc, info = env.step(rng.uniform(-1.2, 1.2, 4))
-        assert reward == pytest.approx(sum(info[k] for k in REWARD_TERMS), abs=1e-12)
+        a = rng.uniform(-1.2, 1.2, 4)
+        x_before = float(env._backend.q[0])
+        step_index = env._step_index
+        _, reward, term, trunc, info = env.step(a)
+        # Each term from its formula (the class docstring), independently of the env.
+        expected = {
+            "reward_forward": w["forward_reward_weight"] * (float(env._backend.q[0]) - x_before),
+            "reward_alive": 0.0 if term else w["alive_reward_weight"],
+            "reward_torque": -w["torque_cost_weight"] * float(np.sum(np.clip(a, -1, 1) ** 2)),
+            "reward_constraint": -w["constraint_cost_weight"] * info["cost"],
+            "reward_landing": 0.0,
+        }
+        if info["touchdown"]:
+            half = env.stones.half_widths[step_index]
+            centre = env.stones.steps[step_index].value(env._backend.report.touchdown_tau)
+            off = abs(info["landing_position"] - centre)
+            expected["reward_landing"] = w["landing_reward_weight"] * (1.0 - off / half)
+        for key, value in expected.items():
+            assert info[key] == pytest.approx(value, abs=1e-12), key
+        assert reward == pytest.approx(sum(expected.values()), abs=1e-12)
         assert info["cost"] == (1.0 if any(info["cost_breakdown"].values()) else 0.0)
         assert set(info["cost_breakdown"]) == {"normal_force", "friction", "torque", "footstep"}
         for key in ("payload_kg", "stone_index", "window", "landing_position", "landing_margin",
@@ -373,7 +393,6 @@ def test_human_mode_without_display_raises(monkeypatch):
 
 
 def test_record_video(tmp_path):
-    pytest.importorskip("moviepy")
     env = gymnasium.make(stepstone_gym.ENV_ID, physics="hybrid", render_mode="rgb_array",
                          width=64, height=64, max_episode_steps=40)
     env = gymnasium.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda _: True,
@@ -389,7 +408,6 @@ def test_record_video(tmp_path):
 
 
 def test_write_video(tmp_path):
-    pytest.importorskip("imageio_ffmpeg")
     from stepstone_gym.rendering import write_video
 
     frames = [np.full((32, 48, 3), i * 20, dtype=np.uint8) for i in range(10)]

@@ -50,19 +50,20 @@ def test_failures_are_named(setup):
     q, qd, stance, fx = start_state(gait, model)
     sim = HybridSimulator(model)
     sim.reset(q, qd, stance, fx)
-    r = None
-    for _ in range(3000):  # passive: RABBIT collapses
+    ticks = 0
+    while ticks < 3000:  # passive: the swing leg drops, its foot hits the ground
         r = sim.step(np.zeros(4))
+        ticks += 1
         if r.failure:
             break
-    assert r.failure in (Failure.FALL, Failure.SCUFF, Failure.LIFTOFF, Failure.SLIP)
+    # Deterministic: the unactuated swing foot strikes the ground mid-step (tick 175).
+    assert r.failure is Failure.SCUFF and 100 < ticks < 300, (r.failure, ticks)
     with pytest.raises(RuntimeError):
         sim.step(np.zeros(4))
-    # A large hip torque pair yanks the stance foot: lift-off or slip at once.
+    # A large hip torque pair, then its reverse, yanks the stance foot off the ground.
     sim.reset(q, qd, stance, fx)
-    r = sim.step(np.array([150.0, 150.0, -150.0, -150.0]))
-    r2 = sim.step(np.array([-150.0, -150.0, 150.0, 150.0])) if r.failure is None else r
-    assert (r.failure or r2.failure) in (Failure.LIFTOFF, Failure.SLIP)
+    assert sim.step(np.array([150.0, 150.0, -150.0, -150.0])).failure is None
+    assert sim.step(np.array([-150.0, -150.0, 150.0, 150.0])).failure is Failure.LIFTOFF
 
 
 def test_bad_inputs(setup):

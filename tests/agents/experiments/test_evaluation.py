@@ -89,7 +89,6 @@ def test_rejects_unknown_agents_and_modes():
 
 
 def test_learned_agent_is_evaluated_like_the_hzd_agents():
-    pytest.importorskip("stable_baselines3")
     res = evaluate(["hzd", "ppo"], filter_modes=("on",), episodes=2, max_seconds=0.2,
                    workers=2, progress=False)
     episodes = _by_episode(res.records)
@@ -98,7 +97,6 @@ def test_learned_agent_is_evaluated_like_the_hzd_agents():
 
 
 def test_ray_backend_gives_the_local_results():
-    pytest.importorskip("ray")
     kw = {"filter_modes": ("off",), "episodes": 2, "max_seconds": 0.2, "progress": False}
     ray_res = evaluate(["hzd"], workers=2, backend="ray", **kw)
     local = evaluate(["hzd"], workers=1, **kw)

@@ -89,3 +89,11 @@ def test_sweep_table_from_real_runs():
     assert "largest payload with zero violations, robust on hybrid: 5 kg" in table
     # The nominal QP slips at once with 5 kg (the paper's point).
     assert "largest payload with zero violations, nominal on hybrid: 0 kg" in table
+
+
+def test_reproduce_on_mujoco_physics():
+    """The README's MuJoCo column: the robust library carries 5 kg with no violation."""
+    _, rep = reproduce(ReproduceSettings(controller="robust", payload_kg=5.0, steps=3),
+                       physics="mujoco")
+    assert rep["physics"] == "mujoco" and rep["steps_completed"] == 3
+    assert rep["landings_inside"] == 3 and rep["violating_ticks"] == 0, rep["violations"]

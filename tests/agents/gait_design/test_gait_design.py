@@ -49,17 +49,17 @@ def test_shipped_gait_meets_the_design(gait):
 
 
 def test_shipped_gait_verifies_in_closed_loop(gait):
-    r = verify_gait(gait, warmup_steps=25)
-    assert r["fixed_point_residual"] < 1e-6
-    assert r["poincare_eig_max"] < 1.0
-    assert 0.35 <= r["step_length_m"] <= 0.45
-    assert 0.5 <= r["speed_mps"] <= 1.0
-    assert r["peak_torque_Nm"] <= 100.0
-    assert r["min_N_over_mg"] >= 0.2
-    assert r["max_F_over_N"] <= 0.6
-    assert r["min_swing_clearance_m"] > 0.02
+    """`stepstone gait verify` reproduces the stored verification (the README's table)."""
+    r = verify_gait(gait)
+    stored = gait.info["verification"]
+    for key in ("poincare_eig_max", "step_length_m", "speed_mps", "step_duration_s",
+                "peak_torque_Nm", "min_N_over_mg", "max_F_over_N", "min_swing_clearance_m"):
+        assert r[key] == pytest.approx(stored[key], rel=1e-6, abs=1e-9), key
+    np.testing.assert_allclose(r["fixed_point"], stored["fixed_point"], rtol=1e-6, atol=1e-9)
+    assert r["fixed_point_residual"] < 1e-6 and r["poincare_eig_max"] < 1.0
 
 
+@pytest.mark.slow
 def test_gait_optimization_meets_the_design():
     """`stepstone gait optimize` from scratch: a feasible periodic orbit (about 1-2 min)."""
     spec = GaitSpec()

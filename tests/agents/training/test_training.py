@@ -85,7 +85,6 @@ def test_train_config_validates():
 
 @pytest.fixture(scope="module")
 def tiny_policy(tmp_path_factory):
-    pytest.importorskip("stable_baselines3")
     from agents.training.sb3 import train
 
     out = tmp_path_factory.mktemp("tiny")
@@ -128,7 +127,6 @@ def test_loaded_agent_holds_the_policy_output_for_repeat_ticks(tiny_policy):
 
 def test_loaded_agent_matches_the_training_stack():
     """The loader's composition and hold equal ResidualHZD + ActionRepeat."""
-    pytest.importorskip("stable_baselines3")
     from agents.training.sb3 import make_training_env
 
     agent = load_agent("ppo")
@@ -153,7 +151,6 @@ def test_loaded_agent_matches_the_training_stack():
 
 
 def test_shipped_policy_loads_and_predicts():
-    pytest.importorskip("stable_baselines3")
     meta = json.loads(SHIPPED_POLICY.with_suffix(".json").read_text())
     assert (meta["algo"], meta["mode"], meta["filter_on"]) == ("ppo", "residual", True)
     assert meta["policy_steps_done"] >= meta["steps"] > 10_000

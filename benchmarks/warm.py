@@ -1,0 +1,38 @@
+"""``python -m benchmarks.warm``: compile (and cache) every numba kernel once.
+
+numba compiles a kernel the first time it is called and caches the machine code in
+``__pycache__`` (``cache=True``); ``make`` runs this once after installing, so that the
+first ``gymnasium.make`` + ``step`` of a session does not wait for the compiler. Prints
+the time it took (the cold start when the cache was empty).
+"""
+
+from __future__ import annotations
+
+import time
+
+import gymnasium
+import numpy as np
+
+
+def main() -> None:
+    """Step the hybrid and MuJoCo envs, the filter, the controller and the certifier."""
+    start = time.perf_counter()
+    import stepstone_gym
+    from agents import HZDAgent
+    from safety_filter import SafetyFilterWrapper
+    from safety_filter.certify import check_bounds
+
+    for physics in ("hybrid", "mujoco"):
+        env = SafetyFilterWrapper(gymnasium.make(stepstone_gym.ENV_ID, physics=physics))
+        obs, _ = env.reset(seed=0)
+        agent = HZDAgent()
+        for _ in range(3):
+            obs, *_ = env.step(agent.predict(obs)[0])
+        env.step(np.zeros(4, dtype=np.float32))
+        env.close()
+    check_bounds(samples=8, seed=0)
+    print(f"kernels compiled and cached in {time.perf_counter() - start:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
