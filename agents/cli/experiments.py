@@ -75,9 +75,11 @@ def cmd_walk(args: argparse.Namespace) -> int:
         print(f"last post-impact state: distance to the closed-loop fixed point {dist:.2e}")
     write_json(args.json, summary)
     if args.plots:
-        from agents.experiments.plots import plot_walk
+        from agents.experiments.plots import plot_walk, run_title
 
-        for p in plot_walk(log, args.plots):
+        title = run_title("HZD (nominal CLF-QP)", args.payload, args.physics,
+                          f"{args.steps} steps on flat ground")
+        for p in plot_walk(log, args.plots, title):
             print(f"wrote {p}")
     return 0 if failure is None else 1
 
@@ -123,13 +125,16 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print("gait per step (library index): " + " ".join(map(str, report["gait_choices"])))
     write_json(args.json, report)
     if args.figures:
-        from agents.experiments.plots import plot_contact, plot_stones
+        from agents.experiments.plots import plot_contact, plot_stones, plot_torques, run_title
 
         out = Path(args.figures)
         out.mkdir(parents=True, exist_ok=True)
-        tag = f"{args.controller}_{args.payload:g}kg"
-        for p in (plot_stones(result, out / f"fig3_stones_{tag}.png"),
-                  plot_contact(result, out / f"fig4_contact_{tag}.png")):
+        tag = f"{args.controller}_{args.payload:g}kg_{args.physics}"
+        title = run_title(args.controller, args.payload, args.physics, report["gaits"])
+        for p in (plot_stones(result, out / f"fig3_stones_{tag}.png", title),
+                  plot_contact(result, out / f"fig4_contact_{tag}.png", title,
+                               report.get("gait_choices")),
+                  plot_torques(result, out / f"torques_{tag}.png", title)):
             print(f"wrote {p}")
     return 0 if report["violating_ticks"] == 0 and report["failure"] is None else 1
 

@@ -1,10 +1,14 @@
-"""Figures of walks: joint angles, torques, contact forces, swing foot.
+"""Figures of walks and of the paper's experiment (Fig. 3, Fig. 4). Headless (Agg).
 
-Also the paper's Fig. 3 / Fig. 4 for stepping stones. Headless (Agg backend).
+Every figure takes a ``title`` naming what ran (controller, payload, physics); the
+experiment commands pass it. Conventions: a window is a band, not two lines; a
+touchdown is a marker (green inside the window, red outside); limits are dashed red;
+ticks where the QP needed slack are red marks on the time axis.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -15,90 +19,182 @@ import numpy as np  # noqa: E402
 
 from agents.experiments.runner import RunLog  # noqa: E402
 from stepstone_gym import robot  # noqa: E402
+from stepstone_gym.constraints import NORMAL_FORCE_RATIO  # noqa: E402
+from stepstone_gym.footstep import footstep_barriers  # noqa: E402
 from stepstone_gym.model import GRAVITY  # noqa: E402
 
 JOINT_LABELS = ("left hip", "left knee", "right hip", "right knee")
+GAMMA1 = 100.0  # 1/s, the ECBF pole of B = h_dot + gamma1 h (the controllers' default)
+SATURATION_TOL = 1e-6  # N m: a torque this close to 150 N m counts as saturated
 
 
-def plot_walk(log: RunLog, out_dir: str | Path) -> list[Path]:
-    """Write joint angles, torques, contact forces and swing-foot plots; return paths."""
+def run_title(controller: str, payload_kg: float, physics: str, extra: str = "") -> str:
+    """The title line of a run's figures: what ran, on what."""
+    text = f"{controller} controller, payload {payload_kg:g} kg, {physics} physics"
+    return f"{text}, {extra}" if extra else text
+
+
+def plot_walk(log: RunLog, out_dir: str | Path, title: str = "",
+              last_steps: int = 4) -> list[Path]:
+    """Joint angles and torques of the last steps, contact forces, swing-foot paths.
+
+    Args:
+        log: the walk.
+        out_dir: folder of the PNG files.
+        title: what ran (:func:`run_title`).
+        last_steps: the time plots show the last this many steps (a long walk on one
+            axis is unreadable); the swing-foot plot shows every step.
+
+    Returns:
+        The paths written.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tr = log
-    t = tr.t
+    idx = log.step_index
+    sel = idx >= (idx.max() - last_steps + 1 if len(idx) else 0)
+    t = log.t[sel]
+    span = f"the last {last_steps} steps" if idx.max(initial=0) >= last_steps else "all steps"
     paths = []
 
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for k, name in enumerate(JOINT_LABELS):
-        ax[0].plot(t, tr.q[:, 3 + k], label=name)
-    ax[0].plot(t, tr.q[:, robot.PITCH], "k--", label="torso pitch")
+        ax[0].plot(t, log.q[sel, 3 + k], label=name)
+        ax[1].plot(t, log.qd[sel, 3 + k], label=name)
+    ax[0].plot(t, log.q[sel, robot.PITCH], "k--", label="torso pitch")
     ax[0].set_ylabel("angle (rad)")
-    ax[0].legend(ncol=3, fontsize=8)
-    for k, name in enumerate(JOINT_LABELS):
-        ax[1].plot(t, tr.qd[:, 3 + k], label=name)
-    ax[1].set_ylabel("rate (rad/s)")
-    ax[1].set_xlabel("time (s)")
+    ax[0].legend(ncol=5, fontsize=8)
+    ax[1].set(ylabel="rate (rad/s)", xlabel="time (s)")
+    fig.suptitle(f"joint angles and rates, {span}\n{title}", fontsize=10)
     paths.append(_save(fig, out / "joint_angles.png"))
 
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for k, name in enumerate(JOINT_LABELS):
-        ax.plot(t, tr.u[:, k], label=name)
-    ax.axhline(robot.U_MAX, color="r", lw=0.8, ls="--")
-    ax.axhline(-robot.U_MAX, color="r", lw=0.8, ls="--")
-    ax.set(xlabel="time (s)", ylabel="torque (N m)")
-    ax.legend(ncol=4, fontsize=8)
-    paths.append(_save(fig, out / "torques.png"))
-
-    paths.append(plot_contact(log, out / "contact_forces.png"))
+    paths.append(plot_torques(log, out / "torques.png", title, sel))
+    paths.append(plot_contact(log, out / "contact_forces.png", title))
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    idx = tr.step_index
     for k in np.unique(idx):  # one line per step: no jump across the relabeling
-        ax.plot(tr.swing[idx == k, 0], tr.swing[idx == k, 1], lw=0.8, color="tab:blue")
+        ax.plot(log.swing[idx == k, 0], log.swing[idx == k, 1], lw=0.8, color="tab:blue")
     ax.set(xlabel="l_f: swing foot ahead of stance foot (m)",
-           ylabel="h_f: swing foot height (m)", title="swing-foot trajectory, every step")
+           ylabel="h_f: swing foot height (m)")
+    ax.set_title(f"swing-foot path, every step\n{title}", fontsize=10)
     paths.append(_save(fig, out / "foot_trajectory.png"))
     return paths
 
 
-def plot_contact(log: RunLog, path: Path, delta_N_ratio: float = 0.1,
-                 k_f: float = 0.8) -> Path:
-    """N and |F/N| against their limits (paper Fig. 4); m is the true mass."""
-    tr = log
-    mg = log.mass * GRAVITY
-    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    ax[0].plot(tr.t, tr.contact[:, 1], label="N")
-    ax[0].axhline(delta_N_ratio * mg, color="r", ls="--", label=f"{delta_N_ratio} m g")
-    ax[0].set(ylabel="normal force N (N)", title="(a) vertical contact force")
-    ax[0].legend(fontsize=8)
-    ax[1].plot(tr.t, np.abs(tr.contact[:, 0] / tr.contact[:, 1]), label="|F/N|")
-    ax[1].axhline(k_f, color="r", ls="--", label=f"k_f = {k_f}")
-    ax[1].set(xlabel="time (s)", ylabel="|F/N|", title="(b) friction constraint")
-    ax[1].legend(fontsize=8)
+def plot_torques(log: RunLog, path: Path, title: str = "",
+                 ticks: np.ndarray | None = None) -> Path:
+    """One panel per joint, the +-150 N m limits dashed, saturated ticks marked.
+
+    Args:
+        log: the run.
+        path: the PNG file.
+        title: what ran.
+        ticks: boolean mask of the ticks to show (default all).
+    """
+    sel = np.ones(len(log.t), bool) if ticks is None else ticks
+    t, u = log.t[sel], log.u[sel]
+    saturated = np.abs(u) >= robot.U_MAX - SATURATION_TOL
+    fig, axes = plt.subplots(4, 1, figsize=(9, 7), sharex=True)
+    for k, (ax, name) in enumerate(zip(axes, JOINT_LABELS, strict=True)):
+        ax.plot(t, u[:, k], lw=0.9, color="tab:blue")
+        ax.plot(t[saturated[:, k]], u[saturated[:, k], k], "o", ms=2, color="tab:red",
+                label=f"at the limit ({saturated[:, k].mean():.0%} of ticks)")
+        for limit in (robot.U_MAX, -robot.U_MAX):
+            ax.axhline(limit, color="r", lw=0.8, ls="--")
+        ax.set_ylabel(f"{name}\n(N m)", fontsize=8)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(f"applied torques, limits +-{robot.U_MAX:g} N m\n{title}", fontsize=10)
     return _save(fig, path)
 
 
-def plot_stones(log: RunLog, path: Path) -> Path:
-    """Swing-foot horizontal position vs the moving window, per step (paper Fig. 3)."""
-    tr = log
-    idx = tr.step_index
+def plot_contact(log: RunLog, path: Path, title: str = "",
+                 gait_choices: Sequence[int] | None = None) -> Path:
+    """N and |F/N| against their limits (paper Fig. 4), with the QP's status below.
+
+    ``m`` in ``0.1 m g`` is the true mass. The bottom panel marks the ticks where the
+    controller's or the filter's QP needed slack and, for the gait library, the gait
+    chosen at each step.
+    """
+    mg = log.mass * GRAVITY
+    N, F = log.contact[:, 1], log.contact[:, 0]
+    ratio = np.divide(np.abs(F), N, out=np.full_like(N, np.nan), where=N > 0)
+    fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True,
+                           gridspec_kw={"height_ratios": [3, 3, 1]})
+    ax[0].plot(log.t, N, lw=0.9, label="N")
+    ax[0].axhline(NORMAL_FORCE_RATIO * mg, color="r", ls="--",
+                  label=f"{NORMAL_FORCE_RATIO:g} m g = {NORMAL_FORCE_RATIO * mg:.0f} N")
+    ax[0].set(ylabel="normal force N (N)", title="(a) vertical contact force")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(log.t, ratio, lw=0.9, label="|F/N|")
+    ax[1].axhline(0.8, color="r", ls="--", label="k_f = 0.8")
+    ax[1].set(ylabel="|F/N|", title="(b) friction constraint")
+    ax[1].legend(fontsize=8)
+    relaxed = log.relaxed if log.relaxed is not None else np.zeros(len(log.t), bool)
+    ax[2].vlines(log.t[relaxed], 0, 1, color="tab:red", lw=1,
+                 label=f"QP relaxed ({int(relaxed.sum())} ticks)")
+    if gait_choices is not None:
+        starts = [log.t[log.step_index == k][0] for k in range(len(gait_choices))
+                  if np.any(log.step_index == k)]
+        for start, gait in zip(starts, gait_choices, strict=False):
+            ax[2].text(start, 0.5, f"g{gait}", fontsize=7, va="center")
+    ax[2].set(yticks=[], xlabel="time (s)", ylim=(0, 1))
+    ax[2].legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"contact constraints on the true robot\n{title}", fontsize=10)
+    return _save(fig, path)
+
+
+def plot_stones(log: RunLog, path: Path, title: str = "") -> Path:
+    """Swing foot against the moving window, one zoomed panel per step (paper Fig. 3).
+
+    Top of each panel: ``l_f`` (blue) and the window as a band; the touchdown is a
+    marker, green inside the window and red outside; the vertical range is zoomed on
+    the window so that a landing inside or outside can be read. Bottom: the footstep
+    barriers ``h1, h2`` (paper eq. 40) and ``B = h_dot + gamma1 h`` (eq. 41, ``h_dot``
+    by finite differences of the logged ``h``).
+    """
+    idx = log.step_index
     n = max(1, int(idx.max()) + 1 if len(idx) else 1)
     cols = min(5, n)
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 2.6 * rows), squeeze=False)
+    fig, axes = plt.subplots(2 * rows, cols, figsize=(3.2 * cols, 4.4 * rows), squeeze=False,
+                             gridspec_kw={"height_ratios": [3, 2] * rows})
+    landings = {td.index: td for td in log.touchdowns}
     for k in range(n):
-        ax = axes[k // cols][k % cols]
+        top, bottom = axes[2 * (k // cols)][k % cols], axes[2 * (k // cols) + 1][k % cols]
         sel = idx == k
-        ax.plot(tr.tau[sel], tr.swing[sel, 0], color="tab:blue", lw=2, label="l_f")
-        ax.plot(tr.tau[sel], log.windows[sel, 0], color="tab:orange", lw=0.8)
-        ax.plot(tr.tau[sel], log.windows[sel, 1], color="tab:red", lw=0.8)
-        ax.set_title(f"step {k + 1}", fontsize=9)
-        ax.set_xlabel("tau (s)", fontsize=8)
+        tau, l_f, win = log.tau[sel], log.swing[sel, 0], log.windows[sel]
+        top.fill_between(tau, win[:, 0], win[:, 1], color="tab:orange", alpha=0.35,
+                         label="window")
+        top.plot(tau, l_f, color="tab:blue", lw=1.6, label="l_f")
+        if k in landings:
+            td = landings[k]
+            top.plot(tau[-1], td.landing, "o", ms=6,
+                     color="tab:green" if td.margin >= 0.0 else "tab:red",
+                     label=f"landing, margin {1000 * td.margin:+.1f} mm")
+            top.axvline(tau[-1], color="0.5", lw=0.6, ls=":")
+        if len(win):
+            top.set_ylim(win[:, 0].min() - 0.08, win[:, 1].max() + 0.04)
+        top.set_title(f"step {k + 1}", fontsize=9)
+        top.legend(fontsize=6, loc="lower right")
+        if len(tau) > 1:
+            h = np.array([footstep_barriers(p[0], p[1], w[0], w[1])
+                          for p, w in zip(log.swing[sel].tolist(), win.tolist(), strict=True)])
+            B = np.gradient(h, tau, axis=0) + GAMMA1 * h
+            bottom.plot(tau, h[:, 0], lw=1, color="tab:purple", label="h1")
+            bottom.plot(tau, h[:, 1], lw=1, color="tab:brown", label="h2")
+            bottom.plot(tau, np.minimum(B[:, 0], B[:, 1]) / GAMMA1, lw=0.8, ls="--",
+                        color="0.3", label="min(B1, B2) / gamma1")
+            bottom.axhline(0.0, color="r", lw=0.6)
+            bottom.set_ylim(-0.05, 0.2)
+            bottom.legend(fontsize=6, loc="upper right")
+        bottom.set_xlabel("tau (s)", fontsize=8)
         if k % cols == 0:
-            ax.set_ylabel("l_f (m)", fontsize=8)
+            top.set_ylabel("l_f (m)", fontsize=8)
+            bottom.set_ylabel("barriers (m)", fontsize=8)
     for k in range(n, rows * cols):
-        axes[k // cols][k % cols].axis("off")
-    fig.suptitle("swing-foot horizontal position (blue) and stone window (orange/red)")
+        axes[2 * (k // cols)][k % cols].axis("off")
+        axes[2 * (k // cols) + 1][k % cols].axis("off")
+    fig.suptitle(f"swing foot and moving stones (paper Fig. 3)\n{title}", fontsize=10)
     return _save(fig, path)
 
 
