@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-quick demo bench lint install clean train evaluate
+.PHONY: test test-quick demo bench lint install clean train evaluate docs
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -29,6 +29,10 @@ test: $(STAMP)
 # The suite without the tests marked slow (gait optimization, long campaigns).
 test-quick: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q -m "not slow"
+
+# The documentation site (build/site), warnings as errors; the tutorial is executed.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 MUJOCO_GL=egl $(BIN)/mkdocs build --strict
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

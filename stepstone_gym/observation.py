@@ -104,9 +104,19 @@ class ObservationLayout:
         payload_range: (low, high) payload bounds in kg, used for that entry's bounds.
 
     Attributes:
-        joint_angles, joint_velocities, pitch, pitch_rate, hip_height, hip_velocity,
-        stance, tau, phase, swing_foot, window, window_rate, window_accel: slices into
-            the vector (see the module docstring for units).
+        joint_angles: slice of the field (the module docstring gives its unit).
+        joint_velocities: slice of the field (the module docstring gives its unit).
+        pitch: slice of the field (the module docstring gives its unit).
+        pitch_rate: slice of the field (the module docstring gives its unit).
+        hip_height: slice of the field (the module docstring gives its unit).
+        hip_velocity: slice of the field (the module docstring gives its unit).
+        stance: slice of the field (the module docstring gives its unit).
+        tau: slice of the field (the module docstring gives its unit).
+        phase: slice of the field (the module docstring gives its unit).
+        swing_foot: slice of the field (the module docstring gives its unit).
+        window: slice of the field (the module docstring gives its unit).
+        window_rate: slice of the field (the module docstring gives its unit).
+        window_accel: slice of the field (the module docstring gives its unit).
         payload: slice of the payload entry, or None when it is hidden.
         size: length of the vector (24, or 25 with the payload).
         names: one name per entry, e.g. ``"joint_angles[0]"``.

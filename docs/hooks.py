@@ -1,0 +1,36 @@
+"""mkdocs hooks: the command-line reference from the parser, the tutorial from notebooks/.
+
+``cli.md`` is written from ``stepstone ... --help`` at every build, so it cannot drift
+from the code; the tutorial notebook is copied in so that mkdocs-jupyter executes it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import shutil
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parent
+COMMANDS = ["", "walk", "reproduce", "sweep", "evaluate", "render", "gait optimize",
+            "gait verify", "calibrate", "check-bounds", "train"]
+
+
+def _help(command: str) -> str:
+    from agents.cli import build_parser
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.suppress(SystemExit):
+        build_parser().parse_args([*command.split(), "--help"])
+    return out.getvalue()
+
+
+def on_pre_build(config, **kwargs) -> None:  # noqa: ARG001 (mkdocs hook signature)
+    """Write docs/cli.md and copy the tutorial notebook."""
+    lines = ["# Command line", "",
+             "Generated from the parser at build time (`stepstone COMMAND --help`).", ""]
+    for command in COMMANDS:
+        lines += [f"## `stepstone {command}`".replace(" `", " `", 1) if command
+                  else "## `stepstone`", "", "```text", _help(command).rstrip(), "```", ""]
+    (DOCS / "cli.md").write_text("\n".join(lines))
+    shutil.copy(DOCS.parent / "notebooks" / "tutorial.ipynb", DOCS / "tutorial.ipynb")

@@ -1,0 +1,47 @@
+site_name: stepstone-gym
+site_description: RABBIT on moving stepping stones - a Gymnasium environment, a robust CBF-CLF-QP safety filter, HZD and learned agents.
+repo_url: https://example.invalid/stepstone-gym
+docs_dir: docs
+site_dir: build/site
+theme:
+  name: material
+  features: [navigation.sections, content.code.copy]
+nav:
+  - Getting started: index.md
+  - The environment: env.md
+  - The safety filter: filter.md
+  - The agents: agents.md
+  - The paper's experiment: experiment.md
+  - Command line: cli.md
+  - Tutorial: tutorial.ipynb
+  - API reference:
+      - stepstone_gym: api/stepstone_gym.md
+      - safety_filter: api/safety_filter.md
+      - agents: api/agents.md
+markdown_extensions:
+  - admonition
+  - tables
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
+  - pymdownx.superfences
+hooks:
+  - docs/hooks.py
+plugins:
+  - search
+  - mkdocs-jupyter:
+      execute: true
+      include: ["tutorial.ipynb"]
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: ["."]
+          options:
+            docstring_style: google
+            docstring_options:
+              warn_missing_types: false
+              warn_unknown_params: false
+            show_source: false
+            show_root_heading: true
+            members_order: source
+            heading_level: 2
