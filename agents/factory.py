@@ -71,7 +71,7 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
               backend: str | None = None, gait: Gait | None = None,
               library: Sequence[LibraryGait] | None = None,
               stones: StoneSequence | None = None,
-              bounds: str | None = None) -> HZDAgent | GaitLibraryAgent:
+              bounds: str | None = None, compiled: bool = True) -> HZDAgent | GaitLibraryAgent:
     """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not.
 
     Args:
@@ -85,6 +85,8 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
         stones: the stone profiles the library agent plans on (default: the paper's).
         bounds: "certified" (default without ``uncertainty``) or "calibrated" (the
             shipped calibration of the shipped gait when ``uncertainty`` is None).
+        compiled: use the compiled controllers (:mod:`safety_filter.fastpath`, the same
+            results) where the configuration has them.
     """
     bounds = bounds or ("calibrated" if uncertainty is not None else "certified")
     config = HZDConfig.paper(controller, backend, bounds)
@@ -92,11 +94,12 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
     if library is None:
         if calibrated and uncertainty is None:
             uncertainty = RabbitUncertainty.load()
-        return HZDAgent(config, uncertainty=uncertainty if calibrated else None, gait=gait)
+        return HZDAgent(config, uncertainty=uncertainty if calibrated else None, gait=gait,
+                        compiled=compiled)
     if calibrated and any(e.uncertainty is None for e in library):
         raise ValueError("a gait library with calibrated bounds needs them for every gait")
     entries = library if calibrated else [LibraryGait(e.gait, None) for e in library]
-    return GaitLibraryAgent(entries, stones or paper_stones(), config)
+    return GaitLibraryAgent(entries, stones or paper_stones(), config, compiled=compiled)
 
 
 def check_agent_spec(spec: str) -> None:

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from safety_filter.controller import HZDConfig, HZDController, HZDOutput
+from safety_filter.fastpath import CompiledOutput
 from safety_filter.library import GaitLibrary, LibraryGait, RolloutPlanner, shipped_library
 from stepstone_gym import robot
 from stepstone_gym.observation import ObservationLayout
@@ -34,17 +35,19 @@ class GaitLibraryAgent:
         config: controller settings shared by all gaits; default the paper's robust QP.
         observe_payload: whether observations carry the payload (the agent ignores it).
         planner: rollout settings.
+        compiled: use the compiled controllers and rollouts (:mod:`safety_filter.fastpath`,
+            the same results) where the configuration has them.
     """
 
     def __init__(
         self, entries: Sequence[LibraryGait], stones: StoneSequence,
         config: HZDConfig | None = None, observe_payload: bool = False,
-        planner: RolloutPlanner | None = None,
+        planner: RolloutPlanner | None = None, compiled: bool = True,
     ) -> None:
-        self.library = GaitLibrary(entries, config, planner)
+        self.library = GaitLibrary(entries, config, planner, compiled)
         self.stones = stones
         self.layout = ObservationLayout(observe_payload=observe_payload)
-        self.last: HZDOutput | None = None
+        self.last: HZDOutput | CompiledOutput | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -77,7 +80,7 @@ class GaitLibraryAgent:
         """The planner's scores at each step so far."""
         return self.library.scores
 
-    def act(self, obs: np.ndarray) -> HZDOutput:
+    def act(self, obs: np.ndarray) -> HZDOutput | CompiledOutput:
         """Controller output for one observation; plans the gait when a step starts."""
         d = self.layout.decode(obs)
         if int(d.stance) != self._stance:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from safety_filter.controller import CONTROLLERS, HZDConfig, HZDController, HZDOutput
+from safety_filter.fastpath import CompiledOutput, make_controller
 from safety_filter.rabbit import RabbitUncertainty
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait
@@ -30,9 +31,11 @@ class HZDAgent:
             (footstep, contact, torque, robust).
         uncertainty: bounds for the robust QP; default the shipped calibration.
         observe_payload: whether the environment's observations carry the payload.
-        controller: an existing controller to wrap instead (then config, uncertainty and
-            gait are ignored).
+        controller: an existing controller to wrap instead (then config, uncertainty,
+            gait and compiled are ignored).
         gait: the controller's gait; default the shipped one.
+        compiled: use the compiled controller (:mod:`safety_filter.fastpath`, the same
+            results) where the configuration has one.
     """
 
     def __init__(
@@ -42,6 +45,7 @@ class HZDAgent:
         observe_payload: bool = False,
         controller: HZDController | None = None,
         gait: Gait | None = None,
+        compiled: bool = True,
     ) -> None:
         from stepstone_gym.observation import ObservationLayout
 
@@ -49,10 +53,11 @@ class HZDAgent:
             config = config or HZDConfig.paper()
             if config.robust and config.bounds == "calibrated" and uncertainty is None:
                 uncertainty = RabbitUncertainty.load()
-            controller = HZDController(config, gait=gait, uncertainty=uncertainty)
+            controller = make_controller(config, gait=gait, uncertainty=uncertainty,
+                                         compiled=compiled)
         self.controller = controller
         self.layout = ObservationLayout(observe_payload=observe_payload)
-        self.last: HZDOutput | None = None
+        self.last: HZDOutput | CompiledOutput | None = None
 
     @classmethod
     def paper(cls, controller: str = "robust", uncertainty: RabbitUncertainty | None = None,
@@ -71,7 +76,7 @@ class HZDAgent:
                                  "certified" if uncertainty is None else "calibrated")
         return cls(config, uncertainty=uncertainty if config.robust else None, gait=gait)
 
-    def act(self, obs: np.ndarray) -> HZDOutput:
+    def act(self, obs: np.ndarray) -> HZDOutput | CompiledOutput:
         """Controller output (torques in N m and diagnostics) for one observation."""
         d = self.layout.decode(obs)
         window = d.window if self.controller.config.footstep else None

@@ -44,6 +44,11 @@ class RESCLF:
         m: number of outputs.
         epsilon: time scale, s (smaller = faster convergence, larger gains).
         Q: positive-definite weight of the Lyapunov equation, (2m, 2m); default I.
+
+    Attributes:
+        P_eps: the scaled Lyapunov matrix, (2m, 2m).
+        FP: ``F' P_eps + P_eps F``, (2m, 2m) (``Lf_V = eta' FP eta``).
+        lam: the required decay rate lambda, 1/s.
     """
 
     def __init__(self, m: int, epsilon: float, Q: np.ndarray | None = None) -> None:
@@ -62,7 +67,7 @@ class RESCLF:
         self.P = solve_continuous_lyapunov(A.T, -Q)
         I_eps = np.diag(np.r_[np.full(m, 1.0 / epsilon), np.ones(m)])
         self.P_eps = I_eps @ self.P @ I_eps
-        self._FP = self.F.T @ self.P_eps + self.P_eps @ self.F
+        self.FP = self.F.T @ self.P_eps + self.P_eps @ self.F
         c3 = float(np.min(np.linalg.eigvalsh(Q)) / np.max(np.linalg.eigvalsh(self.P)))
         self.lam = c3 / epsilon
 
@@ -78,7 +83,7 @@ class RESCLF:
         if y.shape != (self.m,) or y_dot.shape != (self.m,):
             raise InvalidInputError(f"y and y_dot must have shape ({self.m},), got {y.shape} "
                                     f"and {y_dot.shape}")
-        V, Lf_V, Lg_V = _clf_terms(self.P_eps, self._FP, y, y_dot)
+        V, Lf_V, Lg_V = _clf_terms(self.P_eps, self.FP, y, y_dot)
         return CLFValue(V=V, Lf_V=Lf_V, Lg_V=Lg_V, lam=self.lam)
 
 

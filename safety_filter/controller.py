@@ -197,6 +197,11 @@ class HZDController:
         self._u_min = np.full(robot.NU, -lim)
         self._u_max = np.full(robot.NU, lim)
 
+    @property
+    def u_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The QP's torque bounds (u_min, u_max), (4,) each, N m (infinite without torque)."""
+        return self._u_min, self._u_max
+
     def query(self, q: np.ndarray, qd: np.ndarray, stance: Leg):
         """The nominal model at a state: stance dynamics and (certified) payload response."""
         if self.certified:
@@ -216,6 +221,23 @@ class HZDController:
         """
         return self.control_from(*self.query(q, qd, stance), q, qd, window)
 
+    def tick_data(self, sd: StanceDynamics, response: PayloadResponse | None, q: np.ndarray,
+                  qd: np.ndarray, window: StoneWindow | None, phase: float) -> TickData:
+        """The QP data of a tick (rows, IO linearization, factors) from a model query.
+
+        Args:
+            sd: nominal stance dynamics at (q, qd).
+            response: the payload response at (q, qd) (certified bounds), else None.
+            q: qpos, (7,).
+            qd: qvel, (7,).
+            window: the target stone's landing window now (needed with ``footstep``).
+            phase: the gait phase s at q.
+        """
+        cfg = self.config
+        return assemble_tick(self.constraints, self.qp, self.gait, sd, q, qd, phase,
+                             window if cfg.footstep else None, cfg.footstep, cfg.contact,
+                             self.clf if cfg.use_clf else None, cfg.robust, response)
+
     def control_from(self, sd: StanceDynamics, response: PayloadResponse | None,
                      q: np.ndarray, qd: np.ndarray,
                      window: StoneWindow | None = None) -> HZDOutput:
@@ -228,11 +250,8 @@ class HZDController:
             qd: qvel, (7,).
             window: the target stone's landing window now (needed with ``footstep``).
         """
-        cfg = self.config
         phase = self.gait.phase(float(self._phase_rows[sd.stance] @ q))
-        tick = assemble_tick(self.constraints, self.qp, self.gait, sd, q, qd, phase,
-                             window if cfg.footstep else None, cfg.footstep, cfg.contact,
-                             self.clf if cfg.use_clf else None, cfg.robust, response)
+        tick = self.tick_data(sd, response, q, qd, window, phase)
         res = self.qp.solve(self._H, self._f, tick.u_star, tick.U, self._u_min, self._u_max,
                             tick.rows, tick.clf_row, tick.factors)
         fallback = not res.ok

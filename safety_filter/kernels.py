@@ -130,6 +130,29 @@ def residuals(H, f, A, l, u, x):
 
 
 @njit(cache=True)
+def relative_violation(A, x, l, u):
+    """Largest bound violation of ``A x``, each row scaled by ``max(1, |bound|)``.
+
+    Args:
+        A: rows, (m, n).
+        x: point, (n,), finite.
+        l: lower bounds, (m,), finite (infinite bounds clipped to +-1e30 by the caller).
+        u: upper bounds, (m,), likewise.
+
+    Returns:
+        ``max_r max((l_r - a_r x) / max(1, |l_r|), (a_r x - u_r) / max(1, |u_r|))``.
+    """
+    worst = -math.inf
+    for r in range(l.shape[0]):
+        ax = 0.0
+        for j in range(x.shape[0]):
+            ax += A[r, j] * x[j]
+        worst = max(worst, (l[r] - ax) / max(abs(l[r]), 1.0),
+                    (ax - u[r]) / max(abs(u[r]), 1.0))
+    return worst
+
+
+@njit(cache=True)
 def assembled_ok(H, f, A, u0, l, u, r_in0, r_in1, n_checked):
     """Whether assembled QP data is usable, element by element (no NumPy warnings).
 

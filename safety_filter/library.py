@@ -38,11 +38,13 @@ from importlib import resources
 
 import numpy as np
 
+from safety_filter import fastpath
 from safety_filter.controller import HZDConfig, HZDController
+from safety_filter.fastpath import CompiledHZDController
 from safety_filter.rabbit import RabbitUncertainty
 from safety_filter.robust_qp import FilterStatus
 from stepstone_gym.gait import Gait
-from stepstone_gym.hybrid import HybridSimulator
+from stepstone_gym.hybrid import FAILURES, HybridSimulator
 from stepstone_gym.model import RabbitModel
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneSequence
@@ -145,6 +147,27 @@ def _rollout_step(ctrl: HZDController, sim: HybridSimulator, stones: StoneSequen
     return FAILED
 
 
+def _compiled_rollout_step(ctrl: CompiledHZDController, sim: HybridSimulator,
+                           stones: StoneSequence, step: int, planner: RolloutPlanner) -> float:
+    """:func:`_rollout_step` as one compiled call (:func:`safety_filter.fastpath.rollout_step`).
+
+    The same score and the same simulator state after the step, to the bit.
+    """
+    kind, params, half_width = stones.packed.step(step)
+    code, score, q, qd, stance, t, step_start, foot_x, landed, failure = fastpath.rollout_step(
+        sim.q, sim.qd, int(sim.stance), sim.t, sim.step_start, sim.foot_x, kind, params,
+        half_width, planner.max_step_time, FAILED,
+        UNCERTIFIED_PENALTY if planner.certified else 0.0, sim.config.packed,
+        *sim.model.packed, *ctrl.model.packed, *ctrl.packed)
+    sim.q, sim.qd, sim.stance, sim.t, sim.step_start, sim.foot_x = (
+        q, qd, Leg(stance), t, step_start, foot_x)
+    sim.steps += landed
+    sim.failure = FAILURES[failure - 1] if failure else None
+    if code < 0:  # where the Python rollout raises: raise its exception
+        ctrl.raise_error(code, q, qd, sim.stance, stones.window(step, sim.tau))
+    return score
+
+
 def plan_by_rollout(
     controllers: Sequence[HZDController], sims: Sequence[HybridSimulator],
     stones: StoneSequence, step: int, q: np.ndarray, qd: np.ndarray, stance: Leg,
@@ -177,6 +200,8 @@ def plan_by_rollout(
     """
     n = len(controllers)
     last = min(step + planner.horizon, len(stones))
+    compiled = all(isinstance(c, CompiledHZDController) for c in controllers)
+    rollout = _compiled_rollout_step if compiled else _rollout_step
     first: dict[tuple[int, int], tuple[float, tuple]] = {}  # (g, model) -> this step
 
     # The rollouts start from the observed state made consistent with the rigid model:
@@ -190,7 +215,7 @@ def plan_by_rollout(
         for i, sim in enumerate(sims):
             if (g, i) not in first:
                 sim.reset(q, starts[i], stance)
-                m0 = _rollout_step(controllers[g], sim, stones, step, planner)
+                m0 = rollout(controllers[g], sim, stones, step, planner)
                 first[g, i] = m0, (sim.q.copy(), sim.qd.copy(), sim.stance)
             m0, start = first[g, i]
             worst = min(worst, m0)
@@ -200,7 +225,7 @@ def plan_by_rollout(
                 continue
             sim.reset(*start)
             for j in range(step + 1, last):
-                m = _rollout_step(controllers[g2], sim, stones, j, planner)
+                m = rollout(controllers[g2], sim, stones, j, planner)
                 worst = min(worst, m)
                 if worst < bound:
                     return worst
@@ -238,10 +263,13 @@ class GaitLibrary:
         entries: the library; the first entry is active before the first step.
         config: controller settings shared by all gaits; default the paper's robust QP.
         planner: rollout settings.
+        compiled: use the compiled controllers (:mod:`safety_filter.fastpath`, the same
+            results) where the configuration has them, for the live ticks and the
+            rollouts.
     """
 
     def __init__(self, entries: Sequence[LibraryGait], config: HZDConfig | None = None,
-                 planner: RolloutPlanner | None = None) -> None:
+                 planner: RolloutPlanner | None = None, compiled: bool = True) -> None:
         if not entries:
             raise ValueError("the library needs at least one gait")
         config = config or HZDConfig.paper()
@@ -252,8 +280,8 @@ class GaitLibrary:
         self.planner = planner = planner or RolloutPlanner()
 
         def controllers() -> tuple[HZDController, ...]:
-            return tuple(HZDController(config, gait=e.gait, uncertainty=e.uncertainty)
-                         for e in self.entries)
+            return tuple(fastpath.make_controller(config, gait=e.gait, uncertainty=e.uncertainty,
+                                                  compiled=compiled) for e in self.entries)
 
         self.controllers = controllers()
         self._plan_controllers = controllers()  # rollouts leave the live QPs untouched

@@ -47,6 +47,9 @@ except ImportError:  # quadprog is an optional (dev) dependency
 #: Magnitude used for "infinite" bounds; DAQP and OSQP both treat +/-1e30 as unbounded.
 INF_BOUND = 1e30
 
+#: Default relative bound violation above which a claimed solution is INACCURATE.
+DEFAULT_FEAS_TOL = 1e-6
+
 # The ufunc reductions skip the Python-level wrappers of ndarray.max/min/sum (~2x faster on
 # the short vectors of this hot loop); max and min propagate NaN.
 _max = np.maximum.reduce
@@ -132,7 +135,7 @@ class QPBackend(abc.ABC):
 
     name: ClassVar[str]
 
-    def __init__(self, n: int, m: int, *, feas_tol: float = 1e-6) -> None:
+    def __init__(self, n: int, m: int, *, feas_tol: float = DEFAULT_FEAS_TOL) -> None:
         """Allocate the buffers shared by all backends.
 
         Args:
@@ -276,10 +279,7 @@ class QPBackend(abc.ABC):
 
     def _relative_violation(self, A: np.ndarray, x: np.ndarray) -> float:
         """Max bound violation of ``A x``, each row scaled by max(1, |bound|)."""
-        Ax = A @ x
-        below = (self._l - Ax) / np.maximum(np.abs(self._l), 1.0)
-        above = (Ax - self._u) / np.maximum(np.abs(self._u), 1.0)
-        return float(max(below.max(), above.max()))
+        return kernels.relative_violation(A, x, self._l, self._u)
 
     def _no_solution(self) -> np.ndarray:
         return np.full(self.n, np.nan)
@@ -313,7 +313,7 @@ class DAQPBackend(QPBackend):
         n: int,
         m: int,
         *,
-        feas_tol: float = 1e-6,
+        feas_tol: float = DEFAULT_FEAS_TOL,
         primal_tol: float = 1e-9,
         iter_limit: int = 1000,
     ) -> None:
@@ -392,7 +392,7 @@ class OSQPBackend(QPBackend):
         n: int,
         m: int,
         *,
-        feas_tol: float = 1e-6,
+        feas_tol: float = DEFAULT_FEAS_TOL,
         eps_abs: float = 1e-7,
         eps_rel: float = 1e-7,
         max_iter: int = 10000,
@@ -481,7 +481,7 @@ class QuadprogBackend(QPBackend):
 
     name = "quadprog"
 
-    def __init__(self, n: int, m: int, *, feas_tol: float = 1e-6) -> None:
+    def __init__(self, n: int, m: int, *, feas_tol: float = DEFAULT_FEAS_TOL) -> None:
         """Check that quadprog is importable.
 
         Args:
@@ -553,7 +553,7 @@ class ActiveSetBackend(QPBackend):
         n: int,
         m: int,
         *,
-        feas_tol: float = 1e-6,
+        feas_tol: float = DEFAULT_FEAS_TOL,
         primal_tol: float = dense_qp.DEFAULT_TOL,
         iter_limit: int = dense_qp.DEFAULT_MAX_ITER,
     ) -> None:

@@ -73,6 +73,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from safety_filter import kernels
 from safety_filter.barriers import TwoCircleBarrier
@@ -86,7 +87,8 @@ from safety_filter.robust_qp import (
 from stepstone_gym import robot
 from stepstone_gym.footstep import R1_DEFAULT, R2_DEFAULT
 from stepstone_gym.gait import Gait, load_gait
-from stepstone_gym.model import PayloadResponse, RabbitModel, StanceDynamics
+from stepstone_gym.model import PayloadResponse, RabbitModel, StanceDynamics, payload_phi
+from stepstone_gym.planar import _mm, _mv
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneWindow
 from stepstone_gym.validation import check_payload_range
@@ -401,14 +403,45 @@ class PayloadSet:
             ``phi`` bounds (2,) kg, ``zeta(mu) = zeta0 + Zeta mu`` (m/s^2) and the
             sensitivities ``C = -R V`` of the three channels.
         """
-        phi_lo, phi_hi = response.phi_bounds(*self.payload_range)
-        V, Pdd = response.V, response.Pdd
-        zeta0 = V.T @ (response.pdd0 + Pdd @ u_star + response.g_tilde)
-        Zeta = V.T @ (Pdd @ U)
+        r = response
+        phi_lo, phi_hi, zeta0, Zeta, C_output, C_swing, C_contact = payload_factors(
+            r.s, r.V, r.pdd0, r.Pdd, r.g_tilde, r.R_qdd, r.R_sw, r.Gamma, J_y, u_star, U,
+            W_contact, *self.payload_range)
         return Factors(theta_lo=phi_lo, theta_hi=phi_hi, zeta0=zeta0, Zeta=Zeta,
-                       sensitivity={"output": -(J_y @ (response.R_qdd @ V)),
-                                    "swing": -(response.R_sw @ V),
-                                    "contact": -(W_contact @ (response.Gamma @ V))})
+                       sensitivity={"output": C_output, "swing": C_swing,
+                                    "contact": C_contact})
+
+
+@njit(cache=True)
+def payload_factors(s, V, pdd0, Pdd, g_tilde, R_qdd, R_sw, Gamma, J_y, u_star, U, W_contact,
+                    m_lo, m_hi):
+    """Kernel of :meth:`PayloadSet.factors` (the compiled controller calls it too).
+
+    Args:
+        s: :class:`~stepstone_gym.model.PayloadResponse`'s s, (2,), 1/kg.
+        V: its V, (2, 2).
+        pdd0: its pdd0, (2,), m/s^2.
+        Pdd: its Pdd, (2, 4).
+        g_tilde: its g_tilde, (2,), m/s^2.
+        R_qdd: its R_qdd, (7, 2).
+        R_sw: its R_sw, (2, 2).
+        Gamma: its Gamma, (2, 2).
+        J_y: the outputs' Jacobian, (4, 7).
+        u_star: IO-linearizing torque, (4,), N m.
+        U: (LgLf_y)^-1, (4, 4).
+        W_contact: the contact rows on (F, N), (3, 2).
+        m_lo: smallest declared payload, kg.
+        m_hi: largest, kg.
+
+    Returns:
+        phi_lo, phi_hi (2,) kg; zeta0 (2,) m/s^2, Zeta (2, 4); the sensitivities
+        ``C = -R V`` of the output (4, 2), swing (2, 2) and contact (3, 2) channels.
+    """
+    Vt = np.ascontiguousarray(V.T)
+    zeta0 = _mv(Vt, pdd0 + _mv(Pdd, u_star) + g_tilde)
+    Zeta = _mm(Vt, _mm(Pdd, U))
+    return (payload_phi(m_lo, s), payload_phi(m_hi, s), zeta0, Zeta,
+            -_mm(J_y, _mm(R_qdd, V)), -_mm(R_sw, V), -_mm(W_contact, _mm(Gamma, V)))
 
 
 # ------------------------------------------------------------------ constraint rows

@@ -428,6 +428,76 @@ class QPResult:
         return self.status is not FilterStatus.FAILED
 
 
+class BlockLayout(NamedTuple):
+    """Where one block of rows sits in the QP (:meth:`RobustCBFCLFQP.layout`).
+
+    Attributes:
+        name: the group name, or "clf".
+        r0: first row.
+        r1: one past the last row.
+        robust: its worst-case terms: "none", "factor" (parametric channel) or "box".
+        sign: sign of its uncertain part (-1 for the CLF).
+    """
+
+    name: str
+    r0: int
+    r1: int
+    robust: str
+    sign: float
+
+
+class QPLayout(NamedTuple):
+    """A :class:`RobustCBFCLFQP`'s layout and data, for a caller that fills them itself.
+
+    A compiled controller (:mod:`safety_filter.fastpath`) assembles and solves the very
+    QP of :meth:`RobustCBFCLFQP.solve` from these, without the Python layer.
+
+    Attributes:
+        n: QP variables (without slacks).
+        m: QP rows (without slack rows).
+        i_delta: column of the CLF relaxation delta; -1 without a CLF.
+        s0: first column of the auxiliary variables s.
+        needs_s: whether the QP has the variables s.
+        t0: first column of the auxiliary variables t.
+        n_f: number of parametric factors (0: no t).
+        r_in: first input row (m_u rows).
+        r_t: first ``|zeta(mu)| <= t`` row (2 n_f rows).
+        n_margin_rows: the group rows and the CLF row, which carry margins.
+        groups: the groups' blocks, in row order.
+        clf: the CLF's block, or None without a CLF.
+        H: Hessian (n, n) with the constant objective given to :meth:`layout`.
+        f: linear cost (n,), likewise.
+        A: rows (m, n): the static entries (per-tick entries are overwritten).
+        l: lower bounds (m,), likewise.
+        u: upper bounds (m,), likewise.
+        relaxed: ``(H2, f2, A2, l2, u2)`` of the relaxed QP with H and f in place (the
+            block ``[:m, :n]`` of A2 and ``[:m]`` of l2, u2 are the main QP's, per
+            tick), or None without relaxation.
+        warm_starts: the "activeset" backends' warm starts (main, relaxed), shared
+            with this QP (None where there is no such backend).
+    """
+
+    n: int
+    m: int
+    i_delta: int
+    s0: int
+    needs_s: bool
+    t0: int
+    n_f: int
+    r_in: int
+    r_t: int
+    n_margin_rows: int
+    groups: tuple[BlockLayout, ...]
+    clf: BlockLayout | None
+    H: np.ndarray
+    f: np.ndarray
+    A: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    relaxed: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None
+    warm_starts: tuple[np.ndarray | None, np.ndarray | None]
+
+
 @dataclass
 class _RowBlock:
     """Position of a block of rows (a group or the CLF) and its robust terms.
@@ -572,6 +642,9 @@ class RobustCBFCLFQP:
         self._nan_margins["input"] = _read_only(np.full(config.m_u, np.nan))
 
         self._backend = make_backend(config.backend, n, m, **config.backend_options)
+        # Stability yields first: in the relaxed QP the CLF relaxation is (nearly) free,
+        # so no safety slack is ever traded against tracking the gait.
+        self._relaxed_delta_weight = 2e-6 * config.clf_penalty
         self._backend_time = 0.0
         self._relaxed: QPBackend | None = None
         if config.infeasible_policy == "relax" and self._n_group_rows > 0:
@@ -590,6 +663,43 @@ class RobustCBFCLFQP:
             block.with_s = self._needs_s and bool(box.Delta2_max.any())
         block.factor = k_factor is not None and config.robust
         return block
+
+    def layout(self, H_mu: np.ndarray, f_mu: np.ndarray) -> QPLayout:
+        """This QP's structure and data with a constant objective (copies of the arrays).
+
+        Args:
+            H_mu: Hessian of the objective in ``mu``, (m_in, m_in), as :meth:`solve`
+                would be given every tick.
+            f_mu: its linear cost, (m_in,).
+        """
+        m_in = self.config.m_in
+        H, f = self._H.copy(), self._f.copy()
+        H[:m_in, :m_in] = H_mu
+        f[:m_in] = f_mu
+
+        def block(b: _RowBlock) -> BlockLayout:
+            robust = "box" if b.box is not None else "factor" if b.factor else "none"
+            return BlockLayout(b.name, b.r0, b.r1, robust, b.sign)
+
+        relaxed = None
+        if self._relaxed is not None:
+            H2 = self._H2.copy()
+            H2[:self.n, :self.n] = H
+            if self._i_delta >= 0:
+                H2[self._i_delta, self._i_delta] = self._relaxed_delta_weight
+            f2 = self._f2.copy()
+            f2[:self.n] = f
+            relaxed = (H2, f2, self._A2.copy(), self._l2.copy(), self._u2.copy())
+        return QPLayout(
+            n=self.n, m=self.m, i_delta=self._i_delta, s0=self._s0, needs_s=self._needs_s,
+            t0=self._t0, n_f=(self._r_t.stop - self._r_t.start) // 2, r_in=self._r_in.start,
+            r_t=self._r_t.start, n_margin_rows=self._n_margin_rows,
+            groups=tuple(block(b) for b in self._blocks),
+            clf=block(self._clf_block) if self.config.use_clf else None,
+            H=H, f=f, A=self._A.copy(), l=self._l.copy(), u=self._u.copy(), relaxed=relaxed,
+            warm_starts=tuple(getattr(b, "active", None) for b in (self._backend,
+                                                                    self._relaxed)),
+        )
 
     def update_uncertainty(self, channel: str, box: Uncertainty) -> None:
         """Replace one channel's bounds for the following ticks (state-dependent bounds).
@@ -858,9 +968,7 @@ class RobustCBFCLFQP:
         n, m = self.n, self.m
         self._H2[:n, :n] = self._H
         if self._i_delta >= 0:
-            # Stability yields first: in the relaxed QP the CLF relaxation is (nearly)
-            # free, so no safety slack is ever traded against tracking the gait.
-            self._H2[self._i_delta, self._i_delta] = 2e-6 * self.config.clf_penalty
+            self._H2[self._i_delta, self._i_delta] = self._relaxed_delta_weight
         self._f2[:n] = self._f
         self._A2[:m, :n] = self._A
         self._l2[:m] = self._l

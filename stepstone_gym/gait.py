@@ -97,6 +97,15 @@ class Gait:
         )
 
     @property
+    def power_coefficients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """h_d and its first two theta-derivatives as power-basis coefficients in s.
+
+        C0 (4, M + 1), C1 (4, M), C2 (4, M - 1), ``h_d = C0 @ s**arange(M + 1)``: what the
+        compiled evaluation reads.
+        """
+        return self._C
+
+    @property
     def degree(self) -> int:
         """Bezier degree M."""
         return self.alpha.shape[1] - 1

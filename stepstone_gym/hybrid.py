@@ -20,10 +20,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import cached_property
 
 import numpy as np
+from numba import njit
 
-from stepstone_gym import robot
+from stepstone_gym import planar, robot
 from stepstone_gym.model import RabbitModel
 from stepstone_gym.robot import Leg
 
@@ -63,6 +65,13 @@ class HybridConfig:
     min_touchdown_distance: float = 0.05
     min_step_time: float = 0.05
     scuff_tolerance: float = 2e-3
+
+    @cached_property
+    def packed(self) -> np.ndarray:
+        """The settings as :func:`tick` reads them, (8,): the attributes in their order."""
+        return np.array([self.dt, self.substeps, self.friction_coefficient,
+                         self.min_hip_height, self.max_pitch, self.min_touchdown_distance,
+                         self.min_step_time, self.scuff_tolerance])
 
     def __post_init__(self) -> None:
         if not (0.0 < self.dt <= 0.01):
@@ -163,17 +172,6 @@ class HybridSimulator:
         self.steps = 0
         self.failure = None
 
-    # --------------------------------------------------------------- flow
-    def _flow(self, q, qd, u, duration, stance):
-        """RK4 flow over ``duration`` (``config.substeps`` steps), pinned at the end."""
-        return self.model.flow(q, qd, u, duration, self.config.substeps, stance,
-                               (self.foot_x, 0.0))
-
-    def _swing_height(self, q) -> tuple[float, float]:
-        feet = self.model.foot_positions(q)
-        rel = feet[self.stance.other] - feet[self.stance]
-        return float(rel[1]), float(rel[0])
-
     # --------------------------------------------------------------- tick
     def step(self, u: np.ndarray) -> TickResult:
         """Advance one control period with the torque u held constant.
@@ -187,81 +185,143 @@ class HybridSimulator:
         u = np.asarray(u, dtype=float)
         if u.shape != (robot.NU,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be a finite array of shape (4,), got {u}")
-        cfg = self.config
-        # One compiled call: the tick's flow is wasted only on a failing tick.
-        lam, q1, qd1, feet = self.model.tick(self.q, self.qd, u, cfg.dt, cfg.substeps,
-                                             self.stance, (self.foot_x, 0.0))
-        # The contact force at the tick's start decides lift-off and slip.
-        F, N = lam
-        if N < 0.0:
-            return self._fail(Failure.LIFTOFF, lam)
-        # A controller that holds |F/N| at the limit (to its QP's 1e-6 feasibility
-        # tolerance) must not read as a slip.
-        if abs(F) > cfg.friction_coefficient * N * (1.0 + 1e-6) + 1e-6:
-            return self._fail(Failure.SLIP, lam)
-        rel = feet[self.stance.other] - feet[self.stance]
-        h1, l1 = float(rel[1]), float(rel[0])
+        (code, landed, lam, q, qd, tc, step_length, foot_x, q_minus, qd_minus, qd_plus,
+         impulse) = tick(self.q, self.qd, u, int(self.stance), self.foot_x, self.tau,
+                         self.config.packed, *self.model.packed)
+        if code not in (NO_FAILURE, FALL):  # the state stays at the tick's start
+            return self._fail(FAILURES[code - 1], lam)
         event = None
-        if h1 < 0.0 and self.tau + cfg.dt > cfg.min_step_time:
-            if l1 < cfg.min_touchdown_distance:
-                return self._fail(Failure.SCUFF, lam)
-            tc = self._locate_touchdown(u)
-            qc, qdc = self._flow(self.q, self.qd, u, tc, self.stance)
-            event = self._impact(qc, qdc, self.t + tc)
-            if event is None:
-                return self._fail(Failure.INVALID_IMPACT, lam)
-            self.t = event.t
-        elif h1 < -cfg.scuff_tolerance:
-            return self._fail(Failure.SCUFF, lam)
+        if landed:
+            t_impact = self.t + tc
+            new = self.stance.other
+            event = StepEvent(
+                index=self.steps, t=t_impact, duration=t_impact - self.step_start,
+                step_length=step_length, q_minus=q_minus, qd_minus=qd_minus,
+                qd_plus=qd_plus, impulse=impulse, new_stance=new, foot_x=foot_x,
+            )
+            self.stance = new
+            self.foot_x = foot_x
+            self.step_start = t_impact
+            self.steps += 1
+            self.t = t_impact
         else:
-            self.q, self.qd = q1, qd1
-            self.t += cfg.dt
-        if self.q[robot.ROOT_Z] < cfg.min_hip_height or abs(self.q[robot.PITCH]) > cfg.max_pitch:
+            self.t += self.config.dt
+        self.q, self.qd = q, qd
+        if code == FALL:
             return self._fail(Failure.FALL, lam)
         return TickResult(contact=lam, touchdown=event, failure=None)
-
-    def _locate_touchdown(self, u) -> float:
-        """Time within the tick at which h_f crosses zero (bracketed secant)."""
-        lo, hi = 0.0, self.config.dt
-        f_lo = self._swing_height(self.q)[0]
-        f_hi = self._swing_height(self._flow(self.q, self.qd, u, hi, self.stance)[0])[0]
-        if f_lo <= 0.0:
-            return 0.0
-        for _ in range(60):
-            mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
-            if not lo < mid < hi:
-                mid = 0.5 * (lo + hi)
-            f_mid = self._swing_height(self._flow(self.q, self.qd, u, mid, self.stance)[0])[0]
-            if f_mid > 0.0:
-                lo, f_lo = mid, f_mid
-            else:
-                hi, f_hi = mid, f_mid
-            if hi - lo < 1e-9 or abs(f_mid) < 1e-12:
-                break
-        return hi
-
-    def _impact(self, q, qd, t_impact) -> StepEvent | None:
-        new = self.stance.other
-        res = self.model.impact(q, qd, new)
-        if res.impulse[1] <= 0.0 or res.lifting_velocity <= 0.0:
-            return None
-        feet = self.model.foot_positions(q)
-        event = StepEvent(
-            index=self.steps, t=t_impact, duration=t_impact - self.step_start,
-            step_length=float(feet[new, 0] - feet[self.stance, 0]), q_minus=q.copy(),
-            qd_minus=qd.copy(), qd_plus=res.qd_plus.copy(), impulse=res.impulse,
-            new_stance=new, foot_x=float(feet[new, 0]),
-        )
-        self.stance = new
-        self.foot_x = event.foot_x
-        self.q, self.qd = self.model.pin(q, res.qd_plus, new, (self.foot_x, 0.0))
-        self.step_start = t_impact
-        self.steps += 1
-        return event
 
     def _fail(self, failure: Failure, lam) -> TickResult:
         self.failure = failure
         return TickResult(contact=lam, touchdown=None, failure=failure)
+
+
+#: The failures in the order of their codes in :func:`tick` (code k: ``FAILURES[k - 1]``).
+FAILURES = tuple(Failure)
+#: :func:`tick`'s failure codes: 0 for none, then those of :data:`FAILURES`.
+NO_FAILURE, LIFTOFF, SLIP, FALL, SCUFF, INVALID_IMPACT = range(len(FAILURES) + 1)
+
+
+@njit(cache=True)
+def tick(q, qd, u, stance, foot_x, tau, config, ip, fp):
+    """One tick of :meth:`HybridSimulator.step` (flow, touchdown, impact, failure checks).
+
+    Compiled, so that closed-loop rollouts (:mod:`safety_filter.fastpath`) run the same
+    code as the simulator.
+
+    Args:
+        q: qpos at the tick's start, (7,), on the stance manifold.
+        qd: qvel, (7,).
+        u: torques held over the tick, (4,), N m.
+        stance: site number of the stance foot (the Leg).
+        foot_x: world x of the stance foot, m.
+        tau: time since the step started, s.
+        config: the settings, :attr:`HybridConfig.packed`.
+        ip: the simulated model's packed integers (:attr:`RabbitModel.packed`).
+        fp: its floats.
+
+    Returns:
+        ``(code, landed, lam, q, qd, tc, step_length, foot_x, q_minus, qd_minus, qd_plus,
+        impulse)``: the failure code (NO_FAILURE, else ``FAILURES[code - 1]``); whether
+        the swing foot landed; the contact force (F, N) at the start (2,), N; the state
+        after the tick (after the impact and on the new stance when landed; the tick's
+        start after a failure other than a fall); the time of the impact in the tick,
+        s; and, when landed, the step length (m), the new stance foot's x (m), the state
+        around the impact (7,) each and the impulse (2,), N s.
+    """
+    dt, substeps, friction_coefficient = config[0], int(config[1]), config[2]
+    min_hip_height, max_pitch, min_touchdown_distance = config[3], config[4], config[5]
+    min_step_time, scuff_tolerance = config[6], config[7]
+    other = 1 - stance
+    lam, q1, qd1, feet = planar.tick(q, qd, u, dt, substeps, stance, foot_x, 0.0, ip, fp)
+    none = np.zeros(0)
+    # The contact force at the tick's start decides lift-off and slip.
+    F, N = lam[0], lam[1]
+    if N < 0.0:
+        return LIFTOFF, False, lam, q, qd, dt, 0.0, foot_x, none, none, none, none
+    # A controller that holds |F/N| at the limit (to its QP's 1e-6 feasibility
+    # tolerance) must not read as a slip.
+    if abs(F) > friction_coefficient * N * (1.0 + 1e-6) + 1e-6:
+        return SLIP, False, lam, q, qd, dt, 0.0, foot_x, none, none, none, none
+    h1 = feet[other, 1] - feet[stance, 1]
+    l1 = feet[other, 0] - feet[stance, 0]
+    if h1 < 0.0 and tau + dt > min_step_time:
+        if l1 < min_touchdown_distance:
+            return SCUFF, False, lam, q, qd, dt, 0.0, foot_x, none, none, none, none
+        tc = _touchdown_time(q, qd, u, dt, substeps, stance, foot_x, ip, fp)
+        qc, qdc = planar.flow(q, qd, u, tc, substeps, stance, foot_x, 0.0, ip, fp)
+        qd_plus, impulse, lift = planar.impact(qc, qdc, other, stance, ip, fp)
+        if impulse[1] <= 0.0 or lift <= 0.0:
+            return INVALID_IMPACT, False, lam, q, qd, dt, 0.0, foot_x, none, none, none, none
+        feet_c = planar.sites(qc, np.zeros_like(qc), ip, fp)[0]
+        step_length = feet_c[other, 0] - feet_c[stance, 0]
+        foot_x = feet_c[other, 0]
+        q1, qd1 = planar.pin(qc, qd_plus, other, foot_x, 0.0, ip, fp)
+        code = _fall(q1, min_hip_height, max_pitch)
+        return code, True, lam, q1, qd1, tc, step_length, foot_x, qc, qdc, qd_plus, impulse
+    if h1 < -scuff_tolerance:
+        return SCUFF, False, lam, q, qd, dt, 0.0, foot_x, none, none, none, none
+    code = _fall(q1, min_hip_height, max_pitch)
+    return code, False, lam, q1, qd1, dt, 0.0, foot_x, none, none, none, none
+
+
+@njit(cache=True)
+def _fall(q, min_hip_height, max_pitch):
+    """FALL when the hip is too low or the torso pitched too far, else NO_FAILURE."""
+    if q[robot.ROOT_Z] < min_hip_height or abs(q[robot.PITCH]) > max_pitch:
+        return FALL
+    return NO_FAILURE
+
+
+@njit(cache=True)
+def _swing_height(q, stance, ip, fp):
+    """Swing foot height above the stance foot at q, m."""
+    feet = planar.sites(q, np.zeros_like(q), ip, fp)[0]
+    return feet[1 - stance, 1] - feet[stance, 1]
+
+
+@njit(cache=True)
+def _touchdown_time(q, qd, u, dt, substeps, stance, foot_x, ip, fp):
+    """Time within the tick at which h_f crosses zero (bracketed secant), s."""
+    lo, hi = 0.0, dt
+    f_lo = _swing_height(q, stance, ip, fp)
+    f_hi = _swing_height(planar.flow(q, qd, u, hi, substeps, stance, foot_x, 0.0, ip, fp)[0],
+                         stance, ip, fp)
+    if f_lo <= 0.0:
+        return 0.0
+    for _ in range(60):
+        mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+        if not lo < mid < hi:
+            mid = 0.5 * (lo + hi)
+        f_mid = _swing_height(
+            planar.flow(q, qd, u, mid, substeps, stance, foot_x, 0.0, ip, fp)[0], stance, ip, fp)
+        if f_mid > 0.0:
+            lo, f_lo = mid, f_mid
+        else:
+            hi, f_hi = mid, f_mid
+        if hi - lo < 1e-9 or abs(f_mid) < 1e-12:
+            break
+    return hi
 
 
 @dataclass

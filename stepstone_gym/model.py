@@ -31,12 +31,14 @@ views (outputs, Westervelt coordinates) follow the flag.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from stepstone_gym import planar, robot
 from stepstone_gym.robot import Leg
@@ -138,9 +140,7 @@ class PayloadResponse(NamedTuple):
         mass = float(mass)
         if not mass >= 0.0:
             raise ValueError(f"the added mass must be >= 0 kg, got {mass}")
-        if np.isinf(mass):
-            return 1.0 / self.s
-        return mass / (1.0 + mass * self.s)
+        return payload_phi(mass, self.s)
 
     def phi_bounds(self, m_lo: float, m_hi: float) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of Phi over added masses in [m_lo, m_hi], kg.
@@ -175,6 +175,21 @@ class PayloadResponse(NamedTuple):
         z0, Z = self.z()
         VPhi = self.V * np.asarray(phi, dtype=float)  # V diag(phi)
         return -VPhi @ z0, -VPhi @ Z
+
+
+@njit(cache=True)
+def payload_phi(mass, s):
+    """``phi_i(m) = m / (1 + m s_i)`` (2,), kg, for a mass m >= 0 (inf: ``1 / s_i``).
+
+    The kernel of :meth:`PayloadResponse.phi` (which validates m), callable from numba.
+
+    Args:
+        mass: added mass m, kg.
+        s: the eigenvalues ``s_i`` of :class:`PayloadResponse`, (2,), 1/kg.
+    """
+    if math.isinf(mass):
+        return 1.0 / s
+    return mass / (1.0 + mass * s)
 
 
 def added_mass_dynamics(
@@ -309,6 +324,19 @@ class RabbitModel:
         self._ip, self._fp = tree.pack(self.B, self._sites)
         self._g_tilde = np.array((0.0, -tree.gravity))
         self._g_tilde.setflags(write=False)
+
+    @property
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """The compiled kernels' model arrays (ip, fp) of :meth:`planar.PlanarTree.pack`.
+
+        Replaced (not changed in place) by :meth:`set_payload`: read them per use.
+        """
+        return self._ip, self._fp
+
+    @property
+    def g_tilde(self) -> np.ndarray:
+        """``(0, -gravity)``, minus the gravitational acceleration, (2,), m/s^2."""
+        return self._g_tilde
 
     # ------------------------------------------------------------------ queries
     def _set_state(self, q: np.ndarray, qd: np.ndarray | None) -> None:

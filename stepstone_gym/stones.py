@@ -50,16 +50,18 @@ from bisect import bisect_right
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, cached_property
 from importlib import resources
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "FAMILIES",
     "ConstantProfile",
     "LinearProfile",
+    "PackedStones",
     "Profile",
     "RampProfile",
     "RandomStoneConfig",
@@ -70,6 +72,7 @@ __all__ = [
     "paper_stones",
     "random_stones",
     "static_stones",
+    "window_kernel",
 ]
 
 Tau = float | np.ndarray
@@ -154,6 +157,10 @@ class ConstantProfile:
         """JSON-ready dict, e.g. ``{"kind": "constant", "value": 0.4}``."""
         return {"kind": self.kind, "value": self.level}
 
+    def packed(self) -> tuple[float, ...]:
+        """The parameters as :func:`window_kernel` reads them: ``(level,)``."""
+        return (self.level,)
+
 
 @dataclass(frozen=True)
 class LinearProfile:
@@ -194,6 +201,10 @@ class LinearProfile:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict with ``"kind": "linear"``, ``"offset"`` and ``"slope"``."""
         return {"kind": self.kind, "offset": self.offset, "slope": self.slope}
+
+    def packed(self) -> tuple[float, ...]:
+        """The parameters as :func:`window_kernel` reads them: ``(offset, slope)``."""
+        return (self.offset, self.slope)
 
 
 @dataclass(frozen=True)
@@ -248,6 +259,13 @@ class SineProfile:
             "omega": self.omega,
             "phase": self.phase,
         }
+
+    def packed(self) -> tuple[float, ...]:
+        """The parameters as :func:`window_kernel` reads them.
+
+        ``(offset, amplitude, omega, phase)``.
+        """
+        return (self.offset, self.amplitude, self.omega, self.phase)
 
 
 @dataclass(frozen=True)
@@ -331,6 +349,14 @@ class RampProfile:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict ``{"kind": "ramp", "knots": [[tau, value], ...]}``."""
         return {"kind": self.kind, "knots": [list(knot) for knot in self.knots]}
+
+    def packed(self) -> tuple[float, ...]:
+        """The parameters as :func:`window_kernel` reads them.
+
+        The knot times, the knot values and the segments' slopes: ``3 n - 1`` numbers
+        for ``n`` knots.
+        """
+        return self._taus + self._values + self._slopes
 
 
 Profile = ConstantProfile | LinearProfile | SineProfile | RampProfile
@@ -471,6 +497,17 @@ class StoneSequence:
                            l_min_dot=rate, l_max_dot=rate, l_min_ddot=accel, l_max_ddot=accel,
                            center=center)
 
+    @cached_property
+    def packed(self) -> PackedStones:
+        """The profiles as flat arrays for :func:`window_kernel` (built once)."""
+        params = [profile.packed() for profile in self.steps]
+        return PackedStones(
+            kinds=np.array([FAMILIES.index(p.kind) for p in self.steps], dtype=np.int64),
+            starts=np.cumsum([0] + [len(p) for p in params], dtype=np.int64),
+            params=np.array([v for p in params for v in p], dtype=float),
+            half_widths=np.array(self.half_widths),
+        )
+
     @classmethod
     def from_dict(cls, data: Any) -> StoneSequence:
         """Build a sequence from the documented JSON structure (see the module docstring).
@@ -544,6 +581,76 @@ class StoneSequence:
         with open(path, "w", encoding="utf-8") as f:
             json.dump(self.to_dict(), f, indent=2, allow_nan=False)
             f.write("\n")
+
+
+class PackedStones(NamedTuple):
+    """A :class:`StoneSequence` as arrays (:attr:`StoneSequence.packed`).
+
+    Attributes:
+        kinds: each step's profile kind, its index in :data:`FAMILIES`, (n,) int.
+        starts: step i's parameters are ``params[starts[i]:starts[i + 1]]``, (n + 1,).
+        params: the profiles' :meth:`packed` parameters, concatenated.
+        half_widths: the window half widths, (n,), m.
+    """
+
+    kinds: np.ndarray
+    starts: np.ndarray
+    params: np.ndarray
+    half_widths: np.ndarray
+
+    def step(self, index: int) -> tuple[int, np.ndarray, float]:
+        """Step ``index``'s ``(kind, params, half_width)``, the arguments of the kernel."""
+        return (int(self.kinds[index]), self.params[self.starts[index]:self.starts[index + 1]],
+                float(self.half_widths[index]))
+
+
+_CONSTANT, _LINEAR, _SINE, _RAMP = (FAMILIES.index(k) for k in ("constant", "linear", "sine",
+                                                                  "ramp"))
+
+
+@njit(cache=True)
+def window_kernel(kind, params, half_width, tau):
+    """:meth:`StoneSequence.window` as a compiled function of one packed profile.
+
+    The same arithmetic as the profiles' scalar ``value``, ``rate`` and ``accel`` (a
+    test checks that they agree exactly), for closed-loop rollouts in numba.
+
+    Args:
+        kind: the profile kind, its index in :data:`FAMILIES`.
+        params: its :meth:`packed` parameters.
+        half_width: the window half width, m.
+        tau: time since the step started, s.
+
+    Returns:
+        ``(l_min, l_max, l_min_dot, l_max_dot, l_min_ddot, l_max_ddot, center)``, the
+        fields of :class:`StoneWindow`.
+    """
+    rate = 0.0
+    accel = 0.0
+    if kind == _CONSTANT:
+        center = params[0]
+    elif kind == _LINEAR:
+        center = params[0] + params[1] * tau
+        rate = params[1]
+    elif kind == _SINE:
+        offset, amplitude, omega, phase = params[0], params[1], params[2], params[3]
+        center = offset + amplitude * math.sin(omega * tau + phase)
+        rate = amplitude * omega * math.cos(omega * tau + phase)
+        accel = -amplitude * omega * omega * math.sin(omega * tau + phase)
+    else:
+        n = (params.shape[0] + 1) // 3
+        taus, values, slopes = params[:n], params[n:2 * n], params[2 * n:]
+        k = -1  # bisect_right(taus, tau) - 1
+        while k + 1 < n and taus[k + 1] <= tau:
+            k += 1
+        if k < 0:
+            center = values[0]
+        elif k >= n - 1:
+            center = values[n - 1]
+        else:
+            center = values[k] + slopes[k] * (tau - taus[k])
+            rate = slopes[k]
+    return (center - half_width, center + half_width, rate, rate, accel, accel, center)
 
 
 def _parse_json(text: str, source: str) -> StoneSequence:

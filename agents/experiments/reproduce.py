@@ -58,7 +58,8 @@ class ReproduceSettings:
 
 def settings_agent(settings: ReproduceSettings, stones: StoneSequence | None = None,
                    uncertainty: RabbitUncertainty | None = None, backend: str | None = None,
-                   gait: Gait | None = None) -> HZDAgent | GaitLibraryAgent:
+                   gait: Gait | None = None, compiled: bool = True
+                   ) -> HZDAgent | GaitLibraryAgent:
     """The agent :func:`reproduce` runs for ``settings``.
 
     The shipped gait library, or one gait when ``settings.gait_library`` is False; the
@@ -68,7 +69,8 @@ def settings_agent(settings: ReproduceSettings, stones: StoneSequence | None = N
     library = shipped_library(robust=calibrated) if settings.gait_library else None
     return hzd_agent(settings.controller, uncertainty, backend=backend, gait=gait,
                      library=library, stones=stones,
-                     bounds="calibrated" if uncertainty is not None else settings.bounds)
+                     bounds="calibrated" if uncertainty is not None else settings.bounds,
+                     compiled=compiled)
 
 
 def reproduce(
