@@ -98,8 +98,13 @@ def bench_hybrid_realtime(controller: HZDController, steps: int) -> float:
     return float(res.trajectory.t[-1] / wall)
 
 
-def _reproduce_ticks(backend: str | None, n_steps: int):
+def _reproduce_ticks(backend: str | None, n_steps: int, compiled: bool = True):
     """A reproduction walk (paper stones, 15 kg, hybrid, the gait library).
+
+    Args:
+        backend: QP backend name (default: the default backend).
+        n_steps: stones walked.
+        compiled: the agent's controllers are the compiled ones where supported.
 
     Returns:
         The agent, its log and per tick (controller of the gait that ran it, q, qd,
@@ -107,7 +112,7 @@ def _reproduce_ticks(backend: str | None, n_steps: int):
     """
 
     settings = ReproduceSettings(payload_kg=15.0, steps=n_steps)
-    agent = settings_agent(settings, backend=backend)
+    agent = settings_agent(settings, backend=backend, compiled=compiled)
     log, _ = reproduce(settings, agent=agent)
     stones = paper_stones()
     ticks = [(agent.controllers[agent.choices[min(int(k), len(agent.choices) - 1)]], q, qd,
@@ -117,14 +122,15 @@ def _reproduce_ticks(backend: str | None, n_steps: int):
     return agent, log, ticks
 
 
-def bench_robust_tick(backend: str | None, n_steps: int) -> dict:
+def bench_robust_tick(backend: str | None, n_steps: int, compiled: bool = True) -> dict:
     """Per-tick time of the robust unified QP (model query + build + solve).
 
     Measured on the states of a reproduction walk (:func:`_reproduce_ticks`), each with
     the controller of the gait that ran it; the library's step-start rollouts are not
-    ticks (they count in the realtime factor).
+    ticks (they count in the realtime factor). ``compiled``: the compiled controller
+    (:mod:`safety_filter.fastpath`) where the backend has one, else the Python path.
     """
-    _, _, ticks = _reproduce_ticks(backend, n_steps)
+    _, _, ticks = _reproduce_ticks(backend, n_steps, compiled)
     return _time_each(lambda ctrl, *state: ctrl.control(*state), ticks)
 
 
@@ -137,7 +143,7 @@ def bench_robust_stages(n_steps: int) -> dict:
     ``obs_decode`` replay the walk's torques through the environment.
     """
 
-    agent, log, ticks = _reproduce_ticks(None, n_steps)
+    agent, log, ticks = _reproduce_ticks(None, n_steps, compiled=False)
     stages: dict[str, list[float]] = {k: [] for k in (
         "stance_query", "io_map", "footstep_rows", "contact_rows", "clf_row", "qp_solve",
         "qp_backend", "env_step", "obs_decode")}
@@ -176,16 +182,18 @@ def bench_robust_stages(n_steps: int) -> dict:
     return {k: float(np.median(v) * 1e6) for k, v in stages.items()}
 
 
-def bench_reproduce_realtime(steps: int, library: bool = True) -> float:
+def bench_reproduce_realtime(steps: int, library: bool = True, compiled: bool = True) -> float:
     """Simulated seconds per wall second of ``stepstone reproduce`` (hybrid, 15 kg).
 
     Args:
         steps: stones walked.
         library: the default gait library (else ``--single-gait``).
+        compiled: the compiled controllers and rollouts (else the Python path).
     """
 
     settings = ReproduceSettings(payload_kg=15.0, steps=steps, gait_library=library)
-    agent = settings_agent(settings)  # built outside the timing, as the CLI does first
+    # Built outside the timing, as the CLI does first.
+    agent = settings_agent(settings, compiled=compiled)
     t0 = time.perf_counter()
     log, _ = reproduce(settings, agent=agent)
     return float(log.t[-1] / (time.perf_counter() - t0))
@@ -223,13 +231,15 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["hybrid_realtime_factor"] = bench_hybrid_realtime(controller, steps)
     n = 3 if quick else 10
     results["robust_qp_tick_us"] = bench_robust_tick(None, n)
+    results["robust_qp_tick_python_us"] = bench_robust_tick(None, n, compiled=False)
     results["robust_tick_stages_us"] = bench_robust_stages(n)
     by_backend = {}
-    for b in available_backends():
+    for b in available_backends():  # the Python path, the same for every backend
         with _c_stdout_silenced():
-            by_backend[b] = bench_robust_tick(b, 2 if quick else 4)
+            by_backend[b] = bench_robust_tick(b, 2 if quick else 4, compiled=False)
     results["robust_qp_tick_us_by_backend"] = by_backend
     results["reproduce_realtime_factor"] = bench_reproduce_realtime(n)
+    results["reproduce_python_realtime_factor"] = bench_reproduce_realtime(n, compiled=False)
     results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, False)
     results.update(bench_env(1.0 if quick else 3.0))
     results.update(measure_filtered_speed(seconds=1.0 if quick else 3.0))

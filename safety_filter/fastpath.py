@@ -119,9 +119,9 @@ _N_I_SLOTS = 4
 (_S_THETA_PLUS, _S_DTHETA, _S_LAM, _S_R1, _S_R2, _S_GAMMA1, _S_GAMMA, _S_M_LO, _S_M_HI,
  _S_TOL, _S_FEAS_TOL) = range(11)
 # _I_LAYOUT entries (row numbers -1: the block is absent).
-(_L_CERTIFIED, _L_R_FOOT, _L_R_CONTACT, _L_R_CLF, _L_N, _L_M, _L_N2, _L_M2, _L_I_DELTA,
- _L_S0, _L_NEEDS_S, _L_T0, _L_R_IN, _L_R_T, _L_N_MARGIN, _L_N_GROUP, _L_RELAX,
- _L_ITER_LIMIT) = range(18)
+(_L_CERTIFIED, _L_R_FOOT, _L_R_CONTACT, _L_R_CLF, _L_N, _L_M, _L_I_DELTA, _L_S0,
+ _L_NEEDS_S, _L_T0, _L_R_IN, _L_R_T, _L_N_MARGIN, _L_N_GROUP, _L_RELAX,
+ _L_ITER_LIMIT) = range(16)
 
 # The output slot: applied torque, mu, the QP's u, delta, V, s, y, y_dot, barriers
 # (h1, h2, B1, B2), FilterStatus and QPStatus codes, iterations, then the slacks of the
@@ -186,9 +186,9 @@ def _pack(ctrl: HZDController, layout: QPLayout):
     ]
     lay = np.array([  # in the order of the _L_* indices
         ctrl.certified, rows.get("footstep", -1), rows.get("contact", -1),
-        layout.clf.r0 if layout.clf is not None else -1, layout.n, layout.m, n2, m2,
-        layout.i_delta, layout.s0, layout.needs_s, layout.t0, layout.r_in, layout.r_t,
-        layout.n_margin_rows, n_group,
+        layout.clf.r0 if layout.clf is not None else -1, layout.n, layout.m, layout.i_delta,
+        layout.s0, layout.needs_s, layout.t0, layout.r_in, layout.r_t, layout.n_margin_rows,
+        n_group,
         cfg.infeasible_policy == "relax" and relaxed is not None, dense_qp.DEFAULT_MAX_ITER,
     ], dtype=np.int64)
     ints = [np.array([robot.actuated_qpos(leg) for leg in Leg]),
@@ -594,8 +594,10 @@ class CompiledHZDController(HZDController):
             The tick, with the fields of :class:`HZDOutput`.
 
         Raises:
-            The Python path's exceptions, where it raises (a singular IO linearization,
-            QP data that is not finite).
+            ValueError: the footstep rows are on and ``window`` is None.
+            numpy.linalg.LinAlgError: LgLf_y is singular at the state (as the Python
+                path, which is run again there for its exception).
+            InvalidInputError: the tick's QP data is not finite (likewise).
         """
         q = np.array(q, dtype=float)
         qd = np.array(qd, dtype=float)
