@@ -23,7 +23,7 @@ from agents.gait_library import GaitLibraryAgent, LibraryGait
 from agents.hzd import HZDAgent, HZDConfig
 from agents.learned import LearnedAgent
 from agents.training.config import ALGOS
-from agents.training.loading import load_agent
+from agents.training.loading import PolicyFiles, load_agent
 from safety_filter.rabbit import RabbitUncertainty
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait
@@ -111,11 +111,19 @@ def check_agent_spec(spec: str) -> None:
                          "'sac:PATH'")
 
 
-def make_agent(spec: str, seed: int | None = None) -> HZDAgent | LearnedAgent | RandomPolicy:
-    """The agent of a spec (see the module docstring); ``seed`` seeds random policies."""
+def make_agent(spec: str, seed: int | None = None,
+               policy: PolicyFiles | None = None) -> HZDAgent | LearnedAgent | RandomPolicy:
+    """The agent of a spec (see the module docstring).
+
+    Args:
+        spec: the agent's name.
+        seed: seeds random policies.
+        policy: a learned spec's files already read (:func:`read_policy`), so that a
+            worker does not look for a path of its own.
+    """
     check_agent_spec(spec)
     if spec in HZD_SPECS:
         return hzd_agent(HZD_SPECS[spec])
     if spec in RANDOM_SPECS:
         return RandomPolicy(RANDOM_SPECS[spec], seed)
-    return load_agent(spec)
+    return load_agent(policy if policy is not None else spec)

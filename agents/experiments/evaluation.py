@@ -36,12 +36,9 @@ from __future__ import annotations
 import csv
 import json
 import math
-import multiprocessing
-import os
 import time
 from collections import Counter
-from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -51,16 +48,18 @@ from scipy import stats
 from tqdm import tqdm
 
 from agents.envs import make_env
+from agents.experiments.parallel import BACKENDS, parallel_map
 from agents.experiments.runner import run_episode
 from agents.experiments.tables import format_table
 from agents.factory import check_agent_spec, make_agent
+from agents.training.config import ALGOS
+from agents.training.loading import PolicyFiles, load_agent, read_policy
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.observation import JOINT_SLICE
 from stepstone_gym.validation import check_payload_range
 
 FILTER_MODES = ("on", "off")
-BACKENDS = ("local", "ray")
 COT_FORMULA = "sum_k sum_j |u_jk * qd_jk| * dt / (m_true * g * hip_displacement)"
 # (key, table header, format): the per-configuration metrics, in table order.
 METRICS = (
@@ -94,6 +93,7 @@ class EpisodeTask:
         payload_range: payload mass range, kg.
         n_stones: stones per episode.
         max_seconds: episode time limit, simulated s.
+        policy: a learned agent's files, read by the driver (workers read no paths).
     """
 
     agent: str
@@ -105,6 +105,7 @@ class EpisodeTask:
     payload_range: tuple[float, float]
     n_stones: int
     max_seconds: float
+    policy: PolicyFiles | None = None
 
     def __post_init__(self) -> None:
         check_agent_spec(self.agent)
@@ -125,7 +126,7 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
     env = make_env(task.physics, scenario=task.scenario, payload_range=task.payload_range,
                    n_stones=task.n_stones, max_seconds=task.max_seconds,
                    filter_on=task.filter_on)
-    agent = make_agent(task.agent, seed=task.seed)
+    agent = make_agent(task.agent, seed=task.seed, policy=task.policy)
     base = env.unwrapped
     forward_weight = base.weights["forward_reward_weight"]
     totals = {"cost": 0.0, "distance": 0.0, "interventions": 0, "backup": 0}
@@ -178,42 +179,6 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         "landing_error_max_m": max(errors) if errors else None,
         "wall_s": wall,
     }
-
-
-def _init_worker() -> None:
-    """One torch thread per worker process: the workers already fill the cores."""
-    os.environ["OMP_NUM_THREADS"] = "1"
-
-
-def _run_local(tasks: Sequence[EpisodeTask], workers: int) -> Iterator[dict[str, Any]]:
-    if workers <= 1:
-        yield from map(run_task, tasks)
-        return
-    # spawn: the workers must not inherit a parent's torch threads or open files.
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_init_worker) as pool:
-        for future in as_completed([pool.submit(run_task, t) for t in tasks]):
-            yield future.result()
-
-
-def _run_ray(tasks: Sequence[EpisodeTask], workers: int,
-             address: str | None) -> Iterator[dict[str, Any]]:
-    import ray
-
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address, num_cpus=None if address else workers,
-                 include_dashboard=False, log_to_driver=False,
-                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
-    try:
-        remote = ray.remote(num_cpus=1)(run_task)
-        pending = [remote.remote(t) for t in tasks]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield from ray.get(done)
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def short_name(spec: str) -> str:
@@ -400,18 +365,22 @@ def evaluate(
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if episodes < 1 or workers < 1:
         raise ValueError("episodes and workers must be >= 1")
+    policies = {}
     for spec in agents:  # fail here, not in a worker: a missing file or package
-        make_agent(spec)
+        check_agent_spec(spec)
+        if spec.partition(":")[0] in ALGOS:
+            policies[spec] = read_policy(spec)
+            load_agent(policies[spec])
     seeds = episode_seeds(seed, episodes)
     physics = (physics,) if isinstance(physics, str) else tuple(physics)
     configs = [(a, m, ph) for ph in physics for a in agents for m in filter_modes]
     tasks = [EpisodeTask(agent=a, filter_on=m == "on", episode=i, seed=s, scenario=scenario,
                          physics=ph, payload_range=(float(payloads[0]), float(payloads[1])),
-                         n_stones=n_stones, max_seconds=float(max_seconds))
+                         n_stones=n_stones, max_seconds=float(max_seconds),
+                         policy=policies.get(a))
              for i, s in enumerate(seeds) for a, m, ph in configs]
     start = time.perf_counter()
-    results = (_run_ray(tasks, workers, address) if backend == "ray"
-               else _run_local(tasks, workers))
+    results = parallel_map(run_task, tasks, workers, backend, address)
     records = []
     with tqdm(total=len(tasks), desc="evaluate", unit="episode", disable=not progress) as bar:
         for record in results:

@@ -6,10 +6,9 @@ combination and formats the reports as the README's markdown tables.
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 
+from agents.experiments.parallel import parallel_map
 from agents.experiments.reproduce import ReproduceSettings, reproduce, summary_cell
 from agents.experiments.tables import format_table
 
@@ -40,11 +39,10 @@ def sweep(
     jobs = [(ReproduceSettings(controller=c, payload_kg=float(p), steps=steps,
                                gait_library=gait_library), ph)
             for ph in physics for c in controllers for p in payloads]
-    if workers <= 1:
-        return [_sweep_one(job) for job in jobs]
-    # spawn: a fresh interpreter per worker (no inherited MuJoCo or torch state).
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
-        return list(ex.map(_sweep_one, jobs))
+    order = {(s.controller, s.payload_kg, ph): k for k, (s, ph) in enumerate(jobs)}
+    reports = list(parallel_map(_sweep_one, jobs, workers))
+    return sorted(reports, key=lambda r: order[(r["controller"], r["payload_kg"],
+                                               r["physics"])])
 
 
 def sweep_table(reports: Sequence[dict]) -> str:

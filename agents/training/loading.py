@@ -10,7 +10,9 @@ is never opened).
 
 from __future__ import annotations
 
+import io
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -25,19 +27,28 @@ from stepstone_gym.observation import ObservationLayout
 SHIPPED_POLICY = Path(__file__).parent.parent / "data" / "ppo_residual.zip"
 
 
-def load_agent(spec: str) -> LearnedAgent:
-    """Load a trained policy: ``"ppo:PATH"``, ``"sac:PATH"`` or ``"ppo"`` (the shipped one).
+@dataclass(frozen=True)
+class PolicyFiles:
+    """A saved policy's two files, read into memory (shipped to remote workers as is).
 
-    PATH is the SB3 ``.zip``; its ``.json`` sidecar (written by :func:`train`) gives the
-    mode, action repeat, residual scale, HZD kind and network. Only the weights are read
-    from the zip (see the module docstring).
+    Attributes:
+        algo: "ppo" or "sac".
+        weights: the SB3 ``.zip``'s bytes (only its tensors are ever read).
+        sidecar: the JSON sidecar's text (the :class:`TrainConfig`).
+    """
+
+    algo: str
+    weights: bytes
+    sidecar: str
+
+
+def read_policy(spec: str) -> PolicyFiles:
+    """Read ``"ppo:PATH"``, ``"sac:PATH"`` or ``"ppo"`` (the shipped policy) from disk.
 
     Raises:
-        ValueError: for an unknown algorithm, or a sidecar of another algorithm.
+        ValueError: for an unknown algorithm.
         FileNotFoundError: when the model or its sidecar is missing.
     """
-    from stable_baselines3 import PPO, SAC
-
     algo, _, path = spec.partition(":")
     if algo not in ALGOS:
         raise ValueError(f"a learned agent is 'ppo:PATH' or 'sac:PATH', got {spec!r}")
@@ -45,16 +56,34 @@ def load_agent(spec: str) -> LearnedAgent:
     sidecar = model_path.with_suffix(".json")
     if not model_path.is_file() or not sidecar.is_file():
         raise FileNotFoundError(f"{spec!r} needs {model_path} and its sidecar {sidecar}")
-    config = TrainConfig.from_dict(json.loads(sidecar.read_text()))
-    if config.algo != algo:
-        raise ValueError(f"{model_path} was trained with {config.algo!r}, not {algo!r}")
+    return PolicyFiles(algo, model_path.read_bytes(), sidecar.read_text())
+
+
+def load_agent(spec: str | PolicyFiles) -> LearnedAgent:
+    """Load a trained policy from a spec (see :func:`read_policy`) or files in memory.
+
+    The sidecar (written by ``train``) gives the mode, action repeat, residual scale,
+    HZD kind and network; only the weights are read from the zip (see the module
+    docstring). Workers of a parallel evaluation get :class:`PolicyFiles` from the
+    driver, never a path of their own.
+
+    Raises:
+        ValueError: for an unknown algorithm, or a sidecar of another algorithm.
+        FileNotFoundError: when the model or its sidecar is missing.
+    """
+    from stable_baselines3 import PPO, SAC
+
+    files = spec if isinstance(spec, PolicyFiles) else read_policy(spec)
+    config = TrainConfig.from_dict(json.loads(files.sidecar))
+    if config.algo != files.algo:
+        raise ValueError(f"the policy was trained with {config.algo!r}, not {files.algo!r}")
     env = _SpacesOnly()
-    if algo == "ppo":
+    if files.algo == "ppo":
         model = PPO("MlpPolicy", env, policy_kwargs=config.policy_kwargs(), device="cpu")
     else:
         model = SAC("MlpPolicy", env, policy_kwargs=config.policy_kwargs(), buffer_size=1,
                     device="cpu")
-    model.set_parameters(str(model_path), exact_match=True, device="cpu")
+    model.set_parameters(io.BytesIO(files.weights), exact_match=True, device="cpu")
     return LearnedAgent(model, config)
 
 
