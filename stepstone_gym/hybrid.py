@@ -14,6 +14,11 @@
   slip (|F/N| above the friction coefficient), fall (hip too low or torso pitched too
   far), scuffing (swing foot below the ground mid-step or behind the stance foot), and
   an impact that does not release the old stance foot.
+
+The tick itself is one compiled function, :func:`tick_kernel`: :class:`HybridSimulator`
+calls it for one robot and :func:`step_batch` for a batch of robots, each with its own
+packed model (payload), in one call (the batched environment,
+:mod:`stepstone_gym.envs.vector`).
 """
 
 from __future__ import annotations
@@ -22,8 +27,9 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
+from numba import njit
 
-from stepstone_gym import robot
+from stepstone_gym import planar, robot
 from stepstone_gym.model import RabbitModel
 from stepstone_gym.robot import Leg
 
@@ -36,6 +42,19 @@ class Failure(str, Enum):
     FALL = "fall"
     SCUFF = "scuff"
     INVALID_IMPACT = "invalid_impact"
+
+
+#: The compiled kernels' failure codes: ``FAILURES[code]`` (code 0: no failure).
+FAILURES: tuple[Failure | None, ...] = (None, Failure.LIFTOFF, Failure.SLIP, Failure.FALL,
+                                        Failure.SCUFF, Failure.INVALID_IMPACT)
+_LIFTOFF, _SLIP, _FALL, _SCUFF, _INVALID_IMPACT = 1, 2, 3, 4, 5
+# A controller that holds |F/N| at the limit (to its QP's 1e-6 feasibility tolerance)
+# must not read as a slip.
+_SLIP_RELATIVE_TOL = 1e-6
+_SLIP_ABSOLUTE_TOL = 1e-6  # N
+_SECANT_ITERATIONS = 60
+_SECANT_TIME_TOL = 1e-9  # s
+_SECANT_HEIGHT_TOL = 1e-12  # m
 
 
 @dataclass(frozen=True)
@@ -71,6 +90,13 @@ class HybridConfig:
             raise ValueError("substeps must be >= 1")
         if self.friction_coefficient <= 0.0:
             raise ValueError("friction_coefficient must be > 0")
+
+    @property
+    def params(self) -> np.ndarray:
+        """The float settings in :func:`tick_kernel`'s order, (7,) (SI units)."""
+        return np.array((self.dt, self.friction_coefficient, self.min_hip_height,
+                         self.max_pitch, self.min_touchdown_distance, self.min_step_time,
+                         self.scuff_tolerance))
 
 
 @dataclass(frozen=True)
@@ -134,6 +160,7 @@ class HybridSimulator:
         self.steps = 0
         self.foot_x = 0.0
         self.failure: Failure | None = None
+        self._params = self.config.params
 
     @property
     def tau(self) -> float:
@@ -163,17 +190,6 @@ class HybridSimulator:
         self.steps = 0
         self.failure = None
 
-    # --------------------------------------------------------------- flow
-    def _flow(self, q, qd, u, duration, stance):
-        """RK4 flow over ``duration`` (``config.substeps`` steps), pinned at the end."""
-        return self.model.flow(q, qd, u, duration, self.config.substeps, stance,
-                               (self.foot_x, 0.0))
-
-    def _swing_height(self, q) -> tuple[float, float]:
-        feet = self.model.foot_positions(q)
-        rel = feet[self.stance.other] - feet[self.stance]
-        return float(rel[1]), float(rel[0])
-
     # --------------------------------------------------------------- tick
     def step(self, u: np.ndarray) -> TickResult:
         """Advance one control period with the torque u held constant.
@@ -187,81 +203,187 @@ class HybridSimulator:
         u = np.asarray(u, dtype=float)
         if u.shape != (robot.NU,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be a finite array of shape (4,), got {u}")
-        cfg = self.config
-        # One compiled call: the tick's flow is wasted only on a failing tick.
-        lam, q1, qd1, feet = self.model.tick(self.q, self.qd, u, cfg.dt, cfg.substeps,
-                                             self.stance, (self.foot_x, 0.0))
-        # The contact force at the tick's start decides lift-off and slip.
-        F, N = lam
-        if N < 0.0:
-            return self._fail(Failure.LIFTOFF, lam)
-        # A controller that holds |F/N| at the limit (to its QP's 1e-6 feasibility
-        # tolerance) must not read as a slip.
-        if abs(F) > cfg.friction_coefficient * N * (1.0 + 1e-6) + 1e-6:
-            return self._fail(Failure.SLIP, lam)
-        rel = feet[self.stance.other] - feet[self.stance]
-        h1, l1 = float(rel[1]), float(rel[0])
+        ip, fp = self.model.packed
+        (code, lam, q, qd, t, step_start, stance, foot_x, touched, q_minus, qd_minus, qd_plus,
+         impulse, step_length) = tick_kernel(
+            self.q, self.qd, u, int(self.stance), self.t, self.step_start, self.foot_x,
+            self._params, self.config.substeps, ip, fp)
         event = None
-        if h1 < 0.0 and self.tau + cfg.dt > cfg.min_step_time:
-            if l1 < cfg.min_touchdown_distance:
-                return self._fail(Failure.SCUFF, lam)
-            tc = self._locate_touchdown(u)
-            qc, qdc = self._flow(self.q, self.qd, u, tc, self.stance)
-            event = self._impact(qc, qdc, self.t + tc)
-            if event is None:
-                return self._fail(Failure.INVALID_IMPACT, lam)
-            self.t = event.t
-        elif h1 < -cfg.scuff_tolerance:
-            return self._fail(Failure.SCUFF, lam)
-        else:
-            self.q, self.qd = q1, qd1
-            self.t += cfg.dt
-        if self.q[robot.ROOT_Z] < cfg.min_hip_height or abs(self.q[robot.PITCH]) > cfg.max_pitch:
-            return self._fail(Failure.FALL, lam)
+        if touched:
+            # Also on a fall right after the impact: the state is the post-impact one.
+            if code == 0:
+                event = StepEvent(
+                    index=self.steps, t=t, duration=t - self.step_start,
+                    step_length=step_length, q_minus=q_minus, qd_minus=qd_minus,
+                    qd_plus=qd_plus, impulse=impulse, new_stance=Leg(stance), foot_x=foot_x,
+                )
+            self.steps += 1
+        self.q, self.qd, self.t, self.step_start = q, qd, t, step_start
+        self.stance, self.foot_x = Leg(stance), foot_x
+        if code:
+            return self._fail(FAILURES[code], lam)
         return TickResult(contact=lam, touchdown=event, failure=None)
-
-    def _locate_touchdown(self, u) -> float:
-        """Time within the tick at which h_f crosses zero (bracketed secant)."""
-        lo, hi = 0.0, self.config.dt
-        f_lo = self._swing_height(self.q)[0]
-        f_hi = self._swing_height(self._flow(self.q, self.qd, u, hi, self.stance)[0])[0]
-        if f_lo <= 0.0:
-            return 0.0
-        for _ in range(60):
-            mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
-            if not lo < mid < hi:
-                mid = 0.5 * (lo + hi)
-            f_mid = self._swing_height(self._flow(self.q, self.qd, u, mid, self.stance)[0])[0]
-            if f_mid > 0.0:
-                lo, f_lo = mid, f_mid
-            else:
-                hi, f_hi = mid, f_mid
-            if hi - lo < 1e-9 or abs(f_mid) < 1e-12:
-                break
-        return hi
-
-    def _impact(self, q, qd, t_impact) -> StepEvent | None:
-        new = self.stance.other
-        res = self.model.impact(q, qd, new)
-        if res.impulse[1] <= 0.0 or res.lifting_velocity <= 0.0:
-            return None
-        feet = self.model.foot_positions(q)
-        event = StepEvent(
-            index=self.steps, t=t_impact, duration=t_impact - self.step_start,
-            step_length=float(feet[new, 0] - feet[self.stance, 0]), q_minus=q.copy(),
-            qd_minus=qd.copy(), qd_plus=res.qd_plus.copy(), impulse=res.impulse,
-            new_stance=new, foot_x=float(feet[new, 0]),
-        )
-        self.stance = new
-        self.foot_x = event.foot_x
-        self.q, self.qd = self.model.pin(q, res.qd_plus, new, (self.foot_x, 0.0))
-        self.step_start = t_impact
-        self.steps += 1
-        return event
 
     def _fail(self, failure: Failure, lam) -> TickResult:
         self.failure = failure
         return TickResult(contact=lam, touchdown=None, failure=failure)
+
+
+# ----------------------------------------------------------------------------- kernels
+@njit(cache=True)
+def _swing_height(q, stance, ip, fp):
+    """Swing foot height above the stance foot at q, m."""
+    pos, _ = planar.sites(q, np.zeros_like(q), ip, fp)
+    return pos[1 - stance, 1] - pos[stance, 1]
+
+
+@njit(cache=True)
+def _locate_touchdown(q, qd, u, f_hi, dt, substeps, stance, foot_x, ip, fp):
+    """Time within the tick at which the swing height crosses zero (bracketed secant).
+
+    ``f_hi`` is the height at the end of the tick (negative).
+    """
+    lo, hi = 0.0, dt
+    f_lo = _swing_height(q, stance, ip, fp)
+    if f_lo <= 0.0:
+        return 0.0
+    for _ in range(_SECANT_ITERATIONS):
+        mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+        if not lo < mid < hi:
+            mid = 0.5 * (lo + hi)
+        qm, _ = planar.flow(q, qd, u, mid, substeps, stance, foot_x, 0.0, ip, fp)
+        f_mid = _swing_height(qm, stance, ip, fp)
+        if f_mid > 0.0:
+            lo, f_lo = mid, f_mid
+        else:
+            hi, f_hi = mid, f_mid
+        if hi - lo < _SECANT_TIME_TOL or abs(f_mid) < _SECANT_HEIGHT_TOL:
+            break
+    return hi
+
+
+@njit(cache=True)
+def tick_kernel(q, qd, u, stance, t, step_start, foot_x, params, substeps, ip, fp):
+    """One tick of the hybrid model for one robot (the module docstring's rules).
+
+    The contact force at the tick's start decides lift-off and slip before the flow
+    is integrated (a failing tick costs one acceleration, not the RK4 step).
+
+    Args:
+        q: qpos, (7,).
+        qd: qvel, (7,).
+        u: torques held over the tick, (4,), N m.
+        stance: stance leg (0 left, 1 right).
+        t: simulated time, s.
+        step_start: time the current step started, s.
+        foot_x: world x of the stance foot, m.
+        params: :attr:`HybridConfig.params`, (7,).
+        substeps: RK4 steps per tick.
+        ip: the robot's packed integers (:meth:`~stepstone_gym.model.RabbitModel.packed`).
+        fp: its packed floats (its payload included).
+
+    Returns:
+        code: failure code, 0 for none (:data:`FAILURES`).
+        lam: contact force (F, N) at the tick's start, (2,), N.
+        q, qd, t, step_start, stance, foot_x: the state after the tick; unchanged on
+            a failure other than a fall (the tick is not taken); after a touchdown the
+            post-impact state on the new stance, at the impact time.
+        touched: the swing foot landed (also when the robot then counts as fallen).
+        q_minus, qd_minus, qd_plus: state around the impact, (7,) each (q, qd and
+            qd when not touched).
+        impulse: ground impulse on the new stance foot (tangential, normal), (2,), N s.
+        step_length: landing distance, new minus old stance foot x, m (NaN when not
+            touched).
+    """
+    dt, friction, min_hip_height, max_pitch = params[0], params[1], params[2], params[3]
+    min_touchdown_distance, min_step_time, scuff_tolerance = params[4], params[5], params[6]
+    swing = 1 - stance
+    impulse = np.zeros(2)
+    step_length = np.nan
+    k1, lam = planar.acceleration(q, qd, u, stance, ip, fp)
+    F, N = lam[0], lam[1]
+    if N < 0.0:
+        return (_LIFTOFF, lam, q, qd, t, step_start, stance, foot_x, False, q, qd, qd,
+                impulse, step_length)
+    if abs(F) > friction * N * (1.0 + _SLIP_RELATIVE_TOL) + _SLIP_ABSOLUTE_TOL:
+        return (_SLIP, lam, q, qd, t, step_start, stance, foot_x, False, q, qd, qd, impulse,
+                step_length)
+    q1, qd1 = planar.rk4(q, qd, u, k1, dt, substeps, stance, foot_x, 0.0, ip, fp)
+    feet, _ = planar.sites(q1, np.zeros_like(qd1), ip, fp)
+    h1 = feet[swing, 1] - feet[stance, 1]
+    l1 = feet[swing, 0] - feet[stance, 0]
+    touched = False
+    q_minus, qd_minus, qd_plus = q, qd, qd
+    if h1 < 0.0 and (t - step_start) + dt > min_step_time:
+        if l1 < min_touchdown_distance:
+            return (_SCUFF, lam, q, qd, t, step_start, stance, foot_x, False, q, qd, qd,
+                    impulse, step_length)
+        tc = _locate_touchdown(q, qd, u, h1, dt, substeps, stance, foot_x, ip, fp)
+        q_minus, qd_minus = planar.flow(q, qd, u, tc, substeps, stance, foot_x, 0.0, ip, fp)
+        qd_plus, impulse, lifting = planar.impact(q_minus, qd_minus, swing, stance, ip, fp)
+        if impulse[1] <= 0.0 or lifting <= 0.0:
+            return (_INVALID_IMPACT, lam, q, qd, t, step_start, stance, foot_x, False, q, qd,
+                    qd, impulse, step_length)
+        at, _ = planar.sites(q_minus, np.zeros_like(qd_minus), ip, fp)
+        step_length = at[swing, 0] - at[stance, 0]
+        foot_x = at[swing, 0]
+        q, qd = planar.pin(q_minus, qd_plus, swing, foot_x, 0.0, ip, fp)
+        t = t + tc
+        step_start = t
+        stance = swing
+        touched = True
+    elif h1 < -scuff_tolerance:
+        return (_SCUFF, lam, q, qd, t, step_start, stance, foot_x, False, q, qd, qd, impulse,
+                step_length)
+    else:
+        q, qd = q1, qd1
+        t = t + dt
+    code = 0
+    if q[robot.ROOT_Z] < min_hip_height or abs(q[robot.PITCH]) > max_pitch:
+        code = _FALL
+    return (code, lam, q, qd, t, step_start, stance, foot_x, touched, q_minus, qd_minus,
+            qd_plus, impulse, step_length)
+
+
+@njit(cache=True)
+def step_batch(active, q, qd, u, stance, t, step_start, foot_x, params, substeps, ip, fp,
+               code, lam, touchdown, step_length, duration):
+    """:func:`tick_kernel` for each active robot of a batch, in place.
+
+    Args:
+        active: which robots to advance, (n,) bool (the others are left untouched).
+        q: qpos, (n, 7), updated.
+        qd: qvel, (n, 7), updated.
+        u: torques, (n, 4), N m.
+        stance: stance legs, (n,) int, updated.
+        t: times, (n,), s, updated.
+        step_start: step start times, (n,), s, updated.
+        foot_x: stance foot x, (n,), m, updated.
+        params: :attr:`HybridConfig.params`, (7,), shared.
+        substeps: RK4 steps per tick, shared.
+        ip: packed integers, shared (one robot structure).
+        fp: packed floats, one row per robot (its payload), (n, len(fp)).
+        code: out, failure codes, (n,) int.
+        lam: out, contact forces (F, N) at the tick's start, (n, 2), N.
+        touchdown: out, landed without failing, (n,) bool.
+        step_length: out, landing distance, (n,), m (NaN without a touchdown).
+        duration: out, the finished step's duration at a touchdown, (n,), s (NaN
+            without one).
+    """
+    for i in range(q.shape[0]):
+        if not active[i]:
+            continue
+        start = step_start[i]
+        (c, lam_i, q_i, qd_i, t_i, start_i, stance_i, foot_x_i, touched, _, _, _, _,
+         length) = tick_kernel(q[i], qd[i], u[i], stance[i], t[i], start, foot_x[i], params,
+                               substeps, ip, fp[i])
+        q[i], qd[i] = q_i, qd_i
+        t[i], step_start[i], stance[i], foot_x[i] = t_i, start_i, stance_i, foot_x_i
+        code[i] = c
+        lam[i] = lam_i
+        touchdown[i] = touched and c == 0
+        step_length[i] = length
+        duration[i] = t_i - start if touched else np.nan
 
 
 @dataclass

@@ -310,6 +310,15 @@ class RabbitModel:
         self._g_tilde = np.array((0.0, -tree.gravity))
         self._g_tilde.setflags(write=False)
 
+    @property
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """The packed (integer, float) model arrays the compiled kernels read.
+
+        The float array carries the payload; :meth:`set_payload` replaces it (layout:
+        :meth:`stepstone_gym.planar.PlanarTree.pack`).
+        """
+        return self._ip, self._fp
+
     # ------------------------------------------------------------------ queries
     def _set_state(self, q: np.ndarray, qd: np.ndarray | None) -> None:
         """Load a state into ``mj_data`` (for the MuJoCo-evaluated quantities)."""
@@ -410,23 +419,6 @@ class RabbitModel:
         return planar.flow(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
                            np.asarray(u, dtype=float), float(duration), int(substeps), int(stance),
                            float(foot_xz[0]), float(foot_xz[1]), self._ip, self._fp)
-
-    def tick(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, duration: float,
-             substeps: int, stance: Leg, foot_xz: Sequence[float]):
-        """The hybrid simulator's tick in one compiled call.
-
-        :meth:`acceleration`'s contact force at the start, :meth:`flow`, and
-        :meth:`foot_positions` at the end (arguments as for :meth:`flow`).
-
-        Returns:
-            (F, N) at the start (2,), N; q, qd at the end (7,) each; the feet there,
-            (2, 2), m.
-        """
-        lam, q1, qd1, pos = planar.tick(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
-                                        np.asarray(u, dtype=float), float(duration),
-                                        int(substeps), int(stance), float(foot_xz[0]),
-                                        float(foot_xz[1]), self._ip, self._fp)
-        return lam, q1, qd1, pos[:2]
 
     def swing_foot(self, q: np.ndarray, qd: np.ndarray, stance: Leg):
         """Swing foot position and velocity relative to the stance foot, (2,), (2,)."""

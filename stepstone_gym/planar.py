@@ -597,26 +597,12 @@ def flow(q, qd, u, duration, substeps, stance, foot_x, foot_z, ip, fp):
     Returns q, qd (nv,) each.
     """
     k1, _ = acceleration(q, qd, u, stance, ip, fp)
-    return _rk4(q, qd, u, k1, duration, substeps, stance, foot_x, foot_z, ip, fp)
+    return rk4(q, qd, u, k1, duration, substeps, stance, foot_x, foot_z, ip, fp)
 
 
 @njit(cache=True)
-def tick(q, qd, u, duration, substeps, stance, foot_x, foot_z, ip, fp):
-    """One simulator tick: the contact force at the start, the flow, the sites after it.
-
-    Returns:
-        (F, N) at (q, qd) under u (2,); q, qd (nv,) after :func:`flow`; the world
-        positions of the packed sites there, (ns, 2).
-    """
-    k1, lam = acceleration(q, qd, u, stance, ip, fp)
-    q1, qd1 = _rk4(q, qd, u, k1, duration, substeps, stance, foot_x, foot_z, ip, fp)
-    pos, _ = sites(q1, np.zeros_like(qd1), ip, fp)
-    return lam, q1, qd1, pos
-
-
-@njit(cache=True)
-def _rk4(q, qd, u, k1, duration, substeps, stance, foot_x, foot_z, ip, fp):
-    """:func:`flow` given the acceleration ``k1`` at its start."""
+def rk4(q, qd, u, k1, duration, substeps, stance, foot_x, foot_z, ip, fp):
+    """:func:`flow` given the acceleration ``k1`` at its start (from :func:`acceleration`)."""
     h = duration / substeps
     for step in range(substeps):
         if step > 0:
