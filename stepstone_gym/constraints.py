@@ -28,6 +28,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
+
 from stepstone_gym.model import GRAVITY
 
 NORMAL_FORCE_RATIO = 0.1  # N >= 0.1 m g, m the true mass (paper sec. 6)
@@ -38,7 +40,10 @@ NAMES = ("normal_force", "friction", "torque", "footstep")
 
 
 class Violations(NamedTuple):
-    """Which constraints one tick violates (see the module docstring)."""
+    """Which constraints one tick violates (see the module docstring).
+
+    bools for one robot, or (n,) bool arrays for a batch (:func:`violations` of arrays).
+    """
 
     normal_force: bool
     friction: bool
@@ -46,14 +51,17 @@ class Violations(NamedTuple):
     footstep: bool
 
     @property
-    def any(self) -> bool:
+    def any(self) -> bool | np.ndarray:
         """Whether any constraint is violated (the Safety-Gymnasium cost is 1)."""
-        return self.normal_force or self.friction or self.torque or self.footstep
+        return self.normal_force | self.friction | self.torque | self.footstep
 
 
 def violations(N: float, F: float, true_mass: float, friction: float, saturated: bool,
                landed_outside: bool, soft_contact: bool) -> Violations:
-    """The violations of one tick.
+    """The violations of one tick, or of one tick of each robot of a batch.
+
+    Every argument but ``friction`` and ``soft_contact`` may be an (n,) array (bools
+    for the flags); the result then holds (n,) bool arrays, elementwise the same.
 
     Args:
         N: normal ground force (stance foot, or both feet in MuJoCo's double support), N.
@@ -64,10 +72,11 @@ def violations(N: float, F: float, true_mass: float, friction: float, saturated:
         landed_outside: a touchdown outside the stone's window happened this tick.
         soft_contact: MuJoCo physics (its cone caps ``|F|`` at ``mu N``).
     """
-    on_cone = soft_contact and N > 0.0 and abs(F) >= (1.0 - CONE_TOL) * friction * N
+    # & and |, not and / or: the same expressions evaluate batches elementwise.
+    on_cone = soft_contact & (N > 0.0) & (abs(F) >= (1.0 - CONE_TOL) * friction * N)
     return Violations(
         normal_force=N < NORMAL_FORCE_RATIO * true_mass * GRAVITY * (1.0 - RELATIVE_TOL),
-        friction=on_cone or abs(F) > friction * N * (1.0 + RELATIVE_TOL) + ABSOLUTE_FORCE_TOL,
+        friction=on_cone | (abs(F) > friction * N * (1.0 + RELATIVE_TOL) + ABSOLUTE_FORCE_TOL),
         torque=saturated,
         footstep=landed_outside,
     )

@@ -263,7 +263,8 @@ class RabbitModel:
         # packed site follows every payload change with the body positions.
         feet = tuple((int(m.site_bodyid[s]) - 1, m.site_pos[s, [0, 2]].copy())
                      for s in foot_site)
-        self._sites = (*feet, (payload - 1, m.body_ipos[payload, [0, 2]].copy()))
+        self._payload_body = payload - 1  # the kernels' body index (no world body)
+        self._sites = (*feet, (self._payload_body, m.body_ipos[payload, [0, 2]].copy()))
         self.B = np.zeros((robot.NQ, robot.NU))
         for i in range(m.nu):
             self.B[m.jnt_dofadr[m.actuator_trnid[i, 0]], i] = m.actuator_gear[i, 0]
@@ -318,6 +319,37 @@ class RabbitModel:
         :meth:`stepstone_gym.planar.PlanarTree.pack`).
         """
         return self._ip, self._fp
+
+    def payload_floats(self, masses: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """The packed float arrays of this model with other payloads, one row each.
+
+        Row k is bit for bit the array that :meth:`set_payload` ``(masses[k],
+        positions[k])`` would pack (only the payload body's mass and position differ),
+        for a batch of robots without re-reading the MuJoCo model per robot.
+
+        Args:
+            masses: payload masses, (n,), kg (finite, >= 0).
+            positions: their positions in the torso frame (x, z), (n, 2), m.
+
+        Returns:
+            (n, len(fp)) floats, rows for the kernels' ``fp`` argument.
+        """
+        masses = np.asarray(masses, dtype=float)
+        positions = np.asarray(positions, dtype=float)
+        n = masses.shape[0]
+        if masses.shape != (n,) or positions.shape != (n, 2):
+            raise ValueError(f"need masses (n,) and positions (n, 2), got {masses.shape} and "
+                             f"{positions.shape}")
+        if not (np.all(np.isfinite(masses)) and np.all(masses >= 0.0)
+                and np.all(np.isfinite(positions))):
+            raise ValueError("payload masses must be finite and >= 0 kg, positions finite")
+        slices = self._tree.float_slices(self.B, self._sites)
+        body = self._payload_body
+        out = np.tile(self._fp, (n, 1))
+        out[:, slices["mass"].start + body] = masses
+        pos = slices["body_pos"].start + 2 * body
+        out[:, pos:pos + 2] = positions
+        return out
 
     # ------------------------------------------------------------------ queries
     def _set_state(self, q: np.ndarray, qd: np.ndarray | None) -> None:

@@ -122,7 +122,7 @@ class PlanarTree:
 
         Calling a numba function from Python costs about 0.2 us per array argument, so
         the entry kernels take two packed arrays rather than a dozen (layout in
-        :func:`_unpack`).
+        :func:`_unpack`; where each float field lies: :meth:`float_slices`).
 
         Args:
             B: actuation map, (nv, nu).
@@ -130,15 +130,34 @@ class PlanarTree:
                 kernels address by number (here: the feet, in Leg order, then the
                 payload).
         """
-        nb, nv = self.parent.shape[0], self.nv
-        ip = np.concatenate([[nb, nv, B.shape[1], len(sites)], self.parent,
+        nb = self.parent.shape[0]
+        ip = np.concatenate([[nb, self.nv, B.shape[1], len(sites)], self.parent,
                              self.jnt_type.ravel(), self.jnt_dof.ravel(),
                              [b for b, _ in sites]]).astype(np.int64)
-        fp = np.concatenate([[self.gravity], self.body_pos.ravel(), self.jnt_axis.ravel(),
-                             self.mass, self.com.ravel(), self.inertia, self.armature,
-                             np.asarray(B, float).ravel(),
-                             np.concatenate([np.asarray(p, float) for _, p in sites])])
+        fp = np.concatenate([np.ravel(x) for x in self._float_fields(B, sites).values()])
         return ip, fp
+
+    def float_slices(self, B: np.ndarray, sites: tuple[tuple[int, np.ndarray], ...]
+                     ) -> dict[str, slice]:
+        """Field name -> its slice of :meth:`pack`'s float array (same arguments).
+
+        The 2-D fields are raveled row by row: body ``b``'s (x, z) position is
+        ``fp[s.start + 2 b : s.start + 2 b + 2]`` for ``s = slices["body_pos"]``.
+        """
+        slices, start = {}, 0
+        for name, x in self._float_fields(B, sites).items():
+            slices[name] = slice(start, start + np.size(x))
+            start += np.size(x)
+        return slices
+
+    def _float_fields(self, B: np.ndarray, sites: tuple[tuple[int, np.ndarray], ...]) -> dict:
+        """The float fields in packing order (the order :func:`_unpack` reads)."""
+        return {
+            "gravity": [self.gravity], "body_pos": self.body_pos, "jnt_axis": self.jnt_axis,
+            "mass": self.mass, "com": self.com, "inertia": self.inertia,
+            "armature": self.armature, "B": np.asarray(B, float),
+            "site_pos": np.concatenate([np.asarray(p, float) for _, p in sites]),
+        }
 
 
 def _parameters(m: mujoco.MjModel) -> dict:

@@ -19,6 +19,10 @@ Profile kinds (all frozen dataclasses sharing ``value``/``rate``/``accel``/``to_
 ``float``; the controller calls this at 1 kHz) or an array-like of any shape (returns
 an ``np.ndarray`` of the same shape).
 
+Batched evaluation: :func:`pack_profiles` writes profiles as rows of numbers that the
+compiled :func:`packed_window` evaluates to the same bits as ``value``/``rate``/``accel``
+(the batched environment, :mod:`stepstone_gym.envs.vector`).
+
 JSON format (read by :meth:`StoneSequence.load`, written by :meth:`StoneSequence.save`)::
 
     {
@@ -55,6 +59,7 @@ from importlib import resources
 from typing import Any, ClassVar
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "FAMILIES",
@@ -67,6 +72,8 @@ __all__ = [
     "StoneSequence",
     "StoneSpecError",
     "StoneWindow",
+    "pack_profiles",
+    "packed_window",
     "paper_stones",
     "random_stones",
     "static_stones",
@@ -77,6 +84,9 @@ Tau = float | np.ndarray
 
 FAMILIES: tuple[str, ...] = ("constant", "linear", "sine", "ramp")
 """Profile kinds, spelled as in the JSON ``"kind"`` key."""
+
+# The kind codes of packed profiles (the first entry of a row), in FAMILIES order.
+_CONSTANT, _LINEAR, _SINE, _RAMP = 0.0, 1.0, 2.0, 3.0
 
 
 class StoneSpecError(ValueError):
@@ -154,6 +164,10 @@ class ConstantProfile:
         """JSON-ready dict, e.g. ``{"kind": "constant", "value": 0.4}``."""
         return {"kind": self.kind, "value": self.level}
 
+    def packed(self) -> tuple[float, ...]:
+        """The row of :func:`packed_window`: (0, level)."""
+        return (_CONSTANT, self.level)
+
 
 @dataclass(frozen=True)
 class LinearProfile:
@@ -194,6 +208,10 @@ class LinearProfile:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict with ``"kind": "linear"``, ``"offset"`` and ``"slope"``."""
         return {"kind": self.kind, "offset": self.offset, "slope": self.slope}
+
+    def packed(self) -> tuple[float, ...]:
+        """The row of :func:`packed_window`: (1, offset, slope)."""
+        return (_LINEAR, self.offset, self.slope)
 
 
 @dataclass(frozen=True)
@@ -248,6 +266,10 @@ class SineProfile:
             "omega": self.omega,
             "phase": self.phase,
         }
+
+    def packed(self) -> tuple[float, ...]:
+        """The row of :func:`packed_window`: (2, offset, amplitude, omega, phase)."""
+        return (_SINE, self.offset, self.amplitude, self.omega, self.phase)
 
 
 @dataclass(frozen=True)
@@ -332,9 +354,68 @@ class RampProfile:
         """JSON-ready dict ``{"kind": "ramp", "knots": [[tau, value], ...]}``."""
         return {"kind": self.kind, "knots": [list(knot) for knot in self.knots]}
 
+    def packed(self) -> tuple[float, ...]:
+        """The row of :func:`packed_window`: (3, n, n knot times, n values, n - 1 slopes)."""
+        return (_RAMP, float(len(self._taus)), *self._taus, *self._values, *self._slopes)
+
 
 Profile = ConstantProfile | LinearProfile | SineProfile | RampProfile
 """Any landing-distance profile kind."""
+
+
+def pack_profiles(steps: tuple[Profile, ...], width: int | None = None) -> np.ndarray:
+    """The profiles as rows of :func:`packed_window`, zero-padded to a common width.
+
+    Args:
+        steps: the profiles.
+        width: row length; default the longest row (a ramp with n knots needs 3 n + 1).
+
+    Returns:
+        (len(steps), width) floats.
+
+    Raises:
+        ValueError: if a row is longer than ``width``.
+    """
+    rows = [step.packed() for step in steps]
+    longest = max((len(r) for r in rows), default=1)
+    width = longest if width is None else width
+    if longest > width:
+        raise ValueError(f"a packed profile needs {longest} entries, more than width {width}")
+    out = np.zeros((len(rows), width))
+    for k, row in enumerate(rows):
+        out[k, :len(row)] = row
+    return out
+
+
+@njit(cache=True)
+def packed_window(row, tau):
+    """``(value, rate, accel)`` at ``tau`` (s) of a profile packed by :func:`pack_profiles`.
+
+    The same operations as the profiles' scalar ``value``/``rate``/``accel``, so the
+    same bits (m, m/s, m/s^2).
+    """
+    kind = row[0]
+    if kind == _CONSTANT:
+        return row[1], 0.0, 0.0
+    if kind == _LINEAR:
+        return row[1] + row[2] * tau, row[2], 0.0
+    if kind == _SINE:
+        offset, amplitude, omega, phase = row[1], row[2], row[3], row[4]
+        return (offset + amplitude * math.sin(omega * tau + phase),
+                amplitude * omega * math.cos(omega * tau + phase),
+                -amplitude * omega * omega * math.sin(omega * tau + phase))
+    # Ramp: k = bisect_right(taus, tau) - 1, the segment [tau_k, tau_k+1) holding tau.
+    n = int(row[1])
+    taus, values, slopes = row[2:2 + n], row[2 + n:2 + 2 * n], row[2 + 2 * n:1 + 3 * n]
+    k = 0
+    while k < n and taus[k] <= tau:
+        k += 1
+    k -= 1
+    if k < 0:
+        return values[0], 0.0, 0.0
+    if k >= n - 1:
+        return values[n - 1], 0.0, 0.0
+    return values[k] + slopes[k] * (tau - taus[k]), slopes[k], 0.0
 
 # kind -> (class, {JSON key: constructor argument}, required JSON keys)
 _PROFILE_SPECS: dict[str, tuple[type, dict[str, str], tuple[str, ...]]] = {

@@ -9,13 +9,13 @@ from typing import Any
 import gymnasium
 import mujoco
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from stepstone_gym import robot
 from stepstone_gym.constraints import NAMES, Violations, violations
 from stepstone_gym.envs.backends import HybridBackend, MujocoBackend
 from stepstone_gym.envs.config import EnvConfig
+from stepstone_gym.envs.task import START_STANCE, START_STONE_HALF_WIDTH, StoneTask
 from stepstone_gym.envs.world import (
     N_STONE_MARKERS,
     World,
@@ -23,26 +23,10 @@ from stepstone_gym.envs.world import (
     place_stone,
 )
 from stepstone_gym.footstep import footstep_barriers
-from stepstone_gym.gait import Gait, load_gait
-from stepstone_gym.model import RabbitModel
-from stepstone_gym.observation import JOINT_QPOS, ObservationLayout
+from stepstone_gym.gait import Gait
 from stepstone_gym.rendering import RENDER_MODES, SceneRenderer
 from stepstone_gym.robot import Leg
-from stepstone_gym.stones import (
-    RandomStoneConfig,
-    StoneSequence,
-    paper_stones,
-    random_stones,
-    static_stones,
-)
-
-STATIC_HALF_WIDTH = 0.025  # m, as the paper's stones
-START_STONE_HALF_WIDTH = 0.025  # m, the (drawn) stone the robot starts on
-STONE_CHUNK = 16  # an unbounded stone sequence grows by this many stones at a time
-START_STANCE = Leg.LEFT
-# The five angles that reset noise perturbs: torso pitch and the four joints.
-_NOISY_QPOS = (robot.PITCH, *JOINT_QPOS)
-_MAX_RESET_DRAWS = 1000
+from stepstone_gym.stones import RandomStoneConfig, StoneSequence
 
 
 class RabbitStonesEnv(gymnasium.Env, EzPickle):
@@ -270,20 +254,17 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self.min_step_time = config.min_step_time
         self.render_mode = config.render_mode
         self.width, self.height = config.width, config.height
-        self._fixed_stones = config.stones
         self._unbounded = config.unbounded
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
         self._soft_contact = self.physics == "mujoco"
 
-        # The starting state: the gait's post-impact fixed point (nominal robot).
-        self.gait = config.gait if config.gait is not None else load_gait()
-        self._nominal = RabbitModel()
-        self._q0, self._qd0, self.gait_step_length = _post_impact_fixed_point(
-            self.gait, self._nominal
-        )
-        self._theta_plus = self.gait.theta_plus
-        self._inv_dtheta = 1.0 / self.gait.dtheta
-        self._phase_rows = tuple(robot.phase_row(leg) for leg in Leg)
+        # Starting state, draws, landing check and rewards: shared with the batched env.
+        self.task = StoneTask(config)
+        self.gait = self.task.gait
+        self.gait_step_length = self.task.gait_step_length
+        self._theta_plus = self.task.theta_plus
+        self._inv_dtheta = self.task.inv_dtheta
+        self._phase_rows = tuple(self.task.phase_rows)
 
         if self.physics == "mujoco":
             self._backend = MujocoBackend(self.friction, self.control_dt, self.min_step_time,
@@ -295,17 +276,16 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             self._world = None
             self._render_data = None
 
-        self.layout = ObservationLayout(self.observe_payload, self.payload_range)
-        self.observation_space = spaces.Box(self.layout.low, self.layout.high,
-                                            dtype=np.float64)
-        self.action_space = spaces.Box(-1.0, 1.0, (robot.NU,), dtype=np.float32)
+        self.layout = self.task.layout
+        self.observation_space = self.task.observation_space
+        self.action_space = self.task.action_space
         self._obs = np.zeros(self.layout.size)
         self._window = (0.0,) * 6
         self._renderer: SceneRenderer | None = None
 
         self.payload_kg = 0.0
         self.payload_offset_m = 0.0
-        self._true_mass = self._nominal.mass
+        self._true_mass = self.task.nominal.mass
         self._stones: StoneSequence | None = None
         self._step_index = 0
         self._done = True
@@ -338,11 +318,9 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         """
         super().reset(seed=seed)
         rng = self.np_random
-        self.payload_kg = float(rng.uniform(*self.payload_range))
-        self.payload_offset_m = float(rng.uniform(*self.payload_offset_range))
-        self._true_mass = self._nominal.mass + self.payload_kg
-        self._stones = self._draw_stones(STONE_CHUNK if self._unbounded else self.n_stones)
-        q, qd = self._noisy_start(rng)
+        self.payload_kg, self.payload_offset_m, self._stones = self.task.draw_episode(rng)
+        self._true_mass = self.task.nominal.mass + self.payload_kg
+        q, qd = (x[0] for x in self.task.noisy_starts([rng]))
         payload_pos = np.array([self.payload_offset_m, robot.TORSO_COM_HEIGHT])
         self._backend.reset(q, qd, START_STANCE, self.payload_kg, payload_pos)
         self._step_index = 0
@@ -398,11 +376,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             half_width = self._stones.half_widths[idx]
             center = profile.value(rep.touchdown_tau)
             landing = rep.landing
-            margin = min(landing - (center - half_width), center + half_width - landing)
-            footstep = margin < 0.0
-            landing_reward = self.weights["landing_reward_weight"] * (
-                1.0 - abs(landing - center) / half_width
-            )
+            margin, footstep, landing_reward = self.task.landing(landing, center, half_width)
             # The stone stays where it was stepped on: old stance foot x + centre.
             old_stance_x = be.feet_xz()[2 * be.stance] - landing
             self._reached.append((idx + 1, old_stance_x + center, half_width))
@@ -412,7 +386,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
                     termination = "missed_stone"
                 elif self._step_index >= len(self._stones):
                     if self._unbounded:
-                        self._extend_stones()
+                        self._stones = self.task.extended(self.np_random, self._stones)
                     else:
                         success = True
         terminated = termination is not None
@@ -421,14 +395,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         breakdown = violations(rep.N, rep.F, self._true_mass, self.friction, saturated,
                                footstep, self._soft_contact)
         cost = 1.0 if breakdown.any else 0.0
-        w = self.weights
-        rewards = (
-            w["forward_reward_weight"] * (float(be.q[robot.ROOT_X]) - x_before),
-            landing_reward,
-            0.0 if terminated else w["alive_reward_weight"],
-            -w["torque_cost_weight"] * sum(x * x for x in act),
-            -w["constraint_cost_weight"] * cost,
-        )
+        rewards = self.task.rewards(float(be.q[robot.ROOT_X]) - x_before, landing_reward,
+                                    terminated, sum(x * x for x in act), cost)
         obs = self._observe()
         info = self._info(
             rewards=rewards, touchdown=rep.touchdown, landing=landing, margin=margin,
@@ -440,39 +408,6 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         return obs, float(sum(rewards)), terminated, success, info
 
     # ------------------------------------------------------------------ helpers
-    def _draw_stones(self, n: int) -> StoneSequence:
-        """The episode's stones (``n`` of them unless fixed by the ``stones`` argument)."""
-        if self._fixed_stones is not None:
-            return self._fixed_stones
-        if self.scenario == "random":
-            return random_stones(self.np_random, n, self.random_stone_config)
-        if self.scenario == "static":
-            return static_stones(n, self.gait_step_length, STATIC_HALF_WIDTH)
-        paper = paper_stones()
-        return StoneSequence(steps=paper.steps[:n], half_widths=paper.half_widths[:n])
-
-    def _extend_stones(self) -> None:
-        """Append :data:`STONE_CHUNK` stones to an unbounded sequence."""
-        more = self._draw_stones(STONE_CHUNK)
-        self._stones = StoneSequence(steps=self._stones.steps + more.steps,
-                                     half_widths=self._stones.half_widths + more.half_widths)
-
-    def _noisy_start(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """The fixed point plus uniform noise, the swing foot kept at or above the ground."""
-        scale = self.reset_noise_scale
-        idx = list(_NOISY_QPOS)
-        for _ in range(_MAX_RESET_DRAWS):
-            q = self._q0.copy()
-            qd = self._qd0.copy()
-            q[idx] += rng.uniform(-scale, scale, len(idx))
-            qd[idx] += rng.uniform(-scale, scale, len(idx))
-            q, qd = self._nominal.pin(q, qd, START_STANCE, (0.0, 0.0))
-            # Tolerance: without noise the swing foot is on the ground up to rounding.
-            if self._nominal.foot_positions(q)[START_STANCE.other, 1] >= -1e-9:
-                return q, qd
-        raise RuntimeError(f"no reset noise in {_MAX_RESET_DRAWS} draws kept the swing foot "
-                           "above the ground: lower reset_noise_scale")
-
     def _observe(self) -> np.ndarray:
         """Fill the observation buffer from the backend's state; return a copy."""
         be = self._backend
@@ -586,25 +521,4 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-
-def _post_impact_fixed_point(gait, model: RabbitModel) -> tuple[np.ndarray, np.ndarray, float]:
-    """The gait's post-impact state, left leg in stance at x = 0, and its step length.
-
-    The pre-impact state is the orbit's at ``theta_minus`` with the right leg in
-    stance; the left foot strikes.
-
-    Returns:
-        q (7,), qd (7,) and the step length at impact, m.
-    """
-    theta_dot = math.sqrt(2.0 * gait.info["zeta_minus"])
-    pre = START_STANCE.other
-    q = gait.configuration(gait.theta_minus, pre)
-    qd = gait.velocity(gait.theta_minus, theta_dot, pre)
-    q, qd = model.pin(q, qd, pre, (0.0, 0.0))
-    feet = model.foot_positions(q)
-    step_length = float(feet[START_STANCE, 0] - feet[pre, 0])
-    impact = model.impact(q, qd, START_STANCE)
-    q0, qd0 = model.pin(q, impact.qd_plus, START_STANCE, (0.0, 0.0))
-    return q0, qd0, step_length
 
