@@ -14,6 +14,12 @@ ENV_ID = "stepstone_gym/RabbitStones-v0"
 def register_envs() -> None:
     """Register ``"stepstone_gym/RabbitStones-v0"`` with Gymnasium (idempotent).
 
+    ``gymnasium.make`` builds :class:`~stepstone_gym.envs.rabbit_stones.RabbitStonesEnv`;
+    ``gymnasium.make_vec`` with ``vectorization_mode="vector_entry_point"`` (the default
+    when none is given) the batched
+    :class:`~stepstone_gym.envs.vector.RabbitStonesVectorEnv`, hybrid physics only (for
+    MuJoCo: ``vectorization_mode="sync"`` or ``"async"``).
+
     Called on ``import stepstone_gym`` and by Gymnasium's ``gymnasium.envs`` entry point.
     """
     import gymnasium
@@ -23,6 +29,8 @@ def register_envs() -> None:
     gymnasium.register(
         id=ENV_ID,
         entry_point="stepstone_gym.envs.rabbit_stones:RabbitStonesEnv",
+        # gymnasium.make_vec(..., physics="hybrid"): N robots in one compiled call.
+        vector_entry_point="stepstone_gym.envs.vector:RabbitStonesVectorEnv",
         max_episode_steps=20000,
     )
 

@@ -177,6 +177,43 @@ class ObservationLayout:
             out[self.payload.start] = payload
         return out
 
+    def encode_batch(
+        self, out: np.ndarray, q: np.ndarray, qd: np.ndarray, hip_height: np.ndarray,
+        stance: np.ndarray, tau: np.ndarray, phase: np.ndarray, swing: np.ndarray,
+        window: np.ndarray, payload: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """:meth:`encode` for a batch of n robots: row k is ``encode`` of robot k.
+
+        Args:
+            out: the buffer, (n, size), float64.
+            q: world-frame qpos, (n, 7); the root position is unused.
+            qd: qvel, (n, 7).
+            hip_height: hip height above the stance foot, (n,), m.
+            stance: stance leg flags, (n,).
+            tau: time since the step started, (n,), s.
+            phase: gait phase s, (n,).
+            swing: swing foot (l_f, h_f) relative to the stance foot, (n, 2), m.
+            window: (l_min, l_max, l_min_dot, l_max_dot, l_min_ddot, l_max_ddot), (n, 6).
+            payload: payload masses, (n,), kg (written only when the layout observes it).
+
+        Returns:
+            ``out``.
+        """
+        out[:, self.joint_angles] = q[:, JOINT_SLICE]
+        out[:, self.joint_velocities] = qd[:, JOINT_SLICE]
+        out[:, self.pitch.start] = q[:, robot.PITCH]
+        out[:, self.pitch_rate.start] = qd[:, robot.PITCH]
+        out[:, self.hip_height.start] = hip_height
+        out[:, self.hip_velocity] = qd[:, (robot.ROOT_X, robot.ROOT_Z)]
+        out[:, self.stance.start] = stance
+        out[:, self.tau.start] = tau
+        out[:, self.phase.start] = phase
+        out[:, self.swing_foot] = swing
+        out[:, self._window6] = window
+        if self.payload is not None:
+            out[:, self.payload.start] = payload
+        return out
+
     def decode(self, obs: np.ndarray) -> DecodedObservation:
         """Read an observation by name.
 

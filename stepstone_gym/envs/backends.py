@@ -222,6 +222,18 @@ class MujocoBackend:
         return None
 
 
+def hybrid_config(friction: float, control_dt: float, min_step_time: float) -> HybridConfig:
+    """The hybrid simulator's settings for the environment's arguments.
+
+    One RK4 step per control tick; the falls of :data:`MIN_HIP_HEIGHT` and
+    :data:`MAX_PITCH`, as on MuJoCo.
+    """
+    return HybridConfig(
+        dt=control_dt, substeps=1, friction_coefficient=friction,
+        min_hip_height=MIN_HIP_HEIGHT, max_pitch=MAX_PITCH, min_step_time=min_step_time,
+    )
+
+
 class HybridBackend:
     """The paper's rigid hybrid model.
 
@@ -236,10 +248,7 @@ class HybridBackend:
     """
 
     def __init__(self, friction: float, control_dt: float, min_step_time: float) -> None:
-        self.config = HybridConfig(
-            dt=control_dt, substeps=1, friction_coefficient=friction,
-            min_hip_height=MIN_HIP_HEIGHT, max_pitch=MAX_PITCH, min_step_time=min_step_time,
-        )
+        self.config = hybrid_config(friction, control_dt, min_step_time)
         self.report = TickReport()
         self.sim: HybridSimulator | None = None
 
