@@ -1,4 +1,4 @@
-"""Throughput of ``RabbitStones-v0`` (bare and filtered) and of Walker2d-v5, measured alike.
+"""Throughput of ``RabbitStones-v0`` (bare, filtered, batched) and of Walker2d-v5, measured alike.
 
 Both functions run uniformly random actions (a seeded NumPy generator, drawn in
 batches so that sampling stays out of the figure) through ``gymnasium.make`` with the
@@ -83,6 +83,62 @@ def measure_env_speed(physics: str = "mujoco", seconds: float = 2.0, seed: int =
         "step_only_ticks_per_s": res["step_only_steps_per_s"], "dt": dt,
         "sim_s_per_wall_s": res["steps_per_s"] * dt,
     }
+
+
+def measure_vector_env_speed(num_envs: int, seconds: float = 2.0, seed: int = 0,
+                             autoreset_mode: str = "SameStep", **kwargs: Any) -> dict[str, Any]:
+    """Robot ticks per second of the batched hybrid ``RabbitStones-v0`` under random actions.
+
+    ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``; uniformly random
+    actions for every robot, drawn in batches as in :func:`measure_env_speed`. A tick is
+    one robot advanced by one control period: with ``"SameStep"`` autoreset every robot
+    ticks every step (ended ones are reset inside it), with ``"NextStep"`` a robot whose
+    episode ended spends the next step on its reset, which is not a tick.
+
+    Args:
+        num_envs: robots in the batch.
+        seconds: wall time to run, s.
+        seed: seeds the robots (seed, seed + 1, ...) and the action sampler.
+        autoreset_mode: a Gymnasium ``AutoresetMode`` value.
+        **kwargs: further environment arguments.
+
+    Returns:
+        ``num_envs``, ``autoreset_mode``, ``steps`` (batched calls), ``ticks``,
+        ``episodes``, ``wall_s``, ``ticks_per_s`` (resets included) and
+        ``sim_s_per_wall_s``.
+    """
+    if not (np.isfinite(seconds) and seconds > 0):
+        raise ValueError(f"seconds must be a positive number, got {seconds}")
+    env = gymnasium.make_vec(stepstone_gym.ENV_ID, num_envs=num_envs,
+                             vectorization_mode="vector_entry_point", physics="hybrid",
+                             autoreset_mode=autoreset_mode, **kwargs)
+    next_step = env.metadata["autoreset_mode"].value == "NextStep"
+    rng = np.random.default_rng(seed)
+    try:
+        env.reset(seed=seed)
+        ended = np.zeros(num_envs, bool)
+        steps = ticks = episodes = 0
+        start = time.perf_counter()
+        end = start + seconds
+        clock = start
+        while clock < end:
+            batch = rng.uniform(-1.0, 1.0, (_ACTION_BATCH // num_envs + 1, num_envs, 4))
+            for actions in batch.astype(np.float32):
+                _, _, terminated, truncated, _ = env.step(actions)
+                steps += 1
+                ticks += num_envs - int(ended.sum()) if next_step else num_envs
+                ended = terminated | truncated
+                episodes += int(ended.sum())
+                clock = time.perf_counter()
+                if clock >= end:
+                    break
+        dt = env.unwrapped.control_dt
+    finally:
+        env.close()
+    wall = clock - start
+    return {"num_envs": num_envs, "autoreset_mode": autoreset_mode, "steps": steps,
+            "ticks": ticks, "episodes": episodes, "wall_s": wall, "ticks_per_s": ticks / wall,
+            "sim_s_per_wall_s": ticks / wall * dt}
 
 
 def measure_walker2d_speed(seconds: float = 2.0, seed: int = 0) -> dict[str, Any]:

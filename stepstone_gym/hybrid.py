@@ -386,24 +386,6 @@ def step_batch(active, q, qd, u, stance, t, step_start, foot_x, params, substeps
         duration[i] = t_i - start if touched else np.nan
 
 
-@njit(cache=True)
-def pin_batch(todo, q, qd, stance, foot_x, ip, fp):
-    """:meth:`HybridSimulator.reset`'s projection onto the stance manifold, batched.
-
-    Args:
-        todo: which robots to pin, (n,) bool.
-        q: qpos, (n, 7), pinned in place.
-        qd: qvel, (n, 7), likewise.
-        stance: stance legs, (n,) int.
-        foot_x: stance foot x, (n,), m (at z = 0).
-        ip: packed integers, shared.
-        fp: packed floats, one row per robot, (n, len(fp)).
-    """
-    for i in range(q.shape[0]):
-        if todo[i]:
-            q[i], qd[i] = planar.pin(q[i], qd[i], stance[i], foot_x[i], 0.0, ip, fp[i])
-
-
 @dataclass
 class Trajectory:
     """Typed log of a hybrid walk, one row per control tick (state before the tick).

@@ -271,6 +271,7 @@ class RabbitModel:
         self.B.setflags(write=False)
         self.rotor_inertia = bool(rotor_inertia)
         self._tree: planar.PlanarTree | None = None
+        self._payload_slots: tuple[int, int] | None = None  # payload_floats' indices
         self.set_payload(payload_mass, payload_pos)
         self._M = np.zeros((robot.NQ, robot.NQ))
 
@@ -343,11 +344,13 @@ class RabbitModel:
         if not (np.all(np.isfinite(masses)) and np.all(masses >= 0.0)
                 and np.all(np.isfinite(positions))):
             raise ValueError("payload masses must be finite and >= 0 kg, positions finite")
-        slices = self._tree.float_slices(self.B, self._sites)
-        body = self._payload_body
+        if self._payload_slots is None:  # the structure never changes: found once
+            slices = self._tree.float_slices(self.B, self._sites)
+            self._payload_slots = (slices["mass"].start + self._payload_body,
+                                   slices["body_pos"].start + 2 * self._payload_body)
+        mass, pos = self._payload_slots
         out = np.tile(self._fp, (n, 1))
-        out[:, slices["mass"].start + body] = masses
-        pos = slices["body_pos"].start + 2 * body
+        out[:, mass] = masses
         out[:, pos:pos + 2] = positions
         return out
 

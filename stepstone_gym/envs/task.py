@@ -43,9 +43,10 @@ START_STONE_HALF_WIDTH = 0.025  # m, the (drawn) stone the robot starts on
 STONE_CHUNK = 16  # an unbounded stone sequence grows by this many stones at a time
 START_STANCE = Leg.LEFT
 # The five angles that reset noise perturbs: torso pitch and the four joints (contiguous
-# in qpos, so one slice).
-_NOISY_QPOS = slice(robot.PITCH, JOINT_QPOS[-1] + 1)
-assert tuple(range(robot.NQ)[_NOISY_QPOS]) == (robot.PITCH, *JOINT_QPOS)
+# in qpos).
+_NOISY_QPOS = (robot.PITCH, *JOINT_QPOS)
+_FIRST_NOISY, _N_NOISY = robot.PITCH, len(_NOISY_QPOS)
+assert _NOISY_QPOS == tuple(range(_FIRST_NOISY, _FIRST_NOISY + _N_NOISY))
 _START = int(START_STANCE)  # for the compiled settle_starts
 MAX_RESET_DRAWS = 1000
 # Lowest accepted start height of the swing foot, m: without noise it is on the ground
@@ -158,15 +159,14 @@ class StoneTask:
         """
         n, scale = len(rngs), self.config.reset_noise_scale
         q, qd = np.empty((n, robot.NQ)), np.empty((n, robot.NQ))
+        noise = np.empty((n, 2 * _N_NOISY))
         todo = np.ones(n, bool)
         ip, fp = self.nominal.packed
         for _ in range(MAX_RESET_DRAWS):
             for i in np.flatnonzero(todo):
-                rng = rngs[i]
-                q[i], qd[i] = self.q0, self.qd0
-                q[i, _NOISY_QPOS] += rng.uniform(-scale, scale, 5)
-                qd[i, _NOISY_QPOS] += rng.uniform(-scale, scale, 5)
-            todo &= ~settle_starts(q, qd, todo, ip, fp)
+                # The angles' noise, then the rates': one call draws both in that order.
+                noise[i] = rngs[i].uniform(-scale, scale, 2 * _N_NOISY)
+            todo &= ~settle_starts(self.q0, self.qd0, noise, todo, q, qd, ip, fp)
             if not todo.any():
                 return q, qd
         raise RuntimeError(f"no reset noise in {MAX_RESET_DRAWS} draws kept the swing foot "
@@ -236,13 +236,16 @@ def post_impact_fixed_point(gait: Gait, model: RabbitModel
 
 
 @njit(cache=True)
-def settle_starts(q, qd, todo, ip, fp):
-    """Pin perturbed starts to the start stance and accept those with the swing foot up.
+def settle_starts(q0, qd0, noise, todo, q, qd, ip, fp):
+    """Perturbed starts, pinned to the start stance; accept those with the swing foot up.
 
     Args:
-        q: qpos, (n, 7), pinned in place where ``todo``.
-        qd: qvel, (n, 7), likewise.
+        q0: the fixed point's qpos, (7,).
+        qd0: its qvel, (7,).
+        noise: per row the noise on the five noisy angles, then on their rates, (n, 10).
         todo: which rows to settle, (n,) bool.
+        q: out, the pinned qpos, (n, 7) (rows of ``todo``).
+        qd: out, the pinned qvel, (n, 7).
         ip: the packed nominal model's integers (:attr:`RabbitModel.packed`).
         fp: its floats.
 
@@ -253,7 +256,11 @@ def settle_starts(q, qd, todo, ip, fp):
     ok = np.zeros(q.shape[0], np.bool_)
     for i in range(q.shape[0]):
         if todo[i]:
-            q_i, qd_i = planar.pin(q[i], qd[i], _START, 0.0, 0.0, ip, fp)
+            q_i, qd_i = q0.copy(), qd0.copy()
+            for j in range(_N_NOISY):
+                q_i[_FIRST_NOISY + j] += noise[i, j]
+                qd_i[_FIRST_NOISY + j] += noise[i, _N_NOISY + j]
+            q_i, qd_i = planar.pin(q_i, qd_i, _START, 0.0, 0.0, ip, fp)
             q[i], qd[i] = q_i, qd_i
             pos, _ = planar.sites(q_i, np.zeros_like(qd_i), ip, fp)
             ok[i] = pos[1 - _START, 1] >= START_CLEARANCE

@@ -21,7 +21,7 @@ from stepstone_gym.envs.backends import hybrid_config
 from stepstone_gym.envs.config import EnvConfig
 from stepstone_gym.envs.task import START_STANCE, StoneTask
 from stepstone_gym.footstep import footstep_barriers
-from stepstone_gym.hybrid import FAILURES, pin_batch, step_batch
+from stepstone_gym.hybrid import FAILURES, step_batch
 from stepstone_gym.stones import StoneSequence, pack_profiles, packed_window
 from stepstone_gym.validation import check_int
 
@@ -263,32 +263,30 @@ class RabbitStonesVectorEnv(VectorEnv):
         for k in np.flatnonzero(mask):
             if seeds[k] is not None or self._rngs[k] is None:
                 self._rngs[k], _ = seeding.np_random(seeds[k])
-        idx = np.flatnonzero(mask)
-        self._restart(idx)
+        self._restart(np.flatnonzero(mask))
         self._started = True
-        self._observe()
+        self._observe(mask)
         return self._observation(), self._info(_Tick.blank(n), mask)
 
     def _restart(self, idx: np.ndarray) -> None:
         """New episodes for the robots ``idx``, drawn from their generators."""
         task = self.task
         rngs = [self._rngs[k] for k in idx]
-        for k, rng in zip(idx, rngs, strict=True):
-            episode = task.draw_episode(rng)
-            self._payload_kg[k] = episode.payload_kg
-            self._payload_offset_m[k] = episode.payload_offset_m
+        # Each robot's generator draws payload, offset and stones, then the noise.
+        episodes = [task.draw_episode(rng) for rng in rngs]
+        for k, episode in zip(idx.tolist(), episodes, strict=True):
             self._set_stones(k, episode.stones)
-        q, qd = task.noisy_starts(rngs)
-        positions = np.column_stack([self._payload_offset_m[idx],
-                                     np.full(len(idx), robot.TORSO_COM_HEIGHT)])
-        self._fp[idx] = task.nominal.payload_floats(self._payload_kg[idx], positions)
-        self._true_mass[idx] = task.nominal.mass + self._payload_kg[idx]
-        self._q[idx], self._qd[idx] = q, qd
+        # HybridSimulator.reset pins the start again on the robot's own model: the
+        # identity on these starts, pinned at x = 0 (a payload does not move the feet).
+        self._q[idx], self._qd[idx] = task.noisy_starts(rngs)
+        payload_kg = np.array([episode.payload_kg for episode in episodes])
+        offset = np.array([episode.payload_offset_m for episode in episodes])
+        self._payload_kg[idx], self._payload_offset_m[idx] = payload_kg, offset
+        self._true_mass[idx] = task.nominal.mass + payload_kg
+        self._fp[idx] = task.nominal.payload_floats(
+            payload_kg, np.column_stack([offset, np.full(len(idx), robot.TORSO_COM_HEIGHT)]))
         self._stance[idx] = int(START_STANCE)
         self._t[idx] = self._step_start[idx] = self._foot_x[idx] = 0.0
-        todo = np.zeros(self.num_envs, bool)
-        todo[idx] = True
-        pin_batch(todo, self._q, self._qd, self._stance, self._foot_x, self._ip, self._fp)
         self._step_index[idx] = 0
         self._elapsed[idx] = 0
         self._ended[idx] = False
@@ -360,20 +358,21 @@ class RabbitStonesVectorEnv(VectorEnv):
             truncated |= self._elapsed >= self.max_episode_steps
         ended = terminated | truncated
         self._observe()
-        obs = self._observation()
-        info = self._info(tick, np.ones(n, bool))
         if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
+            last = self._observation()
             final_obs = np.full(n, None, dtype=object)
             for k in np.flatnonzero(ended):
-                final_obs[k] = obs[k].copy()
+                final_obs[k] = last[k]
             final_info = self._info(tick, ended)
             self._restart(np.flatnonzero(ended))
-            self._observe()
-            obs[ended] = self._observation()[ended]
+            self._observe(ended)
+            obs = self._observation()
             info = self._info(tick.blanked(ended), np.ones(n, bool))
             info.update(final_obs=final_obs, _final_obs=ended.copy(), final_info=final_info,
                         _final_info=ended.copy())
         else:
+            obs = self._observation()
+            info = self._info(tick, np.ones(n, bool))
             self._ended = ended
         return obs, sum(tick.rewards), terminated, truncated, info
 
@@ -424,9 +423,10 @@ class RabbitStonesVectorEnv(VectorEnv):
                      success=success, rewards=np.array(rewards))
 
     # ------------------------------------------------------------------ outputs
-    def _observe(self) -> None:
-        """Refresh the observation buffers from the state (second compiled call)."""
-        _observe_batch(self._q, self._stance, self._t, self._step_start, self._ip, self._fp,
+    def _observe(self, rows: np.ndarray | None = None) -> None:
+        """Refresh the observation buffers of ``rows`` (bool mask; None: all) from the state."""
+        rows = np.ones(self.num_envs, bool) if rows is None else rows
+        _observe_batch(rows, self._q, self._stance, self._t, self._step_start, self._ip, self._fp,
                        self._step_index, self._n_stones, self._profiles, self._half_widths,
                        self.task.phase_rows, self.task.theta_plus, self.task.inv_dtheta,
                        self._hip_height, self._tau, self._phase, self._swing, self._window,
@@ -441,9 +441,12 @@ class RabbitStonesVectorEnv(VectorEnv):
     def _info(self, tick: _Tick, present: np.ndarray) -> dict[str, Any]:
         """The batched info (class docstring) of ``tick`` for the robots of ``present``."""
         info: dict[str, Any] = {}
+        # The keys present for every robot of ``present`` share one read-only mask.
+        present = present.copy()
+        present.flags.writeable = False
 
         def put(into: dict[str, Any], key: str, value: Any, mask: np.ndarray = present):
-            into[key], into["_" + key] = value, mask.copy()
+            into[key], into["_" + key] = value, mask
 
         put(info, "payload_kg", self._payload_kg.copy())
         put(info, "payload_offset_m", self._payload_offset_m.copy())
@@ -479,12 +482,13 @@ class RabbitStonesVectorEnv(VectorEnv):
 
 
 @njit(cache=True)
-def _observe_batch(q, stance, t, step_start, ip, fp, step_index, n_stones, profiles,
+def _observe_batch(rows, q, stance, t, step_start, ip, fp, step_index, n_stones, profiles,
                    half_widths, phase_rows, theta_plus, inv_dtheta, hip_height, tau, phase,
                    swing, window, barriers):
-    """The single environment's ``_observe`` quantities for every robot, in place.
+    """The single environment's ``_observe`` quantities for the robots of ``rows``, in place.
 
     Args:
+        rows: which robots to observe, (n,) bool.
         q: qpos, (n, 7).
         stance: stance legs, (n,).
         t: times, (n,), s.
@@ -507,6 +511,8 @@ def _observe_batch(q, stance, t, step_start, ip, fp, step_index, n_stones, profi
     """
     zero_qd = np.zeros(q.shape[1])
     for i in range(q.shape[0]):
+        if not rows[i]:
+            continue
         pos, _ = planar.sites(q[i], zero_qd, ip, fp[i])
         st = stance[i]
         sw = 1 - st
