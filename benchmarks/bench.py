@@ -19,7 +19,12 @@ from agents.envs import make_env
 from agents.experiments.reproduce import ReproduceSettings, reproduce, settings_agent
 from agents.gait_design.verify import start_state, walk
 from agents.hzd import HZDController
-from benchmarks.speed import measure_env_speed, measure_filtered_speed, measure_walker2d_speed
+from benchmarks.speed import (
+    measure_env_speed,
+    measure_filtered_speed,
+    measure_vector_env_speed,
+    measure_walker2d_speed,
+)
 from safety_filter.qp import available_backends
 from safety_filter.rabbit import io_map
 from stepstone_gym import robot
@@ -195,7 +200,8 @@ def bench_env(seconds: float) -> dict:
     """Env ticks per second per physics backend (random actions), and env_vs_walker2d.
 
     The ratio is our MuJoCo env's simulated seconds per wall second over Walker2d-v5's,
-    both measured in this process.
+    both measured in this process. ``vector_env_ticks_per_s``: the batched hybrid env at
+    1, 16 and 64 robots (same-step autoreset), in the same process.
     """
 
     out = {}
@@ -207,6 +213,10 @@ def bench_env(seconds: float) -> dict:
             ours = r["ticks_per_s"] * r["dt"]
     walker = measure_walker2d_speed(seconds=seconds)
     out["env_ticks_per_s"] = ticks
+    measure_vector_env_speed(4, seconds=0.2)  # compile outside the figure
+    out["vector_env_ticks_per_s"] = {
+        str(n): measure_vector_env_speed(n, seconds=seconds)["ticks_per_s"] for n in (1, 16, 64)
+    }
     out["walker2d_steps_per_s"] = walker["steps_per_s"]
     out["env_vs_walker2d"] = ours / walker["sim_s_per_wall_s"]
     return out

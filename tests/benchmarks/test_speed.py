@@ -2,7 +2,12 @@
 
 import pytest
 
-from benchmarks.speed import measure_env_speed, measure_filtered_speed, measure_walker2d_speed
+from benchmarks.speed import (
+    measure_env_speed,
+    measure_filtered_speed,
+    measure_vector_env_speed,
+    measure_walker2d_speed,
+)
 
 
 def test_speed_measurements():
@@ -18,3 +23,12 @@ def test_measure_filtered_speed_keys():
     assert r["filtered_env_ticks_per_s"] > 0 and r["filtered_ticks"] > 0
     assert 0.0 < r["filter_share_of_tick"] < 1.0
     assert r["filter_us_per_tick"] < r["filtered_step_us_per_tick"]
+
+
+@pytest.mark.parametrize("mode", ["SameStep", "NextStep"])
+def test_measure_vector_env_speed_counts_robot_ticks(mode):
+    r = measure_vector_env_speed(3, seconds=0.3, autoreset_mode=mode)
+    assert r["num_envs"] == 3 and r["steps"] > 0 and r["episodes"] > 0
+    # Next-step autoreset spends a step per ended episode on its reset: not a tick.
+    expected = 3 * r["steps"] - (r["episodes"] if mode == "NextStep" else 0)
+    assert abs(r["ticks"] - expected) <= 3 and r["ticks_per_s"] > 0
