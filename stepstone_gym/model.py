@@ -278,13 +278,15 @@ class RabbitModel:
         # packed site follows every payload change with the body positions.
         feet = tuple((int(m.site_bodyid[s]) - 1, m.site_pos[s, [0, 2]].copy())
                      for s in foot_site)
-        self._sites = (*feet, (payload - 1, m.body_ipos[payload, [0, 2]].copy()))
+        self._payload_body = payload - 1  # the kernels' body index (no world body)
+        self._sites = (*feet, (self._payload_body, m.body_ipos[payload, [0, 2]].copy()))
         self.B = np.zeros((robot.NQ, robot.NU))
         for i in range(m.nu):
             self.B[m.jnt_dofadr[m.actuator_trnid[i, 0]], i] = m.actuator_gear[i, 0]
         self.B.setflags(write=False)
         self.rotor_inertia = bool(rotor_inertia)
         self._tree: planar.PlanarTree | None = None
+        self._payload_slots: tuple[int, int] | None = None  # payload_floats' indices
         self.set_payload(payload_mass, payload_pos)
         self._M = np.zeros((robot.NQ, robot.NQ))
 
@@ -329,7 +331,8 @@ class RabbitModel:
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
         """The compiled kernels' model arrays (ip, fp) of :meth:`planar.PlanarTree.pack`.
 
-        Replaced (not changed in place) by :meth:`set_payload`: read them per use.
+        The float array carries the payload; :meth:`set_payload` replaces it (not
+        changed in place): read them per use. Other payloads: :meth:`payload_floats`.
         """
         return self._ip, self._fp
 
@@ -337,6 +340,39 @@ class RabbitModel:
     def g_tilde(self) -> np.ndarray:
         """``(0, -gravity)``, minus the gravitational acceleration, (2,), m/s^2."""
         return self._g_tilde
+
+    def payload_floats(self, masses: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """The packed float arrays of this model with other payloads, one row each.
+
+        Row k is bit for bit the array that :meth:`set_payload` ``(masses[k],
+        positions[k])`` would pack (only the payload body's mass and position differ),
+        for a batch of robots without re-reading the MuJoCo model per robot.
+
+        Args:
+            masses: payload masses, (n,), kg (finite, >= 0).
+            positions: their positions in the torso frame (x, z), (n, 2), m.
+
+        Returns:
+            (n, len(fp)) floats, rows for the kernels' ``fp`` argument.
+        """
+        masses = np.asarray(masses, dtype=float)
+        positions = np.asarray(positions, dtype=float)
+        n = masses.shape[0]
+        if masses.shape != (n,) or positions.shape != (n, 2):
+            raise ValueError(f"need masses (n,) and positions (n, 2), got {masses.shape} and "
+                             f"{positions.shape}")
+        if not (np.all(np.isfinite(masses)) and np.all(masses >= 0.0)
+                and np.all(np.isfinite(positions))):
+            raise ValueError("payload masses must be finite and >= 0 kg, positions finite")
+        if self._payload_slots is None:  # the structure never changes: found once
+            slices = self._tree.float_slices(self.B, self._sites)
+            self._payload_slots = (slices["mass"].start + self._payload_body,
+                                   slices["body_pos"].start + 2 * self._payload_body)
+        mass, pos = self._payload_slots
+        out = np.tile(self._fp, (n, 1))
+        out[:, mass] = masses
+        out[:, pos:pos + 2] = positions
+        return out
 
     # ------------------------------------------------------------------ queries
     def _set_state(self, q: np.ndarray, qd: np.ndarray | None) -> None:
@@ -438,23 +474,6 @@ class RabbitModel:
         return planar.flow(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
                            np.asarray(u, dtype=float), float(duration), int(substeps), int(stance),
                            float(foot_xz[0]), float(foot_xz[1]), self._ip, self._fp)
-
-    def tick(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray, duration: float,
-             substeps: int, stance: Leg, foot_xz: Sequence[float]):
-        """The hybrid simulator's tick in one compiled call.
-
-        :meth:`acceleration`'s contact force at the start, :meth:`flow`, and
-        :meth:`foot_positions` at the end (arguments as for :meth:`flow`).
-
-        Returns:
-            (F, N) at the start (2,), N; q, qd at the end (7,) each; the feet there,
-            (2, 2), m.
-        """
-        lam, q1, qd1, pos = planar.tick(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
-                                        np.asarray(u, dtype=float), float(duration),
-                                        int(substeps), int(stance), float(foot_xz[0]),
-                                        float(foot_xz[1]), self._ip, self._fp)
-        return lam, q1, qd1, pos[:2]
 
     def swing_foot(self, q: np.ndarray, qd: np.ndarray, stance: Leg):
         """Swing foot position and velocity relative to the stance foot, (2,), (2,)."""

@@ -19,6 +19,12 @@ Profile kinds (all frozen dataclasses sharing ``value``/``rate``/``accel``/``to_
 ``float``; the controller calls this at 1 kHz) or an array-like of any shape (returns
 an ``np.ndarray`` of the same shape).
 
+Compiled evaluation: :func:`pack_profiles` writes profiles as rows of numbers
+(:attr:`StoneSequence.packed` a whole sequence's) that the compiled
+:func:`window_kernel` evaluates to the same bits as :meth:`StoneSequence.window` (the
+closed-loop rollouts of :mod:`safety_filter.fastpath`, the batched environment
+:mod:`stepstone_gym.envs.vector`).
+
 JSON format (read by :meth:`StoneSequence.load`, written by :meth:`StoneSequence.save`)::
 
     {
@@ -69,6 +75,7 @@ __all__ = [
     "StoneSequence",
     "StoneSpecError",
     "StoneWindow",
+    "pack_profiles",
     "paper_stones",
     "random_stones",
     "static_stones",
@@ -80,6 +87,9 @@ Tau = float | np.ndarray
 
 FAMILIES: tuple[str, ...] = ("constant", "linear", "sine", "ramp")
 """Profile kinds, spelled as in the JSON ``"kind"`` key."""
+
+# The kind codes of packed profiles (the first entry of a row), in FAMILIES order.
+_CONSTANT, _LINEAR, _SINE, _RAMP = 0.0, 1.0, 2.0, 3.0
 
 
 class StoneSpecError(ValueError):
@@ -158,8 +168,8 @@ class ConstantProfile:
         return {"kind": self.kind, "value": self.level}
 
     def packed(self) -> tuple[float, ...]:
-        """The parameters as :func:`window_kernel` reads them: ``(level,)``."""
-        return (self.level,)
+        """The row of :func:`window_kernel`: (0, level)."""
+        return (_CONSTANT, self.level)
 
 
 @dataclass(frozen=True)
@@ -203,8 +213,8 @@ class LinearProfile:
         return {"kind": self.kind, "offset": self.offset, "slope": self.slope}
 
     def packed(self) -> tuple[float, ...]:
-        """The parameters as :func:`window_kernel` reads them: ``(offset, slope)``."""
-        return (self.offset, self.slope)
+        """The row of :func:`window_kernel`: (1, offset, slope)."""
+        return (_LINEAR, self.offset, self.slope)
 
 
 @dataclass(frozen=True)
@@ -261,11 +271,8 @@ class SineProfile:
         }
 
     def packed(self) -> tuple[float, ...]:
-        """The parameters as :func:`window_kernel` reads them.
-
-        ``(offset, amplitude, omega, phase)``.
-        """
-        return (self.offset, self.amplitude, self.omega, self.phase)
+        """The row of :func:`window_kernel`: (2, offset, amplitude, omega, phase)."""
+        return (_SINE, self.offset, self.amplitude, self.omega, self.phase)
 
 
 @dataclass(frozen=True)
@@ -351,16 +358,83 @@ class RampProfile:
         return {"kind": self.kind, "knots": [list(knot) for knot in self.knots]}
 
     def packed(self) -> tuple[float, ...]:
-        """The parameters as :func:`window_kernel` reads them.
-
-        The knot times, the knot values and the segments' slopes: ``3 n - 1`` numbers
-        for ``n`` knots.
-        """
-        return self._taus + self._values + self._slopes
+        """The row of :func:`window_kernel`: (3, n, n knot times, n values, n - 1 slopes)."""
+        return (_RAMP, float(len(self._taus)), *self._taus, *self._values, *self._slopes)
 
 
 Profile = ConstantProfile | LinearProfile | SineProfile | RampProfile
 """Any landing-distance profile kind."""
+
+
+def pack_profiles(steps: tuple[Profile, ...], width: int | None = None) -> np.ndarray:
+    """The profiles as rows of :func:`window_kernel`, zero-padded to a common width.
+
+    Args:
+        steps: the profiles.
+        width: row length; default the longest row (a ramp with n knots needs 3 n + 1).
+
+    Returns:
+        (len(steps), width) floats.
+
+    Raises:
+        ValueError: if a row is longer than ``width``.
+    """
+    rows = [step.packed() for step in steps]
+    longest = max((len(r) for r in rows), default=1)
+    width = longest if width is None else width
+    if longest > width:
+        raise ValueError(f"a packed profile needs {longest} entries, more than width {width}")
+    out = np.zeros((len(rows), width))
+    for k, row in enumerate(rows):
+        out[k, :len(row)] = row
+    return out
+
+
+@njit(cache=True)
+def window_kernel(row, half_width, tau):
+    """:meth:`StoneSequence.window` as a compiled function of one packed profile.
+
+    The same arithmetic as the profiles' scalar ``value``, ``rate`` and ``accel``, so
+    the same bits (tests check that they agree exactly), for numba callers.
+
+    Args:
+        row: the profile's row of :func:`pack_profiles` (its :meth:`packed` numbers,
+            zero padding after them ignored).
+        half_width: the window half width, m.
+        tau: time since the step started, s.
+
+    Returns:
+        ``(l_min, l_max, l_min_dot, l_max_dot, l_min_ddot, l_max_ddot, center)``, the
+        fields of :class:`StoneWindow`.
+    """
+    kind = row[0]
+    rate = 0.0
+    accel = 0.0
+    if kind == _CONSTANT:
+        center = row[1]
+    elif kind == _LINEAR:
+        center = row[1] + row[2] * tau
+        rate = row[2]
+    elif kind == _SINE:
+        offset, amplitude, omega, phase = row[1], row[2], row[3], row[4]
+        center = offset + amplitude * math.sin(omega * tau + phase)
+        rate = amplitude * omega * math.cos(omega * tau + phase)
+        accel = -amplitude * omega * omega * math.sin(omega * tau + phase)
+    else:
+        n = int(row[1])
+        taus, values, slopes = row[2:2 + n], row[2 + n:2 + 2 * n], row[2 + 2 * n:1 + 3 * n]
+        k = -1  # bisect_right(taus, tau) - 1: the segment [tau_k, tau_k+1) holding tau
+        while k + 1 < n and taus[k + 1] <= tau:
+            k += 1
+        if k < 0:
+            center = values[0]
+        elif k >= n - 1:
+            center = values[n - 1]
+        else:
+            center = values[k] + slopes[k] * (tau - taus[k])
+            rate = slopes[k]
+    return (center - half_width, center + half_width, rate, rate, accel, accel, center)
+
 
 # kind -> (class, {JSON key: constructor argument}, required JSON keys)
 _PROFILE_SPECS: dict[str, tuple[type, dict[str, str], tuple[str, ...]]] = {
@@ -510,14 +584,9 @@ class StoneSequence:
 
     @cached_property
     def packed(self) -> PackedStones:
-        """The profiles as flat arrays for :func:`window_kernel` (built once)."""
-        params = [profile.packed() for profile in self.steps]
-        return PackedStones(
-            kinds=np.array([FAMILIES.index(p.kind) for p in self.steps], dtype=np.int64),
-            starts=np.cumsum([0] + [len(p) for p in params], dtype=np.int64),
-            params=np.array([v for p in params for v in p], dtype=float),
-            half_widths=np.array(self.half_widths),
-        )
+        """The profiles as rows for :func:`window_kernel` (:func:`pack_profiles`; built once)."""
+        return PackedStones(rows=pack_profiles(self.steps),
+                            half_widths=np.array(self.half_widths, dtype=float))
 
     @classmethod
     def from_dict(cls, data: Any) -> StoneSequence:
@@ -625,70 +694,16 @@ class PackedStones(NamedTuple):
     """A :class:`StoneSequence` as arrays (:attr:`StoneSequence.packed`).
 
     Attributes:
-        kinds: each step's profile kind, its index in :data:`FAMILIES`, (n,) int.
-        starts: step i's parameters are ``params[starts[i]:starts[i + 1]]``, (n + 1,).
-        params: the profiles' :meth:`packed` parameters, concatenated.
+        rows: step i's profile is row i, (n, width) (:func:`pack_profiles`).
         half_widths: the window half widths, (n,), m.
     """
 
-    kinds: np.ndarray
-    starts: np.ndarray
-    params: np.ndarray
+    rows: np.ndarray
     half_widths: np.ndarray
 
-    def step(self, index: int) -> tuple[int, np.ndarray, float]:
-        """Step ``index``'s ``(kind, params, half_width)``, the arguments of the kernel."""
-        return (int(self.kinds[index]), self.params[self.starts[index]:self.starts[index + 1]],
-                float(self.half_widths[index]))
-
-
-_CONSTANT, _LINEAR, _SINE, _RAMP = (FAMILIES.index(k) for k in ("constant", "linear", "sine",
-                                                                  "ramp"))
-
-
-@njit(cache=True)
-def window_kernel(kind, params, half_width, tau):
-    """:meth:`StoneSequence.window` as a compiled function of one packed profile.
-
-    The same arithmetic as the profiles' scalar ``value``, ``rate`` and ``accel`` (a
-    test checks that they agree exactly), for closed-loop rollouts in numba.
-
-    Args:
-        kind: the profile kind, its index in :data:`FAMILIES`.
-        params: its :meth:`packed` parameters.
-        half_width: the window half width, m.
-        tau: time since the step started, s.
-
-    Returns:
-        ``(l_min, l_max, l_min_dot, l_max_dot, l_min_ddot, l_max_ddot, center)``, the
-        fields of :class:`StoneWindow`.
-    """
-    rate = 0.0
-    accel = 0.0
-    if kind == _CONSTANT:
-        center = params[0]
-    elif kind == _LINEAR:
-        center = params[0] + params[1] * tau
-        rate = params[1]
-    elif kind == _SINE:
-        offset, amplitude, omega, phase = params[0], params[1], params[2], params[3]
-        center = offset + amplitude * math.sin(omega * tau + phase)
-        rate = amplitude * omega * math.cos(omega * tau + phase)
-        accel = -amplitude * omega * omega * math.sin(omega * tau + phase)
-    else:
-        n = (params.shape[0] + 1) // 3
-        taus, values, slopes = params[:n], params[n:2 * n], params[2 * n:]
-        k = -1  # bisect_right(taus, tau) - 1
-        while k + 1 < n and taus[k + 1] <= tau:
-            k += 1
-        if k < 0:
-            center = values[0]
-        elif k >= n - 1:
-            center = values[n - 1]
-        else:
-            center = values[k] + slopes[k] * (tau - taus[k])
-            rate = slopes[k]
-    return (center - half_width, center + half_width, rate, rate, accel, accel, center)
+    def step(self, index: int) -> tuple[np.ndarray, float]:
+        """Step ``index``'s ``(row, half_width)``, the arguments of :func:`window_kernel`."""
+        return self.rows[index], float(self.half_widths[index])
 
 
 def _parse_json(text: str, source: str) -> StoneSequence:
