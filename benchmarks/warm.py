@@ -15,7 +15,7 @@ import numpy as np
 
 
 def main() -> None:
-    """Step the hybrid and MuJoCo envs, the filter, the controller and the certifier."""
+    """Step the hybrid, MuJoCo and batched envs, the filter, the controller, the certifier."""
     start = time.perf_counter()
     import stepstone_gym
     from agents import HZDAgent
@@ -30,6 +30,11 @@ def main() -> None:
             obs, *_ = env.step(agent.predict(obs)[0])
         env.step(np.zeros(4, dtype=np.float32))
         env.close()
+    vec = gymnasium.make_vec(stepstone_gym.ENV_ID, num_envs=2,
+                             vectorization_mode="vector_entry_point", physics="hybrid")
+    vec.reset(seed=0)
+    vec.step(np.zeros((2, 4), dtype=np.float32))
+    vec.close()
     check_bounds(samples=8, seed=0)
     print(f"kernels compiled and cached in {time.perf_counter() - start:.1f} s")
 

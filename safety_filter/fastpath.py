@@ -459,14 +459,14 @@ def _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, thet
 
 
 @njit(cache=True)
-def rollout_step(q, qd, stance, t, step_start, foot_x, kind, params, half_width,
-                 max_step_time, failed, penalty, sim_config, sim_ip, sim_fp, ip, fp, ii, ff,
-                 active, active2):
+def rollout_step(q, qd, stance, t, step_start, foot_x, row, half_width, max_step_time,
+                 failed, penalty, sim_config, sim_ip, sim_fp, ip, fp, ii, ff, active, active2):
     """One step of the closed loop on the hybrid simulator (``library._rollout_step``).
 
     The controller (:func:`control_tick`) and the simulator's tick
-    (:func:`stepstone_gym.hybrid.tick`) alternate, from the simulator's state, until the
-    swing foot lands, the robot fails, or ``max_step_time`` has passed in the step.
+    (:func:`stepstone_gym.hybrid.tick`, the one :meth:`HybridSimulator.step` runs)
+    alternate, from the simulator's state, until the swing foot lands, the robot fails,
+    or ``max_step_time`` has passed in the step.
 
     Args:
         q: the simulator's qpos, (7,).
@@ -475,8 +475,7 @@ def rollout_step(q, qd, stance, t, step_start, foot_x, kind, params, half_width,
         t: its time, s.
         step_start: the time its step started, s.
         foot_x: world x of its stance foot, m.
-        kind: the step's stone profile kind (:meth:`PackedStones.step`).
-        params: its parameters.
+        row: the step's packed stone profile (:meth:`PackedStones.step`).
         half_width: its window half width, m.
         max_step_time: a step not landed after this long fails, s.
         failed: the score of a failure.
@@ -501,8 +500,7 @@ def rollout_step(q, qd, stance, t, step_start, foot_x, kind, params, half_width,
     u = out[_O_U:_O_U + NU]
     relaxed = False
     while t - step_start < max_step_time:
-        tau = t - step_start
-        w = window_kernel(kind, params, half_width, tau)
+        w = window_kernel(row, half_width, t - step_start)
         status = control_tick(q, qd, stance, w[:6], ip, fp, ii, ff, active, active2)
         if status < 0:
             return status, failed, q, qd, stance, t, step_start, foot_x, False, 0
@@ -510,26 +508,17 @@ def rollout_step(q, qd, stance, t, step_start, foot_x, kind, params, half_width,
         for i in range(NU):
             if not math.isfinite(u[i]):
                 return BAD_TORQUE, failed, q, qd, stance, t, step_start, foot_x, False, 0
-        (code, landed, _, q1, qd1, tc, step_length, foot_x1, _, _, _, _) = hybrid.tick(
-            q, qd, u, stance, foot_x, tau, sim_config, sim_ip, sim_fp)
-        if code != 0 and code != hybrid.FALL:
-            return 0, failed, q, qd, stance, t, step_start, foot_x, False, code
-        q, qd = q1, qd1
+        start = step_start
+        (code, _, q, qd, t, step_start, stance, foot_x, landed, _, _, _, _,
+         step_length) = hybrid.tick(q, qd, u, stance, t, step_start, foot_x, sim_config,
+                                    sim_ip, sim_fp)
+        if code != hybrid.NO_FAILURE:  # fell (after the impact when landed), or failed
+            return 0, failed, q, qd, stance, t, step_start, foot_x, landed, code
         if landed:
-            t = t + tc
-            duration = t - step_start
-            step_start = t
-            stance = 1 - stance
-            foot_x = foot_x1
-            if code != 0:  # fell after the impact
-                return 0, failed, q, qd, stance, t, step_start, foot_x, True, code
-            w = window_kernel(kind, params, half_width, duration)
+            w = window_kernel(row, half_width, t - start)
             margin = min(step_length - w[0], w[1] - step_length)
             score = margin - penalty if relaxed else margin
             return 0, score, q, qd, stance, t, step_start, foot_x, True, 0
-        t += sim_config[0]  # dt
-        if code != 0:
-            return 0, failed, q, qd, stance, t, step_start, foot_x, False, code
     return 0, failed, q, qd, stance, t, step_start, foot_x, False, 0
 
 

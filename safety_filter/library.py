@@ -153,16 +153,16 @@ def _compiled_rollout_step(ctrl: CompiledHZDController, sim: HybridSimulator,
 
     The same score and the same simulator state after the step, to the bit.
     """
-    kind, params, half_width = stones.packed.step(step)
+    row, half_width = stones.packed.step(step)
     code, score, q, qd, stance, t, step_start, foot_x, landed, failure = fastpath.rollout_step(
-        sim.q, sim.qd, int(sim.stance), sim.t, sim.step_start, sim.foot_x, kind, params,
-        half_width, planner.max_step_time, FAILED,
+        sim.q, sim.qd, int(sim.stance), sim.t, sim.step_start, sim.foot_x, row, half_width,
+        planner.max_step_time, FAILED,
         UNCERTIFIED_PENALTY if planner.certified else 0.0, sim.config.packed,
         *sim.model.packed, *ctrl.model.packed, *ctrl.packed)
     sim.q, sim.qd, sim.stance, sim.t, sim.step_start, sim.foot_x = (
         q, qd, Leg(stance), t, step_start, foot_x)
     sim.steps += landed
-    sim.failure = FAILURES[failure - 1] if failure else None
+    sim.failure = FAILURES[failure]
     if code < 0:  # where the Python rollout raises: raise its exception
         ctrl.raise_error(code, q, qd, sim.stance, stones.window(step, sim.tau))
     return score

@@ -14,6 +14,12 @@
   slip (|F/N| above the friction coefficient), fall (hip too low or torso pitched too
   far), scuffing (swing foot below the ground mid-step or behind the stance foot), and
   an impact that does not release the old stance foot.
+
+The tick itself is one compiled function, :func:`tick`: :class:`HybridSimulator`
+calls it for one robot and :func:`step_batch` for a batch of robots, each with its own
+packed model (payload), in one call (the batched environment,
+:mod:`stepstone_gym.envs.vector`); the compiled closed-loop rollouts of
+:mod:`safety_filter.fastpath` call it from numba.
 """
 
 from __future__ import annotations
@@ -38,6 +44,19 @@ class Failure(str, Enum):
     FALL = "fall"
     SCUFF = "scuff"
     INVALID_IMPACT = "invalid_impact"
+
+
+#: The failures by their codes in :func:`tick`: ``FAILURES[code]`` (code 0: none).
+FAILURES: tuple[Failure | None, ...] = (None, *Failure)
+#: :func:`tick`'s failure codes: NO_FAILURE, then those of :class:`Failure` in order.
+NO_FAILURE, LIFTOFF, SLIP, FALL, SCUFF, INVALID_IMPACT = range(len(FAILURES))
+# A controller that holds |F/N| at the limit (to its QP's 1e-6 feasibility tolerance)
+# must not read as a slip.
+_SLIP_RELATIVE_TOL = 1e-6
+_SLIP_ABSOLUTE_TOL = 1e-6  # N
+_SECANT_ITERATIONS = 60
+_SECANT_TIME_TOL = 1e-9  # s
+_SECANT_HEIGHT_TOL = 1e-12  # m
 
 
 @dataclass(frozen=True)
@@ -185,30 +204,24 @@ class HybridSimulator:
         u = np.asarray(u, dtype=float)
         if u.shape != (robot.NU,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be a finite array of shape (4,), got {u}")
-        (code, landed, lam, q, qd, tc, step_length, foot_x, q_minus, qd_minus, qd_plus,
-         impulse) = tick(self.q, self.qd, u, int(self.stance), self.foot_x, self.tau,
-                         self.config.packed, *self.model.packed)
-        if code not in (NO_FAILURE, FALL):  # the state stays at the tick's start
-            return self._fail(FAILURES[code - 1], lam)
+        (code, lam, q, qd, t, step_start, stance, foot_x, touched, q_minus, qd_minus, qd_plus,
+         impulse, step_length) = tick(
+            self.q, self.qd, u, int(self.stance), self.t, self.step_start, self.foot_x,
+            self.config.packed, *self.model.packed)
         event = None
-        if landed:
-            t_impact = self.t + tc
-            new = self.stance.other
-            event = StepEvent(
-                index=self.steps, t=t_impact, duration=t_impact - self.step_start,
-                step_length=step_length, q_minus=q_minus, qd_minus=qd_minus,
-                qd_plus=qd_plus, impulse=impulse, new_stance=new, foot_x=foot_x,
-            )
-            self.stance = new
-            self.foot_x = foot_x
-            self.step_start = t_impact
+        if touched:
+            # Also on a fall right after the impact: the state is the post-impact one.
+            if code == NO_FAILURE:
+                event = StepEvent(
+                    index=self.steps, t=t, duration=t - self.step_start,
+                    step_length=step_length, q_minus=q_minus, qd_minus=qd_minus,
+                    qd_plus=qd_plus, impulse=impulse, new_stance=Leg(stance), foot_x=foot_x,
+                )
             self.steps += 1
-            self.t = t_impact
-        else:
-            self.t += self.config.dt
-        self.q, self.qd = q, qd
-        if code == FALL:
-            return self._fail(Failure.FALL, lam)
+        self.q, self.qd, self.t, self.step_start = q, qd, t, step_start
+        self.stance, self.foot_x = Leg(stance), foot_x
+        if code != NO_FAILURE:
+            return self._fail(FAILURES[code], lam)
         return TickResult(contact=lam, touchdown=event, failure=None)
 
     def _fail(self, failure: Failure, lam) -> TickResult:
@@ -216,112 +229,163 @@ class HybridSimulator:
         return TickResult(contact=lam, touchdown=None, failure=failure)
 
 
-#: The failures in the order of their codes in :func:`tick` (code k: ``FAILURES[k - 1]``).
-FAILURES = tuple(Failure)
-#: :func:`tick`'s failure codes: 0 for none, then those of :data:`FAILURES`.
-NO_FAILURE, LIFTOFF, SLIP, FALL, SCUFF, INVALID_IMPACT = range(len(FAILURES) + 1)
-
-
-@njit(cache=True)
-def tick(q, qd, u, stance, foot_x, tau, config, ip, fp):
-    """One tick of :meth:`HybridSimulator.step` (flow, touchdown, impact, failure checks).
-
-    Compiled, so that closed-loop rollouts (:mod:`safety_filter.fastpath`) run the same
-    code as the simulator.
-
-    Args:
-        q: qpos at the tick's start, (7,), on the stance manifold.
-        qd: qvel, (7,).
-        u: torques held over the tick, (4,), N m.
-        stance: site number of the stance foot (the Leg).
-        foot_x: world x of the stance foot, m.
-        tau: time since the step started, s.
-        config: the settings, :attr:`HybridConfig.packed`.
-        ip: the simulated model's packed integers (:attr:`RabbitModel.packed`).
-        fp: its floats.
-
-    Returns:
-        ``(code, landed, lam, q, qd, tc, step_length, foot_x, q_minus, qd_minus, qd_plus,
-        impulse)``: the failure code (NO_FAILURE, else ``FAILURES[code - 1]``); whether
-        the swing foot landed; the contact force (F, N) at the start (2,), N; the state
-        after the tick (after the impact and on the new stance when landed; the tick's
-        start after a failure other than a fall); the time of the impact in the tick,
-        s; and, when landed, the step length (m), the new stance foot's x (m), the state
-        around the impact (7,) each and the impulse (2,), N s.
-    """
-    dt, substeps, friction_coefficient = config[0], int(config[1]), config[2]
-    min_hip_height, max_pitch, min_touchdown_distance = config[3], config[4], config[5]
-    min_step_time, scuff_tolerance = config[6], config[7]
-    other = 1 - stance
-    lam, q1, qd1, feet = planar.tick(q, qd, u, dt, substeps, stance, foot_x, 0.0, ip, fp)
-    none = np.zeros(0)
-    # The contact force at the tick's start decides lift-off and slip.
-    F, N = lam[0], lam[1]
-    if N < 0.0:
-        return LIFTOFF, False, lam, q, qd, dt, 0.0, foot_x, none, none, none, none
-    # A controller that holds |F/N| at the limit (to its QP's 1e-6 feasibility
-    # tolerance) must not read as a slip.
-    if abs(F) > friction_coefficient * N * (1.0 + 1e-6) + 1e-6:
-        return SLIP, False, lam, q, qd, dt, 0.0, foot_x, none, none, none, none
-    h1 = feet[other, 1] - feet[stance, 1]
-    l1 = feet[other, 0] - feet[stance, 0]
-    if h1 < 0.0 and tau + dt > min_step_time:
-        if l1 < min_touchdown_distance:
-            return SCUFF, False, lam, q, qd, dt, 0.0, foot_x, none, none, none, none
-        tc = _touchdown_time(q, qd, u, dt, substeps, stance, foot_x, ip, fp)
-        qc, qdc = planar.flow(q, qd, u, tc, substeps, stance, foot_x, 0.0, ip, fp)
-        qd_plus, impulse, lift = planar.impact(qc, qdc, other, stance, ip, fp)
-        if impulse[1] <= 0.0 or lift <= 0.0:
-            return INVALID_IMPACT, False, lam, q, qd, dt, 0.0, foot_x, none, none, none, none
-        feet_c = planar.sites(qc, np.zeros_like(qc), ip, fp)[0]
-        step_length = feet_c[other, 0] - feet_c[stance, 0]
-        foot_x = feet_c[other, 0]
-        q1, qd1 = planar.pin(qc, qd_plus, other, foot_x, 0.0, ip, fp)
-        code = _fall(q1, min_hip_height, max_pitch)
-        return code, True, lam, q1, qd1, tc, step_length, foot_x, qc, qdc, qd_plus, impulse
-    if h1 < -scuff_tolerance:
-        return SCUFF, False, lam, q, qd, dt, 0.0, foot_x, none, none, none, none
-    code = _fall(q1, min_hip_height, max_pitch)
-    return code, False, lam, q1, qd1, dt, 0.0, foot_x, none, none, none, none
-
-
-@njit(cache=True)
-def _fall(q, min_hip_height, max_pitch):
-    """FALL when the hip is too low or the torso pitched too far, else NO_FAILURE."""
-    if q[robot.ROOT_Z] < min_hip_height or abs(q[robot.PITCH]) > max_pitch:
-        return FALL
-    return NO_FAILURE
-
-
+# ----------------------------------------------------------------------------- kernels
 @njit(cache=True)
 def _swing_height(q, stance, ip, fp):
     """Swing foot height above the stance foot at q, m."""
-    feet = planar.sites(q, np.zeros_like(q), ip, fp)[0]
-    return feet[1 - stance, 1] - feet[stance, 1]
+    pos, _ = planar.sites(q, np.zeros_like(q), ip, fp)
+    return pos[1 - stance, 1] - pos[stance, 1]
 
 
 @njit(cache=True)
-def _touchdown_time(q, qd, u, dt, substeps, stance, foot_x, ip, fp):
-    """Time within the tick at which h_f crosses zero (bracketed secant), s."""
+def _locate_touchdown(q, qd, u, f_hi, dt, substeps, stance, foot_x, ip, fp):
+    """Time within the tick at which the swing height crosses zero (bracketed secant).
+
+    ``f_hi`` is the height at the end of the tick (negative).
+    """
     lo, hi = 0.0, dt
     f_lo = _swing_height(q, stance, ip, fp)
-    f_hi = _swing_height(planar.flow(q, qd, u, hi, substeps, stance, foot_x, 0.0, ip, fp)[0],
-                         stance, ip, fp)
     if f_lo <= 0.0:
         return 0.0
-    for _ in range(60):
+    for _ in range(_SECANT_ITERATIONS):
         mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
         if not lo < mid < hi:
             mid = 0.5 * (lo + hi)
-        f_mid = _swing_height(
-            planar.flow(q, qd, u, mid, substeps, stance, foot_x, 0.0, ip, fp)[0], stance, ip, fp)
+        qm, _ = planar.flow(q, qd, u, mid, substeps, stance, foot_x, 0.0, ip, fp)
+        f_mid = _swing_height(qm, stance, ip, fp)
         if f_mid > 0.0:
             lo, f_lo = mid, f_mid
         else:
             hi, f_hi = mid, f_mid
-        if hi - lo < 1e-9 or abs(f_mid) < 1e-12:
+        if hi - lo < _SECANT_TIME_TOL or abs(f_mid) < _SECANT_HEIGHT_TOL:
             break
     return hi
+
+
+@njit(cache=True)
+def tick(q, qd, u, stance, t, step_start, foot_x, config, ip, fp):
+    """One tick of the hybrid model for one robot (the module docstring's rules).
+
+    The one compiled tick: :meth:`HybridSimulator.step`, :func:`step_batch` (the
+    batched environment) and the closed-loop rollouts of :mod:`safety_filter.fastpath`
+    all run it. The contact force at the tick's start decides lift-off and slip before
+    the flow is integrated (a failing tick costs one acceleration, not the RK4 step;
+    the flow starts from that same acceleration, so the bits do not depend on it).
+
+    Args:
+        q: qpos, (7,), on the stance manifold.
+        qd: qvel, (7,).
+        u: torques held over the tick, (4,), N m.
+        stance: stance leg (0 left, 1 right: the Leg).
+        t: simulated time, s.
+        step_start: time the current step started, s.
+        foot_x: world x of the stance foot, m.
+        config: the settings, :attr:`HybridConfig.packed`, (8,).
+        ip: the robot's packed integers (:attr:`~stepstone_gym.model.RabbitModel.packed`).
+        fp: its packed floats (its payload included).
+
+    Returns:
+        code: failure code, NO_FAILURE (0) for none (:data:`FAILURES`).
+        lam: contact force (F, N) at the tick's start, (2,), N.
+        q, qd, t, step_start, stance, foot_x: the state after the tick; unchanged on
+            a failure other than a fall (the tick is not taken); after a touchdown the
+            post-impact state on the new stance, at the impact time.
+        touched: the swing foot landed (also when the robot then counts as fallen).
+        q_minus, qd_minus, qd_plus: state around the impact, (7,) each (q, qd and
+            qd when not touched).
+        impulse: ground impulse on the new stance foot (tangential, normal), (2,), N s.
+        step_length: landing distance, new minus old stance foot x, m (NaN when not
+            touched).
+    """
+    dt, substeps, friction = config[0], int(config[1]), config[2]
+    min_hip_height, max_pitch, min_touchdown_distance = config[3], config[4], config[5]
+    min_step_time, scuff_tolerance = config[6], config[7]
+    swing = 1 - stance
+    impulse = np.zeros(2)
+    step_length = np.nan
+    k1, lam = planar.acceleration(q, qd, u, stance, ip, fp)
+    F, N = lam[0], lam[1]
+    if N < 0.0:
+        return (LIFTOFF, lam, q, qd, t, step_start, stance, foot_x, False, q, qd, qd,
+                impulse, step_length)
+    if abs(F) > friction * N * (1.0 + _SLIP_RELATIVE_TOL) + _SLIP_ABSOLUTE_TOL:
+        return (SLIP, lam, q, qd, t, step_start, stance, foot_x, False, q, qd, qd, impulse,
+                step_length)
+    q1, qd1 = planar.rk4(q, qd, u, k1, dt, substeps, stance, foot_x, 0.0, ip, fp)
+    feet, _ = planar.sites(q1, np.zeros_like(qd1), ip, fp)
+    h1 = feet[swing, 1] - feet[stance, 1]
+    l1 = feet[swing, 0] - feet[stance, 0]
+    touched = False
+    q_minus, qd_minus, qd_plus = q, qd, qd
+    if h1 < 0.0 and (t - step_start) + dt > min_step_time:
+        if l1 < min_touchdown_distance:
+            return (SCUFF, lam, q, qd, t, step_start, stance, foot_x, False, q, qd, qd,
+                    impulse, step_length)
+        tc = _locate_touchdown(q, qd, u, h1, dt, substeps, stance, foot_x, ip, fp)
+        q_minus, qd_minus = planar.flow(q, qd, u, tc, substeps, stance, foot_x, 0.0, ip, fp)
+        qd_plus, impulse, lifting = planar.impact(q_minus, qd_minus, swing, stance, ip, fp)
+        if impulse[1] <= 0.0 or lifting <= 0.0:
+            return (INVALID_IMPACT, lam, q, qd, t, step_start, stance, foot_x, False, q, qd,
+                    qd, impulse, step_length)
+        at, _ = planar.sites(q_minus, np.zeros_like(qd_minus), ip, fp)
+        step_length = at[swing, 0] - at[stance, 0]
+        foot_x = at[swing, 0]
+        q, qd = planar.pin(q_minus, qd_plus, swing, foot_x, 0.0, ip, fp)
+        t = t + tc
+        step_start = t
+        stance = swing
+        touched = True
+    elif h1 < -scuff_tolerance:
+        return (SCUFF, lam, q, qd, t, step_start, stance, foot_x, False, q, qd, qd, impulse,
+                step_length)
+    else:
+        q, qd = q1, qd1
+        t = t + dt
+    code = NO_FAILURE
+    if q[robot.ROOT_Z] < min_hip_height or abs(q[robot.PITCH]) > max_pitch:
+        code = FALL
+    return (code, lam, q, qd, t, step_start, stance, foot_x, touched, q_minus, qd_minus,
+            qd_plus, impulse, step_length)
+
+
+@njit(cache=True)
+def step_batch(active, q, qd, u, stance, t, step_start, foot_x, config, ip, fp,
+               code, lam, touchdown, step_length, duration):
+    """:func:`tick` for each active robot of a batch, in place.
+
+    Args:
+        active: which robots to advance, (n,) bool (the others are left untouched).
+        q: qpos, (n, 7), updated.
+        qd: qvel, (n, 7), updated.
+        u: torques, (n, 4), N m.
+        stance: stance legs, (n,) int, updated.
+        t: times, (n,), s, updated.
+        step_start: step start times, (n,), s, updated.
+        foot_x: stance foot x, (n,), m, updated.
+        config: :attr:`HybridConfig.packed`, (8,), shared.
+        ip: packed integers, shared (one robot structure).
+        fp: packed floats, one row per robot (its payload), (n, len(fp)).
+        code: out, failure codes, (n,) int.
+        lam: out, contact forces (F, N) at the tick's start, (n, 2), N.
+        touchdown: out, landed without failing, (n,) bool.
+        step_length: out, landing distance, (n,), m (NaN without a touchdown).
+        duration: out, the finished step's duration at a touchdown, (n,), s (NaN
+            without one).
+    """
+    for i in range(q.shape[0]):
+        if not active[i]:
+            continue
+        start = step_start[i]
+        (c, lam_i, q_i, qd_i, t_i, start_i, stance_i, foot_x_i, touched, _, _, _, _,
+         length) = tick(q[i], qd[i], u[i], stance[i], t[i], start, foot_x[i], config, ip,
+                        fp[i])
+        q[i], qd[i] = q_i, qd_i
+        t[i], step_start[i], stance[i], foot_x[i] = t_i, start_i, stance_i, foot_x_i
+        code[i] = c
+        lam[i] = lam_i
+        touchdown[i] = touched and c == NO_FAILURE
+        step_length[i] = length
+        duration[i] = t_i - start if touched else np.nan
 
 
 @dataclass

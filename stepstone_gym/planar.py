@@ -122,7 +122,7 @@ class PlanarTree:
 
         Calling a numba function from Python costs about 0.2 us per array argument, so
         the entry kernels take two packed arrays rather than a dozen (layout in
-        :func:`_unpack`).
+        :func:`_unpack`; where each float field lies: :meth:`float_slices`).
 
         Args:
             B: actuation map, (nv, nu).
@@ -130,15 +130,34 @@ class PlanarTree:
                 kernels address by number (here: the feet, in Leg order, then the
                 payload).
         """
-        nb, nv = self.parent.shape[0], self.nv
-        ip = np.concatenate([[nb, nv, B.shape[1], len(sites)], self.parent,
+        nb = self.parent.shape[0]
+        ip = np.concatenate([[nb, self.nv, B.shape[1], len(sites)], self.parent,
                              self.jnt_type.ravel(), self.jnt_dof.ravel(),
                              [b for b, _ in sites]]).astype(np.int64)
-        fp = np.concatenate([[self.gravity], self.body_pos.ravel(), self.jnt_axis.ravel(),
-                             self.mass, self.com.ravel(), self.inertia, self.armature,
-                             np.asarray(B, float).ravel(),
-                             np.concatenate([np.asarray(p, float) for _, p in sites])])
+        fp = np.concatenate([np.ravel(x) for x in self._float_fields(B, sites).values()])
         return ip, fp
+
+    def float_slices(self, B: np.ndarray, sites: tuple[tuple[int, np.ndarray], ...]
+                     ) -> dict[str, slice]:
+        """Field name -> its slice of :meth:`pack`'s float array (same arguments).
+
+        The 2-D fields are raveled row by row: body ``b``'s (x, z) position is
+        ``fp[s.start + 2 b : s.start + 2 b + 2]`` for ``s = slices["body_pos"]``.
+        """
+        slices, start = {}, 0
+        for name, x in self._float_fields(B, sites).items():
+            slices[name] = slice(start, start + np.size(x))
+            start += np.size(x)
+        return slices
+
+    def _float_fields(self, B: np.ndarray, sites: tuple[tuple[int, np.ndarray], ...]) -> dict:
+        """The float fields in packing order (the order :func:`_unpack` reads)."""
+        return {
+            "gravity": [self.gravity], "body_pos": self.body_pos, "jnt_axis": self.jnt_axis,
+            "mass": self.mass, "com": self.com, "inertia": self.inertia,
+            "armature": self.armature, "B": np.asarray(B, float),
+            "site_pos": np.concatenate([np.asarray(p, float) for _, p in sites]),
+        }
 
 
 def _parameters(m: mujoco.MjModel) -> dict:
@@ -597,26 +616,12 @@ def flow(q, qd, u, duration, substeps, stance, foot_x, foot_z, ip, fp):
     Returns q, qd (nv,) each.
     """
     k1, _ = acceleration(q, qd, u, stance, ip, fp)
-    return _rk4(q, qd, u, k1, duration, substeps, stance, foot_x, foot_z, ip, fp)
+    return rk4(q, qd, u, k1, duration, substeps, stance, foot_x, foot_z, ip, fp)
 
 
 @njit(cache=True)
-def tick(q, qd, u, duration, substeps, stance, foot_x, foot_z, ip, fp):
-    """One simulator tick: the contact force at the start, the flow, the sites after it.
-
-    Returns:
-        (F, N) at (q, qd) under u (2,); q, qd (nv,) after :func:`flow`; the world
-        positions of the packed sites there, (ns, 2).
-    """
-    k1, lam = acceleration(q, qd, u, stance, ip, fp)
-    q1, qd1 = _rk4(q, qd, u, k1, duration, substeps, stance, foot_x, foot_z, ip, fp)
-    pos, _ = sites(q1, np.zeros_like(qd1), ip, fp)
-    return lam, q1, qd1, pos
-
-
-@njit(cache=True)
-def _rk4(q, qd, u, k1, duration, substeps, stance, foot_x, foot_z, ip, fp):
-    """:func:`flow` given the acceleration ``k1`` at its start."""
+def rk4(q, qd, u, k1, duration, substeps, stance, foot_x, foot_z, ip, fp):
+    """:func:`flow` given the acceleration ``k1`` at its start (from :func:`acceleration`)."""
     h = duration / substeps
     for step in range(substeps):
         if step > 0:
