@@ -32,7 +32,7 @@ only visible through its effect two steps later.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import resources
 
@@ -168,6 +168,19 @@ def _compiled_rollout_step(ctrl: CompiledHZDController, sim: HybridSimulator,
     return score
 
 
+def step_rollout(controllers: Sequence[HZDController]
+                 ) -> Callable[[HZDController, HybridSimulator, StoneSequence, int,
+                                RolloutPlanner], float]:
+    """The one-step rollout for these controllers: one compiled call when all are compiled.
+
+    Either runs one step from the simulator's state and returns its score, m (see
+    :class:`RolloutPlanner`), leaving the simulator after the step; both give the same
+    score and state to the bit.
+    """
+    compiled = all(isinstance(c, CompiledHZDController) for c in controllers)
+    return _compiled_rollout_step if compiled else _rollout_step
+
+
 def plan_by_rollout(
     controllers: Sequence[HZDController], sims: Sequence[HybridSimulator],
     stones: StoneSequence, step: int, q: np.ndarray, qd: np.ndarray, stance: Leg,
@@ -200,8 +213,7 @@ def plan_by_rollout(
     """
     n = len(controllers)
     last = min(step + planner.horizon, len(stones))
-    compiled = all(isinstance(c, CompiledHZDController) for c in controllers)
-    rollout = _compiled_rollout_step if compiled else _rollout_step
+    rollout = step_rollout(controllers)
     first: dict[tuple[int, int], tuple[float, tuple]] = {}  # (g, model) -> this step
 
     # The rollouts start from the observed state made consistent with the rigid model:
@@ -301,6 +313,11 @@ class GaitLibrary:
         self.active = 0
         self.choices: list[int] = []
         self.scores: list[np.ndarray] = []
+
+    @property
+    def simulators(self) -> tuple[HybridSimulator, ...]:
+        """The planning models' simulators, one per payload of the planner."""
+        return tuple(self._sims)
 
     @property
     def controller(self) -> HZDController:

@@ -767,6 +767,20 @@ class RandomStoneConfig:
             ``0 < lo <= hi``.
         ramp_duration: ``(lo, hi)`` durations of the single ramp segment, seconds,
             ``0 < lo <= hi``.
+        short_share: Long-run share of short stones, in [0, 1]: a short stone's
+            envelope is centred at ``nominal - short_offset`` instead of ``nominal``.
+        short_offset: How much shorter a short stone is, meters, ``0 <= short_offset <
+            nominal``.
+        short_persistence: Correlation of consecutive stones' short/long labels, in
+            [0, 1): the labels are a two-state Markov chain with stationary share
+            ``short_share``, ``P(short | short) = s + rho (1 - s)`` and ``P(short | long)
+            = s (1 - rho)`` (``s = short_share``, ``rho = short_persistence``), so runs of
+            short stones last ``1 / ((1 - s)(1 - rho))`` stones on average; 0 draws the
+            labels independently. Each call of :func:`random_stones` starts the chain
+            from its stationary share.
+
+    With ``short_share = 0`` (the default) no label is drawn: the draws are those of the
+    configuration without short stones, stone for stone.
 
     """
 
@@ -778,6 +792,9 @@ class RandomStoneConfig:
     half_width: float = 0.025
     omega_range: tuple[float, float] = (5.0, 15.0)
     ramp_duration: tuple[float, float] = (0.1, 0.3)
+    short_share: float = 0.0
+    short_offset: float = 0.0
+    short_persistence: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "nominal", _positive("nominal", self.nominal))
@@ -803,6 +820,15 @@ class RandomStoneConfig:
         if len(set(families)) != len(families):
             raise ValueError(f"families must not repeat, got {families!r}")
         object.__setattr__(self, "families", families)
+        # (field, upper bound, whether the bound is allowed); all are >= 0.
+        short_bounds = (("short_share", 1.0, True), ("short_offset", self.nominal, False),
+                        ("short_persistence", 1.0, False))
+        for name, upper, closed in short_bounds:
+            value = _number(name, getattr(self, name))
+            if not (0.0 <= value <= upper if closed else 0.0 <= value < upper):
+                raise ValueError(f"{name} must be in [0, {upper:g}{']' if closed else ')'}, "
+                                 f"got {value!r}")
+            object.__setattr__(self, name, value)
 
     def _pair(self, name: str) -> tuple[float, float]:
         """Validate field ``name`` as a pair of finite numbers, store and return it."""
@@ -814,9 +840,22 @@ class RandomStoneConfig:
         return lo, hi
 
 
-def _sample_profile(rng: np.random.Generator, family: str, config: RandomStoneConfig) -> Profile:
-    """Draw one profile of ``family`` that satisfies ``config``'s envelope by construction."""
-    nominal, dev, max_rate = config.nominal, config.max_deviation, config.max_rate
+def _short_labels(rng: np.random.Generator, n: int, config: RandomStoneConfig) -> list[bool]:
+    """Which of ``n`` stones are short: the Markov chain of ``config`` (no draw without)."""
+    share, rho = config.short_share, config.short_persistence
+    if share == 0.0:
+        return [False] * n
+    labels, p_short = [], share  # the chain starts from its stationary share
+    for _ in range(n):
+        labels.append(bool(rng.random() < p_short))
+        p_short = share + rho * (1.0 - share) if labels[-1] else share * (1.0 - rho)
+    return labels
+
+
+def _sample_profile(rng: np.random.Generator, family: str, config: RandomStoneConfig,
+                    nominal: float) -> Profile:
+    """Draw one profile of ``family`` in ``config``'s envelope around ``nominal`` (m)."""
+    dev, max_rate = config.max_deviation, config.max_rate
     tau_lo, tau_hi = config.landing_window
     if family == "constant":
         return ConstantProfile(nominal + rng.uniform(-dev, dev))
@@ -847,9 +886,12 @@ def random_stones(rng: np.random.Generator, n: int,
                   config: RandomStoneConfig | None = None) -> StoneSequence:
     """Sample ``n`` moving stones inside ``config``'s feasible envelope.
 
-    Each step's family is drawn uniformly from ``config.families`` and its parameters
-    are constructed so that, over ``config.landing_window``, the profile stays within
-    ``config.nominal +/- config.max_deviation`` and ``|rate| <= config.max_rate``.
+    First the short/long labels of the stones (only with ``config.short_share > 0``),
+    then per step its family, drawn uniformly from ``config.families``, and its
+    parameters, constructed so that, over ``config.landing_window``, the profile stays
+    within ``centre +/- config.max_deviation`` and ``|rate| <= config.max_rate``, where
+    ``centre`` is ``config.nominal``, or ``config.nominal - config.short_offset`` for a
+    short stone.
     Only ``rng`` supplies randomness: the same seed gives the same sequence.
 
     Args:
@@ -871,6 +913,8 @@ def random_stones(rng: np.random.Generator, n: int,
         raise StoneSpecError(f"n must be a positive integer, got {n!r}")
     config = RandomStoneConfig() if config is None else config
     families = config.families
-    steps = tuple(_sample_profile(rng, families[rng.integers(len(families))], config)
-                  for _ in range(n))
+    centres = [config.nominal - config.short_offset if short else config.nominal
+               for short in _short_labels(rng, n, config)]
+    steps = tuple(_sample_profile(rng, families[rng.integers(len(families))], config, centre)
+                  for centre in centres)
     return StoneSequence(steps=steps, half_widths=(config.half_width,) * n)

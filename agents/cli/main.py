@@ -10,7 +10,7 @@ import argparse
 import sys
 
 import stepstone_gym
-from agents.cli import experiments, gait, training
+from agents.cli import experiments, gait, scenarios, training
 from agents.cli.common import Formatter, Parser
 
 DESCRIPTION = ("RABBIT on moving stepping stones: the paper's experiment, agent "
@@ -26,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version",
                         version=f"%(prog)s {stepstone_gym.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for group in (experiments, gait, training):
+    for group in (experiments, gait, training, scenarios):
         group.add_subcommands(sub)
     return parser
 

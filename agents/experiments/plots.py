@@ -203,3 +203,55 @@ def _save(fig, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_scenario_family(label: str, episodes: dict[str, list], step_length: float,
+                         out_dir: str | Path) -> Path:
+    """Histograms of one scenario family (``stepstone scenarios``): ``scenario_<label>.png``.
+
+    Five panels: window centre and stone speed at the nominal touchdown (all stones),
+    share of short stones and longest run of them (per episode), feasible share.
+
+    Args:
+        label: the family's name (e.g. "random-medium").
+        episodes: the family's per-episode record (:func:`agents.cli.scenarios.survey`):
+            ``centres_m`` and ``speeds_mps`` (lists of per-stone values, m and m/s),
+            ``short_share``, ``longest_short_run``, ``feasible``.
+        step_length: the env gait's step length, m (marked on the centres).
+        out_dir: folder, created if missing.
+    """
+    from stepstone_gym.scenarios import HALF_WIDTH, PAPER_TOUCHDOWN_SPEED, SHORT_STEP
+
+    centres = np.concatenate(episodes["centres_m"])
+    speeds = np.concatenate(episodes["speeds_mps"])
+    runs = np.asarray(episodes["longest_short_run"])
+    feasible = np.asarray(episodes["feasible"], dtype=bool)
+    n = len(feasible)
+    fig, axes = plt.subplots(1, 5, figsize=(18, 3.4))
+    ax = axes[0]
+    ax.hist(centres, bins=30, color="tab:blue")
+    ax.axvline(step_length, color="k", ls="--", label=f"gait step {step_length:.3f} m")
+    ax.axvline(SHORT_STEP, color="tab:green", ls="--", label=f"shortest gait {SHORT_STEP} m")
+    ax.axvline(step_length - HALF_WIDTH, color="tab:red", ls=":", label="short below")
+    ax.set(xlabel="window centre at touchdown, m", ylabel="stones")
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    ax.hist(speeds, bins=30, color="tab:orange")
+    ax.axvline(PAPER_TOUCHDOWN_SPEED, color="k", ls="--",
+               label=f"paper's mean, {PAPER_TOUCHDOWN_SPEED} m/s")
+    ax.set(xlabel="stone speed |dl/dtau| at touchdown, m/s", ylabel="stones")
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    ax.hist(episodes["short_share"], bins=np.linspace(0.0, 1.0, 12), color="tab:purple")
+    ax.set(xlabel="share of short stones", ylabel="episodes")
+    ax = axes[3]
+    ax.hist(runs, bins=np.arange(runs.max() + 2) - 0.5, color="tab:brown")
+    ax.set(xlabel="longest run of short stones", ylabel="episodes")
+    ax = axes[4]
+    ax.bar(["feasible", "infeasible"], [feasible.sum(), n - feasible.sum()],
+           color=["tab:green", "tab:red"])
+    ax.set(ylabel="episodes", title=f"feasible share {feasible.mean():.2f}")
+    fig.suptitle(f"scenario {label}: {n} episodes")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return _save(fig, out / f"scenario_{label}.png")

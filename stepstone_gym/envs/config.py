@@ -16,6 +16,7 @@ from typing import Any
 from stepstone_gym.envs.world import PHYSICS_TIMESTEP
 from stepstone_gym.gait import Gait
 from stepstone_gym.rendering import RENDER_MODES
+from stepstone_gym.scenarios import DIFFICULTIES, SCENARIOS
 from stepstone_gym.stones import RandomStoneConfig, StoneSequence, StoneSpecError, paper_stones
 from stepstone_gym.validation import (
     check_choice,
@@ -26,7 +27,6 @@ from stepstone_gym.validation import (
 )
 
 PHYSICS = ("mujoco", "hybrid")
-SCENARIOS = ("paper", "random", "static")
 #: The reward weights, in the order of the reward terms (see the env's "Rewards").
 WEIGHT_NAMES = ("forward_reward_weight", "landing_reward_weight", "alive_reward_weight",
                 "torque_cost_weight", "constraint_cost_weight")
@@ -43,6 +43,7 @@ class EnvConfig:
 
     physics: str = "mujoco"
     scenario: str = "paper"
+    difficulty: str = "medium"
     n_stones: int | None = 10
     stones: StoneSequence | str | Mapping[str, Any] | None = None
     random_stone_config: RandomStoneConfig | None = None
@@ -66,6 +67,7 @@ class EnvConfig:
     def __post_init__(self) -> None:
         check_choice("physics", self.physics, PHYSICS)
         check_choice("scenario", self.scenario, SCENARIOS)
+        check_choice("difficulty", self.difficulty, DIFFICULTIES)
         if self.stones is not None:
             # A path, the JSON mapping or the dataclass fields (EnvSpec.to_json) too.
             try:
@@ -79,11 +81,11 @@ class EnvConfig:
                                  f"got {type(value).__name__}")
         if self.n_stones is not None:
             self._set("n_stones", check_int("n_stones", self.n_stones, minimum=1))
-        if self.stones is None and self.scenario == "paper":
+        if self.stones is None and self.scenario in ("paper", "paper-jitter"):
             n_paper = len(paper_stones())
             if self.n_stones is None or self.n_stones > n_paper:
-                raise ValueError(f"scenario 'paper' has {n_paper} stones: n_stones must be "
-                                 f"1..{n_paper}, got {self.n_stones!r}")
+                raise ValueError(f"scenario {self.scenario!r} has {n_paper} stones: n_stones "
+                                 f"must be 1..{n_paper}, got {self.n_stones!r}")
         self._set("payload_range", check_payload_range(self.payload_range))
         self._set("payload_offset_range",
                   check_range("payload_offset_range", self.payload_offset_range))

@@ -172,14 +172,18 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     * ``gait`` (None = the shipped gait): the periodic gait whose post-impact fixed
       point starts each episode and whose phase the observation reports (set it to the
       gait of the controller under test).
-    * ``scenario`` ("paper"): "paper" (the paper's ten stones; ``n_stones`` <= 10
-      takes the first ones), "random" (:func:`~stepstone_gym.stones.random_stones`,
-      redrawn each reset), "static" (motionless stones at the gait's step length,
-      half width 0.025 m).
+    * ``scenario`` ("paper"), drawn by :func:`stepstone_gym.scenarios.make_stones`:
+      "paper" (the paper's ten stones; ``n_stones`` <= 10 takes the first ones),
+      "paper-jitter" (the same ten with their parameters jittered, redrawn each reset),
+      "random" (:func:`~stepstone_gym.stones.random_stones` around the gait's step
+      length in the envelope of ``difficulty``, redrawn each reset), "static"
+      (motionless stones at the gait's step length, half width 0.025 m).
+    * ``difficulty`` ("medium"): "easy", "medium" or "hard", the envelope of "random"
+      (:func:`stepstone_gym.scenarios.difficulty_config`); ignored by the others.
     * ``n_stones`` (10): number of stones; None for "random" or "static" = unbounded.
     * ``stones`` (None): a :class:`~stepstone_gym.stones.StoneSequence` that replaces
       ``scenario`` and ``n_stones``.
-    * ``random_stone_config`` (None = ``RandomStoneConfig()``): envelope for "random".
+    * ``random_stone_config`` (None = the difficulty's): envelope for "random".
     * ``payload_range`` ((0, 15)): payload mass range, kg, sampled uniformly.
     * ``payload_offset_range`` ((0, 0)): payload x offset in the torso frame, m,
       sampled uniformly (height 0.24 m above the hip, the torso's centre of mass).
@@ -206,6 +210,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self,
         physics: str = "mujoco",
         scenario: str = "paper",
+        difficulty: str = "medium",
         n_stones: int | None = 10,
         stones: StoneSequence | None = None,
         random_stone_config: RandomStoneConfig | None = None,
@@ -227,7 +232,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         gait: Gait | None = None,
     ) -> None:
         config = EnvConfig(
-            physics=physics, scenario=scenario, n_stones=n_stones, stones=stones,
+            physics=physics, scenario=scenario, difficulty=difficulty, n_stones=n_stones,
+            stones=stones,
             random_stone_config=random_stone_config, payload_range=payload_range,
             payload_offset_range=payload_offset_range, observe_payload=observe_payload,
             forward_reward_weight=forward_reward_weight,
@@ -243,7 +249,6 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self.physics = config.physics
         self.scenario = config.scenario
         self.n_stones = config.n_stones
-        self.random_stone_config = config.random_stone_config or RandomStoneConfig()
         self.payload_range = config.payload_range
         self.payload_offset_range = config.payload_offset_range
         self.observe_payload = config.observe_payload

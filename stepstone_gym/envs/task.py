@@ -30,15 +30,9 @@ from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.model import RabbitModel
 from stepstone_gym.observation import JOINT_QPOS, ObservationLayout
 from stepstone_gym.robot import Leg
-from stepstone_gym.stones import (
-    RandomStoneConfig,
-    StoneSequence,
-    paper_stones,
-    random_stones,
-    static_stones,
-)
+from stepstone_gym.scenarios import make_stones
+from stepstone_gym.stones import StoneSequence
 
-STATIC_HALF_WIDTH = 0.025  # m, as the paper's stones
 START_STONE_HALF_WIDTH = 0.025  # m, the (drawn) stone the robot starts on
 STONE_CHUNK = 16  # an unbounded stone sequence grows by this many stones at a time
 START_STANCE = Leg.LEFT
@@ -107,18 +101,7 @@ class StoneTask:
         self.action_space = spaces.Box(-1.0, 1.0, (robot.NU,), dtype=np.float32)
         self.weights = config.weights
         self.unbounded = config.unbounded
-        self._random_config = config.random_stone_config or RandomStoneConfig()
-        # Fixed, paper and static sequences are the same every episode: built once.
-        if config.stones is not None:
-            self._fixed: StoneSequence | None = config.stones
-        elif config.scenario == "paper":
-            paper = paper_stones()
-            n = config.n_stones
-            self._fixed = StoneSequence(steps=paper.steps[:n], half_widths=paper.half_widths[:n])
-        elif config.scenario == "static":
-            self._fixed = self._static(STONE_CHUNK if self.unbounded else config.n_stones)
-        else:
-            self._fixed = None
+        self._fixed = config.stones
 
     # ------------------------------------------------------------------ draws
     def draw_episode(self, rng: np.random.Generator) -> Episode:
@@ -135,13 +118,13 @@ class StoneTask:
 
     def _draw_stones(self, rng: np.random.Generator, first: bool) -> StoneSequence:
         """The first stones of an episode, or the next chunk of an unbounded one."""
-        if self._fixed is None:  # random stones
-            n = self.config.n_stones if first and not self.unbounded else STONE_CHUNK
-            return random_stones(rng, n, self._random_config)
-        return self._fixed if first else self._static(STONE_CHUNK)
-
-    def _static(self, n: int) -> StoneSequence:
-        return static_stones(n, self.gait_step_length, STATIC_HALF_WIDTH)
+        if self._fixed is not None:  # given stones are never unbounded: first only
+            return self._fixed
+        config = self.config
+        n = config.n_stones if first and not self.unbounded else STONE_CHUNK
+        return make_stones(config.scenario, rng, n, step_length=self.gait_step_length,
+                           difficulty=config.difficulty,
+                           random_config=config.random_stone_config)
 
     def noisy_starts(self, rngs: list[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
         """The fixed point plus reset noise, one start per generator, pinned.

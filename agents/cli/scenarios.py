@@ -1,0 +1,138 @@
+"""``stepstone scenarios``: the distributions of the scenario families, with figures.
+
+For each family (``paper``, ``paper-jitter``, ``random`` at each difficulty, ``static``)
+the command resets the environment (hybrid physics, payload 0-15 kg) on seeds ``S``,
+``S + 1``, ... and records, per episode, what the env gait meets at its nominal
+touchdown (:func:`stepstone_gym.scenarios.touchdown_summary`: window centres, stone
+speeds ``|dl/dtau|``, the share of short stones and the longest run of them) and the
+feasibility tag of :class:`safety_filter.feasibility.FeasibilityTag` with its wall time.
+It prints a table, and writes the per-episode values (``--json``) and one PNG of
+histograms per family (``--plots``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from agents.cli.common import Formatter, choice_list, integer, write_json
+
+# label -> (scenario, difficulty): every family the environment draws.
+FAMILIES = {
+    "paper": ("paper", "medium"),
+    "paper-jitter": ("paper-jitter", "medium"),
+    "random-easy": ("random", "easy"),
+    "random-medium": ("random", "medium"),
+    "random-hard": ("random", "hard"),
+    "static": ("static", "medium"),
+}
+PAYLOAD_RANGE = (0.0, 15.0)  # kg, the declared set of the library's bounds
+
+
+def survey(label: str, episodes: int, seed: int, n_stones: int) -> dict[str, Any]:
+    """Per-episode touchdown statistics and feasibility tags of one family.
+
+    Args:
+        label: a key of :data:`FAMILIES`.
+        episodes: episodes to draw (reset seeds ``seed .. seed + episodes - 1``).
+        seed: the first reset seed.
+        n_stones: stones per episode.
+
+    Returns:
+        ``{"summary", "step_length_m", "step_duration_s", "episodes"}``: the env
+        gait's step length and duration, per episode ``centres_m`` and
+        ``speeds_mps`` (lists of ``n_stones``), ``short_share``, ``longest_short_run``,
+        ``feasible``, ``tag_s``; the summary of them (see :func:`summarize`).
+    """
+    from agents.envs import make_env
+    from stepstone_gym.scenarios import touchdown_summary
+
+    scenario, difficulty = FAMILIES[label]
+    env = make_env("hybrid", scenario=scenario, difficulty=difficulty, n_stones=n_stones,
+                   payload_range=PAYLOAD_RANGE, feasibility="tag")
+    base = env.unwrapped
+    step_duration = base.gait.info["verification"]["step_duration_s"]
+    record: dict[str, list] = {"centres_m": [], "speeds_mps": [], "short_share": [],
+                               "longest_short_run": [], "feasible": [], "tag_s": []}
+    for episode in range(episodes):
+        _, info = env.reset(seed=seed + episode)
+        touch = touchdown_summary(base.stones, base.gait_step_length, step_duration)
+        record["centres_m"].append(touch.centres.tolist())
+        record["speeds_mps"].append(touch.speeds.tolist())
+        record["short_share"].append(touch.short_share)
+        record["longest_short_run"].append(touch.longest_short_run)
+        record["feasible"].append(info["feasible"])
+        record["tag_s"].append(info["feasibility_seconds"])
+    env.close()
+    return {"summary": summarize(record), "step_length_m": base.gait_step_length,
+            "step_duration_s": step_duration, "episodes": record}
+
+
+def summarize(record: dict[str, list]) -> dict[str, float]:
+    """The table's numbers from a family's per-episode record (:func:`survey`)."""
+    centres = np.concatenate(record["centres_m"])
+    speeds = np.concatenate(record["speeds_mps"])
+    return {
+        "centre_mean_m": float(centres.mean()), "centre_sd_m": float(centres.std()),
+        "centre_min_m": float(centres.min()), "centre_max_m": float(centres.max()),
+        "speed_mean_mps": float(speeds.mean()),
+        "speed_p90_mps": float(np.percentile(speeds, 90)),
+        "speed_max_mps": float(speeds.max()),
+        "short_share": float(np.mean(record["short_share"])),
+        "longest_short_run_mean": float(np.mean(record["longest_short_run"])),
+        "longest_short_run_max": int(np.max(record["longest_short_run"])),
+        "feasible_share": float(np.mean(record["feasible"])),
+        "tag_mean_s": float(np.mean(record["tag_s"])),
+    }
+
+
+def format_table(results: dict[str, dict[str, Any]]) -> str:
+    """One row per family: centre, speed, short stones, feasible share, tag time."""
+    header = (f"{'family':<14} {'centre m (sd) [min, max]':<28} {'speed m/s mean/p90/max':<24}"
+              f" {'short':>6} {'run mean/max':>12} {'feasible':>8} {'tag s':>6}")
+    lines = [header, "-" * len(header)]
+    for label, result in results.items():
+        s = result["summary"]
+        centre = (f"{s['centre_mean_m']:.3f} ({s['centre_sd_m']:.3f}) "
+                  f"[{s['centre_min_m']:.3f}, {s['centre_max_m']:.3f}]")
+        speed = f"{s['speed_mean_mps']:.2f}/{s['speed_p90_mps']:.2f}/{s['speed_max_mps']:.2f}"
+        run = f"{s['longest_short_run_mean']:.1f}/{s['longest_short_run_max']}"
+        lines.append(f"{label:<14} {centre:<28} {speed:<24} {s['short_share']:>6.2f} "
+                     f"{run:>12} {s['feasible_share']:>8.2f} {s['tag_mean_s']:>6.2f}")
+    return "\n".join(lines)
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    """Survey the families; print the table, write JSON and figures."""
+    results = {label: survey(label, args.episodes, args.seed, args.n_stones)
+               for label in args.families}
+    print(format_table(results))
+    print(f"({args.episodes} episodes per family from seed {args.seed}, {args.n_stones} "
+          "stones; centre and speed at the env gait's nominal touchdown; short: the window "
+          "ends before the gait's step; feasible: the library's tag, 0-15 kg)")
+    write_json(args.json, {"episodes": args.episodes, "seed": args.seed,
+                           "n_stones": args.n_stones, "families": results})
+    if args.plots:
+        from agents.experiments.plots import plot_scenario_family
+
+        for label, result in results.items():
+            path = plot_scenario_family(label, result["episodes"], result["step_length_m"],
+                                        args.plots)
+            print(f"wrote {path}")
+    return 0
+
+
+def add_subcommands(sub: argparse._SubParsersAction) -> None:
+    """Register ``scenarios``."""
+    s = sub.add_parser("scenarios", help="distributions of the scenario families, with figures",
+                       formatter_class=Formatter, description=__doc__.split("\n\n")[1])
+    s.add_argument("--families", type=choice_list(tuple(FAMILIES)), default=tuple(FAMILIES),
+                   metavar=",".join(FAMILIES), help="the families to survey")
+    s.add_argument("--episodes", type=integer(1), default=50, help="episodes per family")
+    s.add_argument("--seed", type=int, default=0, help="first reset seed")
+    s.add_argument("--n-stones", type=integer(1, 10), default=10, help="stones per episode")
+    s.add_argument("--plots", default=None, help="write one PNG per family into this folder")
+    s.add_argument("--json", default=None, help="write the per-episode values here")
+    s.set_defaults(func=cmd_scenarios)

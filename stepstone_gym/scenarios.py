@@ -1,0 +1,255 @@
+"""Scenario families: the one map from ``scenario`` (+ ``difficulty``) + rng + n to stones.
+
+:func:`make_stones` is what the environment calls at every reset (and to grow an
+unbounded sequence). The families:
+
+* ``"paper"``: the paper's ten profiles (:func:`~stepstone_gym.stones.paper_stones`),
+  the first ``n``; no randomness.
+* ``"paper-jitter"``: the same ten profiles, each parameter perturbed uniformly within
+  the bounds below (:func:`paper_jitter_stones`), redrawn every episode.
+* ``"random"``: :func:`~stepstone_gym.stones.random_stones` in the envelope of a
+  difficulty (:func:`difficulty_config`), centred on the environment gait's step length.
+* ``"static"``: motionless stones at the gait's step length (half width 0.025 m).
+
+How the difficulties are set (not tuned on any agent's success; the numbers follow from
+the library's gaits and the paper's stones). The gait library
+(:mod:`safety_filter.library`) steps 0.425 m (the shipped gait, 0.90 m/s, 0.47 s a
+step), 0.380 m and 0.360 m (0.75 m/s, 0.51 and 0.48 s); a stone's window is its centre
++/- 0.025 m; the paper's stones move at about 0.35 m/s at touchdown, their sines peak at
+0.8-0.9 m/s (0.1 x 8, 0.08 x 10, 0.06 x 15), their centres at touchdown spread over
+about +/- 0.08 m. A gait takes a stone without stretching or shortening its step when
+its step length lies in the window, i.e. the centre is within one half width of it; a
+stone that moves at ``v`` shifts by ``v * dt`` when the foot lands ``dt`` early or late
+(:data:`TIMING_SLOP`, 0.05 s: more than the spread of the library's step durations).
+
+===========  =====================  ===========  ============  =========================
+difficulty   spread about the gait  peak speed   short stones  why
+===========  =====================  ===========  ============  =========================
+easy         +/- 0.020 m            0.10 m/s     none          0.020 + 0.10 x 0.05 = 0.025:
+                                                               the shipped gait's own step
+                                                               lands in every window,
+                                                               early or late: one gait
+                                                               takes them all
+medium       +/- 0.025 m            0.35 m/s     1/3, alone    every window holds a
+                                                               library gait's step (long
+                                                               ones 0.425, short ones
+                                                               centred on 0.360 m); speeds
+                                                               up to the paper's at
+                                                               touchdown (drawn uniformly:
+                                                               paper-like some of the time)
+hard         +/- 0.08 m             0.80 m/s     1/2, in runs  the paper's spread and peak
+                                                 of 4          speeds, and short stones
+                                                               reaching beyond the
+                                                               library's span, in a row
+===========  =====================  ===========  ============  =========================
+
+"Short" stones are centred on the library's shortest step (:data:`SHORT_STEP`) instead
+of the gait's; in "hard" their labels persist (``short_persistence`` 0.5 at a share of
+1/2: runs of 1 / (0.5 x 0.5) = 4 stones on average). Every difficulty keeps the
+envelope over :data:`LANDING_WINDOW`, the library's step durations widened by
+:data:`TIMING_SLOP` on each side.
+
+Paper-jitter bounds (each drawn uniformly, independently per parameter):
+offsets, levels and ramp knot values +/- :data:`JITTER_DISTANCE` (0.02 m, less than a
+half width); slopes, amplitudes and angular frequencies times ``1 +/-``
+:data:`JITTER_RELATIVE` (0.2); phases +/- :data:`JITTER_PHASE` (0.2 rad); ramp knot
+times +/- :data:`JITTER_TAU` (0.02 s), but never more than 0.45 of the gap to a
+neighbouring knot, so the knots stay strictly ordered.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from stepstone_gym.stones import (
+    ConstantProfile,
+    LinearProfile,
+    Profile,
+    RampProfile,
+    RandomStoneConfig,
+    SineProfile,
+    StoneSequence,
+    paper_stones,
+    random_stones,
+    static_stones,
+)
+from stepstone_gym.validation import check_choice, check_int, check_number
+
+__all__ = ["DIFFICULTIES", "SCENARIOS", "TouchdownSummary", "difficulty_config",
+           "jitter_profile", "make_stones", "paper_jitter_stones", "touchdown_summary"]
+
+SCENARIOS = ("paper", "paper-jitter", "random", "static")
+DIFFICULTIES = ("easy", "medium", "hard")
+HALF_WIDTH = 0.025  # m, the paper's stones' and every generated stone's
+SHORT_STEP = 0.360  # m, the library's shortest gait (gait_l036.json)
+PAPER_TOUCHDOWN_SPEED = 0.35  # m/s, the paper's stones' mean speed at touchdown
+TIMING_SLOP = 0.05  # s, how much earlier or later than nominal a foot may land
+# The library's nominal step durations (0.473, 0.480, 0.507 s) widened by TIMING_SLOP.
+LANDING_WINDOW = (0.42, 0.56)  # s
+JITTER_DISTANCE = 0.02  # m
+JITTER_RELATIVE = 0.2
+JITTER_PHASE = 0.2  # rad
+JITTER_TAU = 0.02  # s
+KNOT_GAP_SHARE = 0.45  # a ramp knot moves by at most this share of a neighbouring gap
+
+# difficulty -> (max_deviation m, max_rate m/s, short_share, short_persistence).
+_LEVELS = {
+    "easy": (0.020, 0.10, 0.0, 0.0),
+    "medium": (0.025, 0.35, 1.0 / 3.0, 0.0),
+    "hard": (0.08, 0.80, 0.5, 0.5),
+}
+
+
+def difficulty_config(difficulty: str, step_length: float) -> RandomStoneConfig:
+    """The envelope of a ``"random"`` difficulty around the gait's step length.
+
+    Args:
+        difficulty: "easy", "medium" or "hard" (the module docstring says why).
+        step_length: the environment gait's step length, m (0.425 for the shipped one);
+            the long stones are centred on it, the short ones on :data:`SHORT_STEP`.
+
+    Raises:
+        ValueError: for an unknown difficulty or a step length not above
+            :data:`SHORT_STEP` when the difficulty has short stones.
+    """
+    check_choice("difficulty", difficulty, DIFFICULTIES)
+    deviation, rate, share, persistence = _LEVELS[difficulty]
+    step_length = check_number("step_length", step_length, minimum=0.0, strict=True)
+    if share > 0.0 and step_length <= SHORT_STEP:
+        raise ValueError(f"step_length must be > {SHORT_STEP:g} m (the library's shortest "
+                         f"step) for difficulty {difficulty!r}, got {step_length!r}")
+    return RandomStoneConfig(
+        nominal=step_length, landing_window=LANDING_WINDOW, max_deviation=deviation,
+        max_rate=rate, half_width=HALF_WIDTH, short_share=share,
+        short_offset=step_length - SHORT_STEP if share > 0.0 else 0.0,
+        short_persistence=persistence)
+
+
+def _shift(rng: np.random.Generator, value: float, bound: float) -> float:
+    """``value`` plus a uniform draw in ``[-bound, bound]``."""
+    return value + rng.uniform(-bound, bound)
+
+
+def _scale(rng: np.random.Generator, value: float) -> float:
+    """``value`` times a uniform draw in ``[1 - JITTER_RELATIVE, 1 + JITTER_RELATIVE]``."""
+    return value * rng.uniform(1.0 - JITTER_RELATIVE, 1.0 + JITTER_RELATIVE)
+
+
+def jitter_profile(rng: np.random.Generator, profile: Profile) -> Profile:
+    """``profile`` with each parameter perturbed within the module's jitter bounds.
+
+    Args:
+        rng: the random generator.
+        profile: any profile kind.
+
+    Returns:
+        A profile of the same kind; a ramp keeps its knots strictly ordered in time.
+    """
+    if isinstance(profile, ConstantProfile):
+        return ConstantProfile(_shift(rng, profile.level, JITTER_DISTANCE))
+    if isinstance(profile, LinearProfile):
+        return LinearProfile(offset=_shift(rng, profile.offset, JITTER_DISTANCE),
+                             slope=_scale(rng, profile.slope))
+    if isinstance(profile, SineProfile):
+        return SineProfile(offset=_shift(rng, profile.offset, JITTER_DISTANCE),
+                           amplitude=_scale(rng, profile.amplitude),
+                           omega=_scale(rng, profile.omega),
+                           phase=_shift(rng, profile.phase, JITTER_PHASE))
+    taus = [tau for tau, _ in profile.knots]
+    gaps = np.diff(taus)
+    knots = []
+    for k, (tau, value) in enumerate(profile.knots):
+        # The nearer neighbour's gap bounds the move: two knots each moving less than
+        # half their gap cannot cross.
+        near = min(gaps[max(k - 1, 0)], gaps[min(k, len(gaps) - 1)])
+        knots.append((_shift(rng, tau, min(JITTER_TAU, KNOT_GAP_SHARE * near)),
+                      _shift(rng, value, JITTER_DISTANCE)))
+    return RampProfile(knots=tuple(knots))
+
+
+def paper_jitter_stones(rng: np.random.Generator, n: int) -> StoneSequence:
+    """The paper's first ``n`` profiles, each jittered (:func:`jitter_profile`).
+
+    Args:
+        rng: the random generator.
+        n: number of stones, 1..10.
+    """
+    paper = paper_stones()
+    n = check_int("n", n, minimum=1, maximum=len(paper))
+    return StoneSequence(steps=tuple(jitter_profile(rng, p) for p in paper.steps[:n]),
+                         half_widths=paper.half_widths[:n])
+
+
+def make_stones(scenario: str, rng: np.random.Generator, n: int, *, step_length: float,
+                difficulty: str = "medium",
+                random_config: RandomStoneConfig | None = None) -> StoneSequence:
+    """The stones of an episode (or the next stones of an unbounded one).
+
+    Args:
+        scenario: one of :data:`SCENARIOS`.
+        rng: the random generator (unused by "paper" and "static").
+        n: number of stones (at most 10 for "paper" and "paper-jitter").
+        step_length: the environment gait's step length, m: centre of "random" and
+            position of "static" stones.
+        difficulty: one of :data:`DIFFICULTIES`; read by "random" only.
+        random_config: an envelope of one's own for "random", replacing the
+            difficulty's.
+
+    Raises:
+        ValueError: for an unknown scenario or difficulty, or a bad ``n``.
+    """
+    check_choice("scenario", scenario, SCENARIOS)
+    check_choice("difficulty", difficulty, DIFFICULTIES)
+    if scenario == "paper":
+        paper = paper_stones()
+        n = check_int("n", n, minimum=1, maximum=len(paper))
+        return StoneSequence(steps=paper.steps[:n], half_widths=paper.half_widths[:n])
+    if scenario == "paper-jitter":
+        return paper_jitter_stones(rng, n)
+    n = check_int("n", n, minimum=1)
+    if scenario == "static":
+        return static_stones(n, step_length, HALF_WIDTH)
+    config = random_config or difficulty_config(difficulty, step_length)
+    return random_stones(rng, n, config)
+
+
+
+class TouchdownSummary(NamedTuple):
+    """What a gait meets on a stone sequence at its nominal touchdown time.
+
+    Attributes:
+        centres: each window's centre at the expected touchdown, (n,), m.
+        speeds: each window's speed ``|dl/dtau|`` then, (n,), m/s.
+        short: whether each stone is short, (n,) bool: its window ends before the gait's
+            step length (``centre + half_width < step_length``: the gait's own step
+            overshoots it).
+        short_share: the share of short stones.
+        longest_short_run: the most short stones in a row.
+    """
+
+    centres: np.ndarray
+    speeds: np.ndarray
+    short: np.ndarray
+    short_share: float
+    longest_short_run: int
+
+
+def touchdown_summary(stones: StoneSequence, step_length: float,
+                      step_duration: float) -> TouchdownSummary:
+    """The stones as a gait of ``step_length`` (m) meets them, landing after ``step_duration`` (s).
+
+    Args:
+        stones: the sequence.
+        step_length: the gait's step length, m.
+        step_duration: its nominal step duration, the expected touchdown ``tau``, s.
+    """
+    centres = np.array([p.value(step_duration) for p in stones.steps])
+    speeds = np.abs([p.rate(step_duration) for p in stones.steps])
+    short = centres + np.asarray(stones.half_widths) < step_length
+    run = longest = 0
+    for is_short in short:
+        run = run + 1 if is_short else 0
+        longest = max(longest, run)
+    return TouchdownSummary(centres, speeds, short, float(short.mean()), longest)
