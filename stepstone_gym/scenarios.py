@@ -22,26 +22,19 @@ its step length lies in the window, i.e. the centre is within one half width of 
 stone that moves at ``v`` shifts by ``v * dt`` when the foot lands ``dt`` early or late
 (:data:`TIMING_SLOP`, 0.05 s: more than the spread of the library's step durations).
 
-===========  =====================  ===========  ============  =========================
-difficulty   spread about the gait  peak speed   short stones  why
-===========  =====================  ===========  ============  =========================
-easy         +/- 0.020 m            0.10 m/s     none          0.020 + 0.10 x 0.05 = 0.025:
-                                                               the shipped gait's own step
-                                                               lands in every window,
-                                                               early or late: one gait
-                                                               takes them all
-medium       +/- 0.025 m            0.35 m/s     1/3, alone    every window holds a
-                                                               library gait's step (long
-                                                               ones 0.425, short ones
-                                                               centred on 0.360 m); speeds
-                                                               up to the paper's at
-                                                               touchdown (drawn uniformly:
-                                                               paper-like some of the time)
-hard         +/- 0.08 m             0.80 m/s     1/2, in runs  the paper's spread and peak
-                                                 of 4          speeds, and short stones
-                                                               reaching beyond the
-                                                               library's span, in a row
-===========  =====================  ===========  ============  =========================
+| difficulty | spread about the gait | peak speed | short stones        |
+|------------|-----------------------|------------|---------------------|
+| easy       | +/- 0.020 m           | 0.10 m/s   | none                |
+| medium     | +/- 0.025 m           | 0.35 m/s   | 1/3, independently  |
+| hard       | +/- 0.08 m            | 0.80 m/s   | 1/2, in runs of 4   |
+
+* easy: stones a single gait takes. 0.020 + 0.10 x 0.05 = 0.025 m: the shipped gait's
+  own step lands in every window, even 0.05 s early or late.
+* medium: within the library's span of step lengths. Every window holds a library
+  gait's step (the long stones the shipped gait's, the short ones the 0.360 m gait's);
+  speeds up to the paper's at touchdown, drawn uniformly: paper-like some of the time.
+* hard: the paper's spread and peak speeds, and short stones in a row, reaching
+  beyond the library's span (0.360 - 0.08 m).
 
 "Short" stones are centred on the library's shortest step (:data:`SHORT_STEP`) instead
 of the gait's; in "hard" their labels persist (``short_persistence`` 0.5 at a share of

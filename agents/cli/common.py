@@ -18,10 +18,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from stepstone_gym.scenarios import DIFFICULTIES, SCENARIOS
 from stepstone_gym.validation import check_number, check_payload_range
 
-__all__ = ["Formatter", "Parser", "choice_list", "existing_file", "integer", "number",
-           "number_list", "number_range", "on_off", "payload_range", "write_json"]
+__all__ = ["Formatter", "Parser", "add_env_arguments", "choice_list", "env_options",
+           "existing_file", "integer", "number", "number_list", "number_range", "on_off",
+           "payload_range", "write_json"]
 
 
 class Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -153,3 +155,30 @@ def _existing_file(text: str) -> str:
 
 
 existing_file = _typed(_existing_file, "an existing file")
+
+
+def add_env_arguments(parser: argparse.ArgumentParser, scenario: str = "random") -> None:
+    """The stone options every command that builds episodes shares.
+
+    ``--scenario``, ``--difficulty`` (for "random") and the feasibility tag
+    (``--tag-feasibility``, ``--reject-infeasible``); :func:`env_options` turns them
+    into :func:`agents.envs.make_env`'s arguments.
+    """
+    parser.add_argument("--scenario", choices=SCENARIOS, default=scenario,
+                        help="stone scenario")
+    parser.add_argument("--difficulty", choices=DIFFICULTIES, default="medium",
+                        help="envelope of the random stones (stepstone scenarios shows them)")
+    parser.add_argument("--tag-feasibility", action="store_true",
+                        help="tag each episode with the gait library's feasibility "
+                             "(info['feasible'])")
+    parser.add_argument("--reject-infeasible", action="store_true",
+                        help="redraw the stones until the gait library's planner finds a "
+                             "plan for both ends of the payload set (implies the tag)")
+
+
+def env_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``scenario``, ``difficulty`` and ``feasibility`` for :func:`agents.envs.make_env`."""
+    feasibility = ("reject" if args.reject_infeasible
+                   else "tag" if args.tag_feasibility else None)
+    return {"scenario": args.scenario, "difficulty": args.difficulty,
+            "feasibility": feasibility}

@@ -29,6 +29,12 @@ FAMILIES = {
     "static": ("static", "medium"),
 }
 PAYLOAD_RANGE = (0.0, 15.0)  # kg, the declared set of the library's bounds
+DESCRIPTION = """\
+Per family, episodes on reset seeds S, S+1, ... (hybrid physics, payload 0-15 kg): the
+window centres and stone speeds at the env gait's nominal touchdown, the share of short
+stones (window ending before the gait's step) and their longest run, and the gait
+library's feasibility tag (a gait plan lands every stone at 0 and 15 kg) with its time.
+Prints a table; --json writes every episode's values, --plots one PNG per family."""
 
 
 def survey(label: str, episodes: int, seed: int, n_stones: int) -> dict[str, Any]:
@@ -127,7 +133,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 def add_subcommands(sub: argparse._SubParsersAction) -> None:
     """Register ``scenarios``."""
     s = sub.add_parser("scenarios", help="distributions of the scenario families, with figures",
-                       formatter_class=Formatter, description=__doc__.split("\n\n")[1])
+                       formatter_class=Formatter, description=DESCRIPTION)
     s.add_argument("--families", type=choice_list(tuple(FAMILIES)), default=tuple(FAMILIES),
                    metavar=",".join(FAMILIES), help="the families to survey")
     s.add_argument("--episodes", type=integer(1), default=50, help="episodes per family")
