@@ -121,6 +121,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     print(f"violating ticks {report['violating_ticks']} ("
           + ", ".join(f"{k} {n}" for k, n in v.items())
           + f"); relaxed QP ticks {report['relaxed_ticks']} (max slack: {slack or 'none'})")
+    print(f"ticks with a joint at 150 N m: {report['saturated_share']:.1%} "
+          f"({report['saturated_late_share']:.0%} of them in a step's last 100 ms)")
     if "gait_choices" in report:
         print("gait per step (library index): " + " ".join(map(str, report["gait_choices"])))
     write_json(args.json, report)

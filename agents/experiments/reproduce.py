@@ -24,6 +24,7 @@ from agents.factory import hzd_agent
 from agents.gait_library import GaitLibraryAgent, shipped_library
 from agents.hzd import CONTROLLERS, HZDAgent
 from safety_filter.rabbit import BOUNDS, RabbitUncertainty
+from stepstone_gym import robot
 from stepstone_gym.gait import Gait
 from stepstone_gym.stones import StoneSequence, paper_stones
 from stepstone_gym.validation import check_choice, check_int, check_number
@@ -120,12 +121,37 @@ def reproduce(
         if log.violations else 0,
         "relaxed_ticks": int(log.relaxed.sum()),
         "max_slack": log.slack_summary(),
+        **torque_saturation(log),
         "simulated_s": float(log.t[-1]) if len(log.t) else 0.0,
         "steps": steps,
     }
     if isinstance(agent, GaitLibraryAgent):
         report["gait_choices"] = list(agent.choices)
     return log, report
+
+
+def torque_saturation(log: RunLog, late_s: float = 0.1) -> dict[str, float | int]:
+    """Ticks with some joint at the torque limit, and where in the step they fall.
+
+    Args:
+        log: the episode.
+        late_s: "late" means within this many seconds before the step's last tick, s.
+
+    Returns:
+        ``saturated_ticks`` (some |u_j| >= 150 N m, to round-off), ``saturated_share``
+        (of all ticks) and ``saturated_late_share`` (of the saturated ticks, the share
+        in the last ``late_s`` of their step; 0 without saturated ticks).
+    """
+    saturated = np.any(np.abs(log.u) >= robot.U_MAX * (1.0 - 1e-9), axis=1)
+    n = int(saturated.sum())
+    late = 0
+    if n:
+        steps = log.step_index
+        step_end = np.zeros(int(steps.max()) + 1)
+        np.maximum.at(step_end, steps, log.t)
+        late = int(np.sum(saturated & (step_end[steps] - log.t < late_s)))
+    return {"saturated_ticks": n, "saturated_share": n / max(len(log.u), 1),
+            "saturated_late_share": late / n if n else 0.0}
 
 
 _SHORT = {"normal_force": "N", "friction": "friction", "torque": "torque",

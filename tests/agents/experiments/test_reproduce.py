@@ -99,3 +99,25 @@ def test_reproduce_on_mujoco_physics():
     assert rep["physics"] == "mujoco" and rep["steps_completed"] == 3
     assert rep["landings_inside"] == 3
     assert set(rep["violations"]) == {"normal_force", "friction", "torque", "footstep"}
+
+
+def test_torque_saturation_counts_ticks_at_the_limit_and_where_they_fall():
+    import numpy as np
+
+    from agents.experiments.reproduce import torque_saturation
+    from agents.experiments.runner import RunLog
+
+    n = 10
+    t = np.arange(n) * 1e-3
+    step_index = np.array([0] * 5 + [1] * 5)
+    u = np.zeros((n, 4))
+    u[0, 1] = 150.0    # step 0, 4 ms before its last tick: late with late_s = 5 ms
+    u[5, 2] = -150.0   # step 1's first tick: 4 ms before its end as well
+    u[7, 0] = 149.0    # below the limit: not counted
+    zeros = np.zeros((n, 2))
+    log = RunLog(t=t, q=np.zeros((n, 7)), qd=np.zeros((n, 7)), u=u, contact=zeros,
+                 swing=zeros, tau=t, stance=np.zeros(n, int), windows=zeros,
+                 step_index=step_index)
+    assert torque_saturation(log, late_s=5e-3) == {
+        "saturated_ticks": 2, "saturated_share": 0.2, "saturated_late_share": 1.0}
+    assert torque_saturation(log, late_s=3e-3)["saturated_late_share"] == 0.0
