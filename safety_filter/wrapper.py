@@ -35,16 +35,18 @@ stones), and keeps the robot near what the backup would do. Each tick:
 1. the backup solves its own robust QP (CLF toward the reference gait, footstep,
    contact, torque) at the current state: ``mu_b``, ``V`` (its RES-CLF on the outputs);
 2. if the backup's QP is feasible without slack, the filter solves its QP with the same
-   robust rows plus the *tube row*
-   ``Lg_V . (mu_b - mu) + alpha max(c - V, 0) >= 0``, i.e. the policy may make the CLF
-   ``V`` grow faster than the backup does only while ``V < c`` (``tube_level``), by at
-   most ``alpha (c - V)`` (``tube_rate``);
+   robust rows plus the *tube rows*
+   ``|u - u_b|_j <= tube_torque * max(0, 1 - V / c)`` per joint ``j``, where ``u_b`` is
+   the backup's torque and ``c`` the ``tube_level``: the policy has full authority
+   (up to ``tube_torque``) while the outputs are on the gait, less as they drift, and
+   none once ``V >= c``;
 3. otherwise, or if the filter's QP fails, the backup's action is applied (never the
    raw policy action), and the tick says so (``fallback_used = "backup"``).
 
 Why this keeps the robot safe, and its limits:
 
-* Feasibility: ``mu_b`` satisfies the filter's QP (same rows, tube row >= 0), so the
+* Feasibility: ``mu_b`` satisfies the filter's QP (the same rows, and ``u = u_b`` lies
+  in a tube of any radius >= 0), so the
   filter's QP is feasible on every tick where the backup's is; it falls back only where
   the backup itself needs slack.
 * The rows: on every tick the applied torque satisfies the robust footstep and contact
@@ -53,14 +55,15 @@ Why this keeps the robot safe, and its limits:
   rows (relative degree 0) then hold on the true robot at the tick's start; the
   footstep ECBFs keep ``h1, h2 >= 0`` (a landing inside the window) along a step whose
   ticks are all certified, up to the 1 ms zero-order hold.
-* The tube: while ``V >= c``, ``V_dot <= V_dot`` under the backup's input, and the
-  backup's CLF makes ``V`` decrease wherever its relaxation ``delta`` is zero, so the
-  outputs stay in ``{V <= c}`` (continuous time; the hold adds an O(dt^2) overshoot
-  per tick that the next tick removes) except where the backup itself leaves it to
-  satisfy the footstep rows. The robot thus stays within a tube of the backup's own
-  closed loop, which the planner's rollouts verified for the declared payloads over the
-  previewed stones. The tube row is a nominal row (a device for staying near the
-  backup, not a safety constraint).
+* The tube: once ``V >= c`` the tube's radius is zero and the applied torque is the
+  backup's own, whose CLF makes ``V`` decrease wherever its relaxation ``delta`` is
+  zero; below ``c`` the policy's deviation shrinks linearly to zero as ``V`` rises to
+  ``c``. So the outputs stay near ``{V <= c}`` (continuous time; the 1 ms hold adds an
+  O(dt^2) overshoot per tick that the next tick removes) except where the backup itself
+  leaves it to satisfy the footstep rows. The robot thus stays within a tube of the
+  backup's own closed loop, which the planner's rollouts verified for the declared
+  payloads over the previewed stones. The tube rows are nominal rows (a device for
+  staying near the backup, not safety constraints).
 * Not guaranteed: that the backup's QP is feasible (the paper's second failure mode:
   a stone moving beyond the robot's bandwidth, or a state the tube did not keep the
   robot from); ticks where it relaxes are reported (``certified=False``). The zero
