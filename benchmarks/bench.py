@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import platform
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -205,6 +206,48 @@ def bench_reproduce_realtime(steps: int, library: bool = True, compiled: bool = 
     return float(log.t[-1] / (time.perf_counter() - t0))
 
 
+def bench_planner(steps: int) -> dict:
+    """Wall time of the gait library's planning at each step start, ms per step.
+
+    The compiled rollouts of ``stepstone reproduce`` (paper stones, 15 kg, hybrid):
+    each step start rolls out the library's plans on both ends of the declared payload
+    set over the previewed stones (branch and bound).
+    """
+    settings = ReproduceSettings(payload_kg=15.0, steps=steps)
+    agent = settings_agent(settings)
+    library = agent.library
+    plan = library.start_step
+    times: list[float] = []
+
+    def timed_plan(*args, **kwargs):
+        t0 = time.perf_counter()
+        out = plan(*args, **kwargs)
+        times.append(time.perf_counter() - t0)
+        return out
+
+    library.start_step = timed_plan  # instance attribute: this agent only
+    reproduce(settings, agent=agent)
+    ms = np.array(times) * 1e3
+    return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
+            "steps": len(times)}
+
+
+def bench_cold_start() -> float:
+    """Seconds from a fresh interpreter to the first ``gymnasium.make`` + ``step``.
+
+    Run in a subprocess (imports included) with the compiled kernels already cached,
+    as after ``make``; the first run after a fresh install also pays the compilation
+    (``python -m benchmarks.warm`` prints that).
+    """
+    code = ("import time; t0 = time.perf_counter(); import gymnasium, numpy, stepstone_gym; "
+            "env = gymnasium.make(stepstone_gym.ENV_ID); env.reset(seed=0); "
+            "env.step(numpy.zeros(4, dtype=numpy.float32)); "
+            "print(time.perf_counter() - t0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def bench_env(seconds: float) -> dict:
     """Env ticks per second per physics backend (random actions), and env_vs_walker2d.
 
@@ -252,6 +295,8 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["reproduce_realtime_factor"] = bench_reproduce_realtime(n)
     results["reproduce_python_realtime_factor"] = bench_reproduce_realtime(n, compiled=False)
     results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, False)
+    results["planner_ms_per_step"] = bench_planner(n)
+    results["cold_start_s"] = bench_cold_start()
     results.update(bench_env(1.0 if quick else 3.0))
     results.update(measure_filtered_speed(seconds=1.0 if quick else 3.0))
     # The invariant filter (default: backup QP + filter QP per tick, planning at step

@@ -32,3 +32,11 @@ def test_measure_vector_env_speed_counts_robot_ticks(mode):
     # Next-step autoreset spends a step per ended episode on its reset: not a tick.
     expected = 3 * r["steps"] - (r["episodes"] if mode == "NextStep" else 0)
     assert abs(r["ticks"] - expected) <= 3 and r["ticks_per_s"] > 0
+
+
+def test_planner_and_cold_start_measurements():
+    from benchmarks.bench import bench_cold_start, bench_planner
+
+    r = bench_planner(2)
+    assert r["steps"] == 2 and 0.0 < r["median"] <= r["p95"]
+    assert bench_cold_start() > 0.0
