@@ -269,6 +269,9 @@ def bench_env(seconds: float) -> dict:
     out["vector_env_ticks_per_s"] = {
         str(n): measure_vector_env_speed(n, seconds=seconds)["ticks_per_s"] for n in (1, 16, 64)
     }
+    # Each robot's filter runs in Python: the figure is per-robot filter bound.
+    out["vector_filtered_ticks_per_s"] = measure_vector_env_speed(
+        16, seconds=seconds, filtered=True)["ticks_per_s"]
     out["walker2d_steps_per_s"] = walker["steps_per_s"]
     out["env_vs_walker2d"] = ours / walker["sim_s_per_wall_s"]
     return out

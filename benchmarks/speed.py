@@ -19,6 +19,7 @@ import gymnasium
 import numpy as np
 
 import stepstone_gym
+from safety_filter.vector import SafetyFilterVectorWrapper
 from safety_filter.wrapper import FilterConfig, SafetyFilterWrapper
 
 _ACTION_BATCH = 4096  # random actions drawn at once, so that sampling costs ~nothing
@@ -86,7 +87,8 @@ def measure_env_speed(physics: str = "mujoco", seconds: float = 2.0, seed: int =
 
 
 def measure_vector_env_speed(num_envs: int, seconds: float = 2.0, seed: int = 0,
-                             autoreset_mode: str = "SameStep", **kwargs: Any) -> dict[str, Any]:
+                             autoreset_mode: str = "SameStep", filtered: bool = False,
+                             **kwargs: Any) -> dict[str, Any]:
     """Robot ticks per second of the batched hybrid ``RabbitStones-v0`` under random actions.
 
     ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``; uniformly random
@@ -100,6 +102,8 @@ def measure_vector_env_speed(num_envs: int, seconds: float = 2.0, seed: int = 0,
         seconds: wall time to run, s.
         seed: seeds the robots (seed, seed + 1, ...) and the action sampler.
         autoreset_mode: a Gymnasium ``AutoresetMode`` value.
+        filtered: every robot's actions through its safety filter
+            (:class:`~safety_filter.vector.SafetyFilterVectorWrapper`, defaults).
         **kwargs: further environment arguments.
 
     Returns:
@@ -112,6 +116,8 @@ def measure_vector_env_speed(num_envs: int, seconds: float = 2.0, seed: int = 0,
     env = gymnasium.make_vec(stepstone_gym.ENV_ID, num_envs=num_envs,
                              vectorization_mode="vector_entry_point", physics="hybrid",
                              autoreset_mode=autoreset_mode, **kwargs)
+    if filtered:
+        env = SafetyFilterVectorWrapper(env)
     next_step = env.metadata["autoreset_mode"].value == "NextStep"
     rng = np.random.default_rng(seed)
     try:

@@ -40,3 +40,8 @@ def test_planner_and_cold_start_measurements():
     r = bench_planner(2)
     assert r["steps"] == 2 and 0.0 < r["median"] <= r["p95"]
     assert bench_cold_start() > 0.0
+
+
+def test_measure_vector_env_speed_through_the_filter():
+    r = measure_vector_env_speed(2, seconds=0.3, filtered=True)
+    assert r["ticks"] == 2 * r["steps"] and r["ticks_per_s"] > 0
