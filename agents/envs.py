@@ -1,7 +1,7 @@
 """The one factory of the environment stacks that agents run in.
 
 Experiments (``walk``, ``reproduce``, ``sweep``, ``evaluate``, ``render``), the
-benchmarks and the training stack all build their ``RabbitStones-v0`` here: the
+benchmarks and the training stack all build their ``RabbitStones-v1`` here: the
 registered environment with a time limit in simulated seconds, optionally behind the
 safety filter (:class:`safety_filter.wrapper.SafetyFilterWrapper`).
 """
@@ -30,7 +30,7 @@ def make_env(
     filter_config: Any = None,
     **env_kwargs: Any,
 ) -> gymnasium.Env:
-    """``RabbitStones-v0`` with a time limit, safety-filtered when ``filter_on``.
+    """``RabbitStones-v1`` with a time limit, safety-filtered when ``filter_on``.
 
     Args:
         physics: "hybrid" or "mujoco".

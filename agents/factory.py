@@ -10,7 +10,7 @@ Specs (``stepstone evaluate --agents``, :func:`make_agent`):
   at random every 20-100 ms (:class:`RandomPolicy`; the safety filter's stress tests).
 
 :func:`hzd_agent` builds the paper's controllers with their options (uncertainty
-file, QP backend, gait, or a gait library over given stones).
+file, QP backend, gait, or a gait library planning on the observation's stone preview).
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from agents.training.loading import PolicyFiles, load_agent
 from safety_filter.rabbit import RabbitUncertainty
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait
-from stepstone_gym.stones import StoneSequence, paper_stones
 
 #: Spec -> the paper controller it names.
 HZD_SPECS = {"hzd": "robust", "hzd-nominal": "nominal"}
@@ -70,7 +69,6 @@ class RandomPolicy:
 def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None = None,
               backend: str | None = None, gait: Gait | None = None,
               library: Sequence[LibraryGait] | None = None,
-              stones: StoneSequence | None = None,
               bounds: str | None = None, compiled: bool = True) -> HZDAgent | GaitLibraryAgent:
     """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not.
 
@@ -82,7 +80,6 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
         gait: the controller's gait (default: the shipped one).
         library: switch among these gaits (:mod:`agents.gait_library`; with calibrated
             bounds, each gait's own, so ``uncertainty`` and ``gait`` are then ignored).
-        stones: the stone profiles the library agent plans on (default: the paper's).
         bounds: "certified" (default without ``uncertainty``) or "calibrated" (the
             shipped calibration of the shipped gait when ``uncertainty`` is None).
         compiled: use the compiled controllers (:mod:`safety_filter.fastpath`, the same
@@ -99,7 +96,7 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
     if calibrated and any(e.uncertainty is None for e in library):
         raise ValueError("a gait library with calibrated bounds needs them for every gait")
     entries = library if calibrated else [LibraryGait(e.gait, None) for e in library]
-    return GaitLibraryAgent(entries, stones or paper_stones(), config, compiled=compiled)
+    return GaitLibraryAgent(entries, config, compiled=compiled)
 
 
 def check_agent_spec(spec: str) -> None:

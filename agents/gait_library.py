@@ -15,7 +15,7 @@ from safety_filter.controller import HZDConfig, HZDController, HZDOutput
 from safety_filter.fastpath import CompiledOutput
 from safety_filter.library import GaitLibrary, LibraryGait, RolloutPlanner, shipped_library
 from stepstone_gym import robot
-from stepstone_gym.observation import ObservationLayout
+from stepstone_gym.observation import DEFAULT_PREVIEW, DecodedObservation, ObservationLayout
 from stepstone_gym.stones import StoneSequence
 
 __all__ = ["GaitLibraryAgent", "LibraryGait", "RolloutPlanner", "shipped_library"]
@@ -25,28 +25,41 @@ class GaitLibraryAgent:
     """The HZD controller over a gait library, switching gaits at step starts.
 
     Same interface as :class:`~agents.hzd.HZDAgent` (``predict``, ``act``, ``last``;
-    ``controller`` is the active gait's controller). It reads the observation and the
-    stone profiles it is given, never the payload; it counts steps by the stance flag.
-    Call :meth:`reset` before a new episode.
+    ``controller`` is the active gait's controller). It plans from the observation
+    alone, never the payload or the environment: at each step start it rebuilds the
+    target stone and the previewed next ones from the observation
+    (:meth:`~stepstone_gym.observation.DecodedObservation.preview_stones`, the
+    environment's profiles to the bit) and appends them to the stones it has seen, so
+    the planner looks ahead at the stones the observation shows. It counts steps by
+    the stance flag. Call :meth:`reset` before a new episode.
 
     Args:
         entries: the library; the first entry is active before the first step.
-        stones: the episode's stone profiles (the preview of the planner).
         config: controller settings shared by all gaits; default the paper's robust QP.
         observe_payload: whether observations carry the payload (the agent ignores it).
         planner: rollout settings.
         compiled: use the compiled controllers and rollouts (:mod:`safety_filter.fastpath`,
             the same results) where the configuration has them.
+        preview: the environment's ``preview``, at least 1 and at least
+            ``planner.horizon - 1`` (the planner's look-ahead beyond the target stone).
+
+    Raises:
+        ValueError: if ``preview`` is shorter than the planner's look-ahead.
     """
 
     def __init__(
-        self, entries: Sequence[LibraryGait], stones: StoneSequence,
-        config: HZDConfig | None = None, observe_payload: bool = False,
-        planner: RolloutPlanner | None = None, compiled: bool = True,
+        self, entries: Sequence[LibraryGait], config: HZDConfig | None = None,
+        observe_payload: bool = False, planner: RolloutPlanner | None = None,
+        compiled: bool = True, preview: int = DEFAULT_PREVIEW,
     ) -> None:
         self.library = GaitLibrary(entries, config, planner, compiled)
-        self.stones = stones
-        self.layout = ObservationLayout(observe_payload=observe_payload)
+        self.layout = ObservationLayout(observe_payload=observe_payload, preview=preview)
+        ahead = max(1, self.library.planner.horizon - 1)
+        if self.layout.preview < ahead:
+            raise ValueError(f"the planner looks {ahead} stones past the target "
+                             f"(horizon {self.library.planner.horizon}): the observation "
+                             f"must preview at least {ahead}, got preview={preview} (make "
+                             f"the environment with preview={ahead} or more)")
         self.last: HZDOutput | CompiledOutput | None = None
         self.reset()
 
@@ -54,6 +67,12 @@ class GaitLibraryAgent:
         """Forget the episode: the next observation starts step 0 on the first entry."""
         self.library.reset()
         self._stance: int | None = None
+        self._seen: StoneSequence | None = None
+
+    @property
+    def stones(self) -> StoneSequence | None:
+        """The stones observed so far this episode (None before the first observation)."""
+        return self._seen
 
     @property
     def entries(self) -> tuple[LibraryGait, ...]:
@@ -82,15 +101,34 @@ class GaitLibraryAgent:
 
     def act(self, obs: np.ndarray) -> HZDOutput | CompiledOutput:
         """Controller output for one observation; plans the gait when a step starts."""
+        if np.shape(obs) != (self.layout.size,):
+            raise ValueError(
+                f"the library agent reads observations of {self.layout.size} entries "
+                f"(observe_payload={self.layout.observe_payload}, preview="
+                f"{self.layout.preview}), got shape {np.shape(obs)}: make the environment "
+                f"with preview={self.layout.preview}, or the agent with the environment's")
         d = self.layout.decode(obs)
         if int(d.stance) != self._stance:
             self._stance = int(d.stance)
-            self.library.start_step(self.stones, d.q, d.qd, d.stance)
+            self.library.start_step(self._observe_stones(d), d.q, d.qd, d.stance)
         self.last = self.controller.control(d.q, d.qd, d.stance, d.window)
         return self.last
 
+    def _observe_stones(self, d: DecodedObservation) -> StoneSequence:
+        """The stones seen before this step, then the target and the previewed ones.
+
+        The planner indexes the sequence by the step number (the target is stone
+        ``len(choices)``).
+        """
+        k, seen = len(self.choices), self._seen
+        steps, half_widths = (seen.steps[:k], seen.half_widths[:k]) if seen else ((), ())
+        shown = d.preview_stones()
+        self._seen = StoneSequence(steps=steps + shown.steps,
+                                   half_widths=half_widths + shown.half_widths)
+        return self._seen
+
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """Normalized torques for one observation (24,), like :meth:`HZDAgent.predict`.
+        """Normalized torques for one observation (layout.size,), like :meth:`HZDAgent.predict`.
 
         Returns:
             (action, None): action (4,), float32, in [-1, 1].

@@ -36,6 +36,8 @@ class HZDAgent:
         gait: the controller's gait; default the shipped one.
         compiled: use the compiled controller (:mod:`safety_filter.fastpath`, the same
             results) where the configuration has one.
+        preview: the environment's stone preview (the observation's length); default
+            the environment's (2). The agent reads the current window only.
     """
 
     def __init__(
@@ -46,8 +48,9 @@ class HZDAgent:
         controller: HZDController | None = None,
         gait: Gait | None = None,
         compiled: bool = True,
+        preview: int | None = None,
     ) -> None:
-        from stepstone_gym.observation import ObservationLayout
+        from stepstone_gym.observation import DEFAULT_PREVIEW, ObservationLayout
 
         if controller is None:
             config = config or HZDConfig.paper()
@@ -56,12 +59,14 @@ class HZDAgent:
             controller = make_controller(config, gait=gait, uncertainty=uncertainty,
                                          compiled=compiled)
         self.controller = controller
-        self.layout = ObservationLayout(observe_payload=observe_payload)
+        self.layout = ObservationLayout(observe_payload=observe_payload,
+                                        preview=DEFAULT_PREVIEW if preview is None else preview)
         self.last: HZDOutput | CompiledOutput | None = None
 
     @classmethod
     def paper(cls, controller: str = "robust", uncertainty: RabbitUncertainty | None = None,
-              backend: str | None = None, gait: Gait | None = None) -> HZDAgent:
+              backend: str | None = None, gait: Gait | None = None,
+              preview: int | None = None) -> HZDAgent:
         """The paper's unified QP (CLF, footstep ECBFs, contact, torque) on one gait.
 
         Args:
@@ -71,10 +76,12 @@ class HZDAgent:
                 None: the certified bounds for payloads of 0-15 kg.
             backend: QP backend name; default DAQP.
             gait: the controller's gait; default the shipped one.
+            preview: the environment's stone preview (default the environment's, 2).
         """
         config = HZDConfig.paper(controller, backend,
                                  "certified" if uncertainty is None else "calibrated")
-        return cls(config, uncertainty=uncertainty if config.robust else None, gait=gait)
+        return cls(config, uncertainty=uncertainty if config.robust else None, gait=gait,
+                   preview=preview)
 
     def act(self, obs: np.ndarray) -> HZDOutput | CompiledOutput:
         """Controller output (torques in N m and diagnostics) for one observation."""

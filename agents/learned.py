@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agents.hzd import HZDAgent
+from stepstone_gym.observation import ObservationLayout
 
 if TYPE_CHECKING:
     from agents.training.config import TrainConfig
@@ -55,6 +56,9 @@ class LearnedAgent:
         self.model = model
         self.config = config
         self.hzd = HZDAgent.paper(config.hzd) if config.mode == "residual" else None
+        # The policy reads the observation of its own preview: a prefix of the
+        # environment's (the layout puts the preview last, stone by stone).
+        self._n_obs = ObservationLayout(preview=config.preview).size
         self._held: np.ndarray | None = None
         self._age = 0
 
@@ -80,7 +84,11 @@ class LearnedAgent:
         if episode_start is not None and bool(np.any(episode_start)):
             self.reset()
         if self._held is None or self._age >= self.config.repeat:
-            self._held, _ = self.model.predict(obs, deterministic=deterministic)
+            if obs.shape[0] < self._n_obs:
+                raise ValueError(f"the policy reads observations of {self._n_obs} entries "
+                                 f"(preview={self.config.preview}), got {obs.shape[0]}: make "
+                                 f"the environment with preview >= {self.config.preview}")
+            self._held, _ = self.model.predict(obs[:self._n_obs], deterministic=deterministic)
             self._age = 0
         self._age += 1
         if self.hzd is None:

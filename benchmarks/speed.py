@@ -1,4 +1,4 @@
-"""Throughput of ``RabbitStones-v0`` (bare, filtered, batched) and of Walker2d-v5, measured alike.
+"""Throughput of ``RabbitStones-v1`` (bare, filtered, batched) and of Walker2d-v5, measured alike.
 
 Both functions run uniformly random actions (a seeded NumPy generator, drawn in
 batches so that sampling stays out of the figure) through ``gymnasium.make`` with the
@@ -57,7 +57,7 @@ def _run(env: gymnasium.Env, seconds: float, seed: int) -> dict[str, float]:
 
 def measure_env_speed(physics: str = "mujoco", seconds: float = 2.0, seed: int = 0,
                       **kwargs: Any) -> dict[str, Any]:
-    """Control ticks per second of ``RabbitStones-v0`` under random actions.
+    """Control ticks per second of ``RabbitStones-v1`` under random actions.
 
     Args:
         physics: "mujoco" or "hybrid".
@@ -87,7 +87,7 @@ def measure_env_speed(physics: str = "mujoco", seconds: float = 2.0, seed: int =
 
 def measure_vector_env_speed(num_envs: int, seconds: float = 2.0, seed: int = 0,
                              autoreset_mode: str = "SameStep", **kwargs: Any) -> dict[str, Any]:
-    """Robot ticks per second of the batched hybrid ``RabbitStones-v0`` under random actions.
+    """Robot ticks per second of the batched hybrid ``RabbitStones-v1`` under random actions.
 
     ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``; uniformly random
     actions for every robot, drawn in batches as in :func:`measure_env_speed`. A tick is
@@ -160,7 +160,7 @@ def measure_walker2d_speed(seconds: float = 2.0, seed: int = 0) -> dict[str, Any
 def measure_filtered_speed(seconds: float = 5.0, physics: str = "hybrid", seed: int = 0,
                            config: FilterConfig | None = None,
                            **kwargs: Any) -> dict[str, Any]:
-    """Ticks per second of the filtered ``RabbitStones-v0`` under random desired actions.
+    """Ticks per second of the filtered ``RabbitStones-v1`` under random desired actions.
 
     Uniformly random actions in [-1, 1] run through :class:`SafetyFilterWrapper` (the
     default filter, or ``config``), in the loop of :func:`measure_env_speed` (resets

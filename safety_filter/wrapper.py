@@ -1,4 +1,4 @@
-r"""A robust safety filter for any policy on ``RabbitStones-v0`` (paper sec. 4-6).
+r"""A robust safety filter for any policy on ``RabbitStones-v1`` (paper sec. 4-6).
 
 The filter takes a desired torque ``u_des`` (normalized like the environment's actions)
 and returns the torque closest to it, in the weighted norm ``W``, that satisfies the
@@ -514,7 +514,7 @@ class RabbitSafetyFilter:
 
 
 class SafetyFilterWrapper(gymnasium.Wrapper):
-    """``RabbitStones-v0`` whose every action passes through :class:`RabbitSafetyFilter`.
+    """``RabbitStones-v1`` whose every action passes through :class:`RabbitSafetyFilter`.
 
     ``step(action)`` filters ``action`` on the last observation, steps the environment
     with the safe action and adds ``info["filter"]``: ``action`` (the safe action
@@ -528,7 +528,7 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
     (``env.unwrapped.stones``: the task, not the hidden payload).
 
     Args:
-        env: a ``RabbitStones-v0`` environment (possibly wrapped).
+        env: a ``RabbitStones-v1`` environment (possibly wrapped).
         config: filter settings; default :class:`FilterConfig()`.
         uncertainty: calibrated bounds (``bounds="calibrated"``, pointwise mode).
 
@@ -543,7 +543,7 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
         super().__init__(env)
         layout = getattr(env.unwrapped, "layout", None)
         if not isinstance(layout, ObservationLayout):
-            raise ValueError("SafetyFilterWrapper needs a RabbitStones-v0 environment "
+            raise ValueError("SafetyFilterWrapper needs a RabbitStones-v1 environment "
                              "(env.unwrapped.layout must be an ObservationLayout)")
         if env.observation_space.shape != (layout.size,):
             raise ValueError(f"the observation space {env.observation_space.shape} does not "

@@ -17,11 +17,11 @@ if ("MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY")
 
 __version__ = "0.1.0"
 
-ENV_ID = "stepstone_gym/RabbitStones-v0"
+ENV_ID = "stepstone_gym/RabbitStones-v1"
 
 
 def register_envs() -> None:
-    """Register ``"stepstone_gym/RabbitStones-v0"`` with Gymnasium (idempotent).
+    """Register ``"stepstone_gym/RabbitStones-v1"`` with Gymnasium (idempotent).
 
     ``gymnasium.make`` builds :class:`~stepstone_gym.envs.rabbit_stones.RabbitStonesEnv`;
     ``gymnasium.make_vec`` with ``vectorization_mode="vector_entry_point"`` (the default
@@ -30,7 +30,7 @@ def register_envs() -> None:
     MuJoCo: ``vectorization_mode="sync"`` or ``"async"``).
 
     Called on ``import stepstone_gym``. Without that import, ``gymnasium.make(
-    "stepstone_gym:stepstone_gym/RabbitStones-v0")`` imports the package itself
+    "stepstone_gym:stepstone_gym/RabbitStones-v1")`` imports the package itself
     (Gymnasium 1.x loads no plugin entry points).
     """
     import gymnasium

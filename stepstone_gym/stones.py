@@ -76,9 +76,11 @@ __all__ = [
     "StoneSpecError",
     "StoneWindow",
     "pack_profiles",
+    "packed_width",
     "paper_stones",
     "random_stones",
     "static_stones",
+    "unpack_profile",
     "window_kernel",
 ]
 
@@ -388,6 +390,45 @@ def pack_profiles(steps: tuple[Profile, ...], width: int | None = None) -> np.nd
     for k, row in enumerate(rows):
         out[k, :len(row)] = row
     return out
+
+
+def packed_width(knots: int) -> int:
+    """Entries of the widest packed row of profiles with ramps of up to ``knots`` knots.
+
+    A ramp of n knots packs to 3 n + 1 numbers; a sine (the widest other kind) to 5.
+    """
+    return max(3 * knots + 1, len(SineProfile(0.0, 0.0, 0.0).packed()))
+
+
+def unpack_profile(row: np.ndarray) -> Profile:
+    """The profile of a packed row (:func:`pack_profiles`): the inverse of ``packed()``.
+
+    Args:
+        row: the profile's row, (width,) floats; zero padding after it is ignored.
+
+    Returns:
+        A profile whose ``packed()`` equals the row's leading numbers, so it evaluates
+        to the same bits as the packed one.
+
+    Raises:
+        ValueError: if the kind code is not one of :data:`FAMILIES`' or the row is too
+            short for its kind.
+    """
+    row = np.asarray(row, dtype=float)
+    kind = float(row[0]) if row.size else math.nan
+    if kind == _CONSTANT and row.size >= 2:
+        return ConstantProfile(float(row[1]))
+    if kind == _LINEAR and row.size >= 3:
+        return LinearProfile(float(row[1]), float(row[2]))
+    if kind == _SINE and row.size >= 5:
+        return SineProfile(*(float(x) for x in row[1:5]))
+    if kind == _RAMP and row.size >= 2:
+        n = int(row[1])
+        if n == row[1] and n >= 2 and row.size >= 3 * n + 1:
+            return RampProfile(knots=tuple(zip(row[2:2 + n].tolist(),
+                                               row[2 + n:2 + 2 * n].tolist(), strict=True)))
+    raise ValueError(f"not a packed profile row: {row.tolist()} (kind codes 0-3 = "
+                     f"{', '.join(FAMILIES)}, followed by the kind's numbers)")
 
 
 @njit(cache=True)

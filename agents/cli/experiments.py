@@ -107,7 +107,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                                                    or args.uncertainty))
     unc = RabbitUncertainty.load(args.uncertainty) if args.uncertainty else None
     gait = load_gait(args.gait) if args.gait else None
-    agent = settings_agent(settings, stones, unc, backend=args.backend, gait=gait)
+    agent = settings_agent(settings, unc, backend=args.backend, gait=gait)
     result, report = reproduce(settings, stones, agent, physics=args.physics,
                                progress=not args.quiet)
     rows = [dict(st, l_min=st["window_m"][0], l_max=st["window_m"][1]) for st in report["steps"]]

@@ -56,7 +56,7 @@ class ReproduceSettings:
         object.__setattr__(self, "steps", check_int("steps", self.steps, minimum=1))
 
 
-def settings_agent(settings: ReproduceSettings, stones: StoneSequence | None = None,
+def settings_agent(settings: ReproduceSettings,
                    uncertainty: RabbitUncertainty | None = None, backend: str | None = None,
                    gait: Gait | None = None, compiled: bool = True
                    ) -> HZDAgent | GaitLibraryAgent:
@@ -68,7 +68,7 @@ def settings_agent(settings: ReproduceSettings, stones: StoneSequence | None = N
     calibrated = settings.controller == "robust" and settings.bounds == "calibrated"
     library = shipped_library(robust=calibrated) if settings.gait_library else None
     return hzd_agent(settings.controller, uncertainty, backend=backend, gait=gait,
-                     library=library, stones=stones,
+                     library=library,
                      bounds="calibrated" if uncertainty is not None else settings.bounds,
                      compiled=compiled)
 
@@ -95,7 +95,7 @@ def reproduce(
         raise ValueError(f"{settings.steps} steps need as many stones, got {len(stones)}")
     stones = StoneSequence(steps=stones.steps[: settings.steps],
                            half_widths=stones.half_widths[: settings.steps])
-    agent = agent or settings_agent(settings, stones)
+    agent = agent or settings_agent(settings)
     if isinstance(agent, GaitLibraryAgent):
         agent.reset()
     # The episode starts on the controller's own gait orbit.

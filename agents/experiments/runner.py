@@ -1,4 +1,4 @@
-"""The one episode runner: an agent in ``RabbitStones-v0``, logged tick by tick.
+"""The one episode runner: an agent in ``RabbitStones-v1``, logged tick by tick.
 
 ``stepstone walk``, ``reproduce``, ``sweep``, ``evaluate`` and the tutorial notebook
 run their agents through :func:`run_episode` (environments from

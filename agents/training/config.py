@@ -8,7 +8,8 @@ from typing import Any
 import numpy as np
 
 from agents.hzd import CONTROLLERS
-from stepstone_gym.validation import check_payload_range
+from stepstone_gym.observation import DEFAULT_PREVIEW
+from stepstone_gym.validation import check_int, check_payload_range
 
 ALGOS = ("ppo", "sac")
 MODES = ("residual", "direct")
@@ -32,6 +33,8 @@ class TrainConfig:
         payload_range: payload mass range, kg.
         n_stones: stones per episode, None = unbounded.
         max_seconds: episode time limit, simulated s.
+        preview: the environment's stone preview (the policy's observation length; a
+            sidecar without it is a policy of v0's 24 entries: preview 0).
         n_steps: PPO rollout length per env, policy steps.
         learning_rate: optimizer step size.
         gamma: discount per policy step.
@@ -58,6 +61,7 @@ class TrainConfig:
     gamma: float = 0.99
     log_std_init: float = -1.0
     checkpoint_every: int = 20_000
+    preview: int = DEFAULT_PREVIEW
 
     def __post_init__(self) -> None:
         for name, choices in (("algo", ALGOS), ("mode", MODES), ("hzd", CONTROLLERS)):
@@ -70,6 +74,7 @@ class TrainConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         object.__setattr__(self, "payload_range", check_payload_range(self.payload_range))
+        object.__setattr__(self, "preview", check_int("preview", self.preview, minimum=0))
         for name in ("residual_scale", "max_seconds", "learning_rate"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0.0):
@@ -81,7 +86,7 @@ class TrainConfig:
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         """The configuration from a sidecar dictionary (unknown keys are ignored)."""
         names = {f.name for f in fields(cls)}
-        kw = {k: v for k, v in data.items() if k in names}
+        kw = {"preview": 0, **{k: v for k, v in data.items() if k in names}}
         if "payload_range" in kw:
             kw["payload_range"] = tuple(kw["payload_range"])
         return cls(**kw)

@@ -77,7 +77,7 @@ def load_agent(spec: str | PolicyFiles) -> LearnedAgent:
     config = TrainConfig.from_dict(json.loads(files.sidecar))
     if config.algo != files.algo:
         raise ValueError(f"the policy was trained with {config.algo!r}, not {files.algo!r}")
-    env = _SpacesOnly()
+    env = _SpacesOnly(config.preview)
     if files.algo == "ppo":
         model = PPO("MlpPolicy", env, policy_kwargs=config.policy_kwargs(), device="cpu")
     else:
@@ -90,8 +90,8 @@ def load_agent(spec: str | PolicyFiles) -> LearnedAgent:
 class _SpacesOnly(gymnasium.Env):
     """The training stack's spaces, to build a model around loaded weights (never run)."""
 
-    def __init__(self) -> None:
-        layout = ObservationLayout()
+    def __init__(self, preview: int) -> None:
+        layout = ObservationLayout(preview=preview)
         self.observation_space = gymnasium.spaces.Box(layout.low, layout.high,
                                                       dtype=np.float64)
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (robot.NU,), dtype=np.float32)

@@ -20,6 +20,7 @@ from agents.envs import make_env
 from agents.hzd import HZDAgent
 from agents.training.config import MODES, TrainConfig
 from agents.training.wrappers import ActionRepeat, ResidualHZD
+from stepstone_gym.observation import DEFAULT_PREVIEW
 
 
 def make_training_env(
@@ -35,6 +36,7 @@ def make_training_env(
     n_stones: int | None = None,
     max_seconds: float = 10.0,
     filter_config: Any = None,
+    preview: int = DEFAULT_PREVIEW,
 ) -> gymnasium.Env:
     """The training stack of the module docstring, Monitor outermost.
 
@@ -51,15 +53,17 @@ def make_training_env(
         n_stones: stones per episode (None: unbounded).
         max_seconds: episode time limit, simulated s.
         filter_config: the filter's ``FilterConfig`` (None: its defaults).
+        preview: the environment's stone preview (next stones observed).
     """
     from stable_baselines3.common.monitor import Monitor
 
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     env = make_env(physics, scenario=scenario, payload_range=payload_range, n_stones=n_stones,
-                   max_seconds=max_seconds, filter_on=filter_on, filter_config=filter_config)
+                   max_seconds=max_seconds, filter_on=filter_on, filter_config=filter_config,
+                   preview=preview)
     if mode == "residual":
-        env = ResidualHZD(env, residual_scale, HZDAgent.paper(hzd))
+        env = ResidualHZD(env, residual_scale, HZDAgent.paper(hzd, preview=preview))
     env = Monitor(ActionRepeat(env, repeat))
     if seed is not None:
         env.reset(seed=seed)
@@ -148,7 +152,8 @@ def train(
     env_kwargs = {"mode": cfg.mode, "filter_on": cfg.filter_on, "physics": cfg.physics,
                   "scenario": cfg.scenario, "repeat": cfg.repeat,
                   "payload_range": cfg.payload_range, "residual_scale": cfg.residual_scale,
-                  "hzd": cfg.hzd, "n_stones": cfg.n_stones, "max_seconds": cfg.max_seconds}
+                  "hzd": cfg.hzd, "n_stones": cfg.n_stones, "max_seconds": cfg.max_seconds,
+                  "preview": cfg.preview}
     vec_env = make_vec_env(make_training_env, n_envs=cfg.n_envs, seed=cfg.seed,
                            env_kwargs=env_kwargs,
                            vec_env_cls=SubprocVecEnv if cfg.n_envs > 1 else DummyVecEnv)

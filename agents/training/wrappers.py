@@ -104,7 +104,7 @@ class ResidualHZD(gymnasium.Wrapper):
         env: the environment (1 kHz ticks; possibly already safety-filtered).
         residual_scale: largest correction, normalized torque (0.1 = 15 N m), in (0, 2].
         hzd: the HZD agent, reading the environment's observation layout; default
-            ``HZDAgent.paper()`` (robust, 24-entry observations).
+            ``HZDAgent.paper()`` (robust, the default preview's observations).
     """
 
     def __init__(self, env: gymnasium.Env, residual_scale: float = 0.1,

@@ -1,4 +1,4 @@
-"""The two physics backends of ``RabbitStones-v0`` behind one small interface.
+"""The two physics backends of ``RabbitStones-v1`` behind one small interface.
 
 Both advance RABBIT by one control tick under a zero-order-hold torque and report
 what happened in a reused :class:`TickReport`:

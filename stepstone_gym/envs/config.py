@@ -1,4 +1,4 @@
-"""The validated, frozen configuration behind ``RabbitStones-v0``'s keyword arguments.
+"""The validated, frozen configuration behind ``RabbitStones-v1``'s keyword arguments.
 
 :class:`~stepstone_gym.envs.rabbit_stones.RabbitStonesEnv` takes typed keyword
 arguments (as Gymnasium's MuJoCo environments do) and hands them to :class:`EnvConfig`,
@@ -15,6 +15,7 @@ from typing import Any
 
 from stepstone_gym.envs.world import PHYSICS_TIMESTEP
 from stepstone_gym.gait import Gait
+from stepstone_gym.observation import DEFAULT_PREVIEW
 from stepstone_gym.rendering import RENDER_MODES
 from stepstone_gym.stones import RandomStoneConfig, StoneSequence, StoneSpecError, paper_stones
 from stepstone_gym.validation import (
@@ -35,7 +36,7 @@ MAX_IMAGE_SIZE = 4096  # pixels
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """Every argument of ``RabbitStones-v0``, validated at construction (SI units).
+    """Every argument of ``RabbitStones-v1``, validated at construction (SI units).
 
     Raises ValueError naming the first bad argument. Ranges come back as float pairs
     and counts as ints, so the environment reads them without further checks.
@@ -49,11 +50,12 @@ class EnvConfig:
     payload_range: tuple[float, float] = (0.0, 15.0)
     payload_offset_range: tuple[float, float] = (0.0, 0.0)
     observe_payload: bool = False
+    preview: int = DEFAULT_PREVIEW
     forward_reward_weight: float = 1.0
     landing_reward_weight: float = 1.0
     alive_reward_weight: float = 1e-3
     torque_cost_weight: float = 1e-4
-    constraint_cost_weight: float = 1e-2
+    constraint_cost_weight: float = 0.0
     reset_noise_scale: float = 5e-3
     friction: float = 0.8
     control_dt: float = 1e-3
@@ -89,6 +91,7 @@ class EnvConfig:
                   check_range("payload_offset_range", self.payload_offset_range))
         if not isinstance(self.observe_payload, bool):
             raise ValueError(f"observe_payload must be a bool, got {self.observe_payload!r}")
+        self._set("preview", check_int("preview", self.preview, minimum=0))
         for name in WEIGHT_NAMES:
             self._set(name, check_number(name, getattr(self, name), minimum=0.0))
         self._set("reset_noise_scale", check_number("reset_noise_scale", self.reset_noise_scale,

@@ -1,4 +1,4 @@
-"""``stepstone_gym/RabbitStones-v0``: RABBIT walking on moving stepping stones."""
+"""``stepstone_gym/RabbitStones-v1``: RABBIT walking on moving stepping stones."""
 
 from __future__ import annotations
 
@@ -55,7 +55,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
       1 kHz, rigid plastic impacts).
 
     Requires ``import stepstone_gym`` before ``gymnasium.make`` (or the id
-    ``"stepstone_gym:stepstone_gym/RabbitStones-v0"``).
+    ``"stepstone_gym:stepstone_gym/RabbitStones-v1"``).
 
     ## Action Space
     ``Box(-1, 1, (4,), float32)``: torques divided by 150 N m, one control tick
@@ -70,9 +70,12 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     | 3   | right knee torque     | -1  | 1   | right_knee | torque / 150 N m  |
 
     ## Observation Space
-    ``Box(low, high, (24,) or (25,), float64)``, laid out and decoded by
-    :class:`stepstone_gym.observation.ObservationLayout` (``env.layout.decode(obs)``).
-    Everything is relative to the stance foot; there is no absolute x position.
+    ``Box(low, high, (n,), float64)``, ``n = b + 11 + 16 preview`` (67 by default;
+    ``n = b`` for ``preview=0``) with ``b`` = 24, or 25 with ``observe_payload=True``;
+    laid out and decoded by :class:`stepstone_gym.observation.ObservationLayout`
+    (``env.layout.decode(obs)``; ``decode(obs).preview_stones()`` rebuilds the previewed
+    stones as a :class:`~stepstone_gym.stones.StoneSequence`). Everything is relative
+    to the stance foot; there is no absolute x position.
 
     | Num   | Observation                                    | Min  | Max  | Unit   |
     |-------|------------------------------------------------|------|------|--------|
@@ -90,8 +93,26 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     | 20-21 | window rates                                   | -Inf | Inf  | m/s    |
     | 22-23 | window second derivatives                      | -Inf | Inf  | m/s^2  |
     | 24    | payload (only with ``observe_payload=True``)   | lo   | hi   | kg     |
+    | b .. b+9 | stone 0 (the target): packed profile row    | *    | *    | SI     |
+    | b+10  | stone 0: window half width                     | 0    | Inf  | m      |
+    | then per next stone j = 1..K (16 entries each):                               |
+    | +0    | stone j exists (1) or lies past the last stone (0) | 0 | 1    | -      |
+    | +1..+10 | stone j: packed profile row                  | *    | *    | SI     |
+    | +11   | stone j: window half width                     | 0    | Inf  | m      |
+    | +12..+13 | stone j: (l_min, l_max) at tau = T          | -Inf | Inf  | m      |
+    | +14..+15 | stone j: window rates at tau = T            | -Inf | Inf  | m/s    |
 
-    (lo, hi) = ``payload_range``.
+    (lo, hi) = ``payload_range``; K = ``preview``; T = the gait's nominal step
+    duration (``gait.info["verification"]["step_duration_s"]``, 0.473 s for the
+    shipped gait), the expected touchdown tau of a future step. A packed profile row
+    (:func:`~stepstone_gym.stones.pack_profiles`) is the profile's kind code (0
+    constant, 1 linear, 2 sine, 3 ramp; bounds [0, 3]) followed by its parameters
+    (level; offset, slope; offset, amplitude, omega, phase; knot count, knot times,
+    values, slopes), zero padded to 10 entries: a ramp of at most 3 knots (a longer
+    one raises ValueError at construction or reset with ``preview > 0``). The preview
+    is constant during a step. A stone past the last one has flag 0 and zeros
+    everywhere. The observation with a smaller preview is a prefix of that with a
+    larger one.
 
     After the last stone is reached the window entries keep showing the last stone.
 
@@ -102,9 +123,12 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
       the weight times the tick's mean hip x velocity times ``control_dt``;
     * ``reward_landing`` at touchdown ``landing_reward_weight * (1 - |l_s - center| /
       half_width)`` (1 at the stone's centre, 0 at its edge, negative outside), else 0;
-    * ``reward_alive = alive_reward_weight`` on every tick that does not terminate;
+    * ``reward_alive = alive_reward_weight`` on every tick that does not end in a
+      failure (reaching the goal keeps it);
     * ``reward_torque = -torque_cost_weight * ||a||^2`` (the clipped action);
-    * ``reward_constraint = -constraint_cost_weight * cost``.
+    * ``reward_constraint = -constraint_cost_weight * cost`` (0 with the default
+      weight 0: the cost is reported, not charged, as in Safety-Gymnasium;
+      :func:`stepstone_gym.envs.safety_gym.make_safe` returns it as a separate signal).
 
     ``info["cost"]`` (Safety-Gymnasium style) is 1.0 when any constraint of
     ``info["cost_breakdown"]`` is violated this tick, else 0.0, by the project's one
@@ -126,7 +150,9 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     seed gives the same trajectory bit for bit on both backends.
 
     ## Episode End
-    Terminated (``info["termination"]`` names why; None otherwise):
+    Terminated when the last stone is landed on (the goal: ``info["success"] = True``,
+    ``info["termination"]`` None; an unbounded sequence has no goal), or on a failure
+    (``info["termination"]`` names it; ``info["success"]`` False):
 
     * ``"fall"``: hip lower than 0.45 m above the ground or |pitch| > 1.2 rad;
     * ``"missed_stone"``: landing position outside the stone's window at touchdown;
@@ -137,9 +163,9 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
       force is negative, the swing foot hits the ground mid-step or too close, the
       impact would not release the old stance foot.
 
-    Truncated when the last stone is reached (``info["success"] = True``); the
-    registered ``TimeLimit`` truncates at 20000 steps (20 s). Stepping an ended
-    episode raises RuntimeError.
+    Only the registered ``TimeLimit`` truncates, at 20000 steps (20 s); the
+    environment itself never returns ``truncated=True``. Stepping an ended episode
+    raises RuntimeError.
 
     Touchdown (MuJoCo): the swing foot sphere touches the ground while moving down,
     at least ``min_step_time`` into the step (tested every 0.5 ms physics step); the
@@ -184,9 +210,11 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     * ``payload_offset_range`` ((0, 0)): payload x offset in the torso frame, m,
       sampled uniformly (height 0.24 m above the hip, the torso's centre of mass).
     * ``observe_payload`` (False): append the payload mass to the observation.
+    * ``preview`` (2): the next stones previewed in the observation, >= 0 (see
+      "Observation Space").
     * ``forward_reward_weight`` (1.0, per m), ``landing_reward_weight`` (1.0, per
       step), ``alive_reward_weight`` (1e-3, per tick), ``torque_cost_weight`` (1e-4),
-      ``constraint_cost_weight`` (1e-2): reward weights, >= 0.
+      ``constraint_cost_weight`` (0.0): reward weights, >= 0.
     * ``reset_noise_scale`` (5e-3): half width of the uniform reset noise, rad and
       rad/s, in [0, 0.5].
     * ``friction`` (0.8): foot-ground Coulomb coefficient.
@@ -196,8 +224,12 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     * ``render_mode`` (None), ``width`` (480), ``height`` (480).
 
     ## Version History
+    * v1: reaching the goal terminates (``terminated=True``, ``info["success"]``; only
+      the time limit truncates), the observation previews the next ``preview`` (2)
+      stones, ``constraint_cost_weight`` defaults to 0. The project is pre-release:
+      v0 is not registered any more.
     * v0: initial version (MuJoCo and rigid hybrid backends, paper / random / static
-      stones, hidden payload, Safety-Gymnasium style cost).
+      stones, hidden payload, Safety-Gymnasium style cost; the goal truncated).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 1000}
@@ -212,11 +244,12 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         payload_range: tuple[float, float] = (0.0, 15.0),
         payload_offset_range: tuple[float, float] = (0.0, 0.0),
         observe_payload: bool = False,
+        preview: int = 2,
         forward_reward_weight: float = 1.0,
         landing_reward_weight: float = 1.0,
         alive_reward_weight: float = 1e-3,
         torque_cost_weight: float = 1e-4,
-        constraint_cost_weight: float = 1e-2,
+        constraint_cost_weight: float = 0.0,
         reset_noise_scale: float = 5e-3,
         friction: float = 0.8,
         control_dt: float = 1e-3,
@@ -230,6 +263,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             physics=physics, scenario=scenario, n_stones=n_stones, stones=stones,
             random_stone_config=random_stone_config, payload_range=payload_range,
             payload_offset_range=payload_offset_range, observe_payload=observe_payload,
+            preview=preview,
             forward_reward_weight=forward_reward_weight,
             landing_reward_weight=landing_reward_weight, alive_reward_weight=alive_reward_weight,
             torque_cost_weight=torque_cost_weight, constraint_cost_weight=constraint_cost_weight,
@@ -281,6 +315,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self.action_space = self.task.action_space
         self._obs = np.zeros(self.layout.size)
         self._window = (0.0,) * 6
+        self._preview = np.zeros(0)
         self._renderer: SceneRenderer | None = None
 
         self.payload_kg = 0.0
@@ -319,6 +354,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         super().reset(seed=seed)
         rng = self.np_random
         self.payload_kg, self.payload_offset_m, self._stones = self.task.draw_episode(rng)
+        self._grow(0)
+        self._preview = self.task.preview(self._stones, 0)
         self._true_mass = self.task.nominal.mass + self.payload_kg
         q, qd = (x[0] for x in self.task.noisy_starts([rng]))
         payload_pos = np.array([self.payload_offset_m, robot.TORSO_COM_HEIGHT])
@@ -384,19 +421,19 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             if termination is None:
                 if footstep:
                     termination = "missed_stone"
-                elif self._step_index >= len(self._stones):
-                    if self._unbounded:
-                        self._stones = self.task.extended(self.np_random, self._stones)
-                    else:
-                        success = True
-        terminated = termination is not None
-        self._done = terminated or success
+                else:
+                    self._grow(self._step_index)
+                    success = self._step_index >= len(self._stones)
+            self._preview = self.task.preview(self._stones, self._step_index)
+        failed = termination is not None
+        terminated = failed or success
+        self._done = terminated
 
         breakdown = violations(rep.N, rep.F, self._true_mass, self.friction, saturated,
                                footstep, self._soft_contact)
         cost = 1.0 if breakdown.any else 0.0
         rewards = self.task.rewards(float(be.q[robot.ROOT_X]) - x_before, landing_reward,
-                                    terminated, sum(x * x for x in act), cost)
+                                    failed, sum(x * x for x in act), cost)
         obs = self._observe()
         info = self._info(
             rewards=rewards, touchdown=rep.touchdown, landing=landing, margin=margin,
@@ -405,9 +442,14 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         )
         if self.render_mode == "human":
             self.render()
-        return obs, float(sum(rewards)), terminated, success, info
+        return obs, float(sum(rewards)), terminated, False, info
 
     # ------------------------------------------------------------------ helpers
+    def _grow(self, step_index: int) -> None:
+        """Extend an unbounded sequence while the preview of step ``step_index`` needs it."""
+        while self.task.needs_more(self._stones, step_index):
+            self._stones = self.task.extended(self.np_random, self._stones)
+
     def _observe(self) -> np.ndarray:
         """Fill the observation buffer from the backend's state; return a copy."""
         be = self._backend
@@ -430,7 +472,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         accel = profile.accel(tau)
         self._window = (center - half_width, center + half_width, rate, rate, accel, accel)
         self.layout.encode(self._obs, q, qd, q[robot.ROOT_Z] - z_st, st, tau, phase,
-                           x_sw - x_st, z_sw - z_st, self._window, self.payload_kg)
+                           x_sw - x_st, z_sw - z_st, self._window, self.payload_kg,
+                           self._preview)
         self._barriers = footstep_barriers(x_sw - x_st, z_sw - z_st, self._window[0],
                                            self._window[1])
         return self._obs.copy()

@@ -1,4 +1,4 @@
-"""stable-baselines3's ``VecEnv`` API over the batched ``RabbitStones-v0``.
+"""stable-baselines3's ``VecEnv`` API over the batched ``RabbitStones-v1``.
 
 stable-baselines3 (the optional ``rl`` extra, imported here) trains on its own
 ``VecEnv`` interface, not on Gymnasium's vector environments::

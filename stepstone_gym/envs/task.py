@@ -1,16 +1,18 @@
-"""The rules of ``RabbitStones-v0`` that do not depend on the physics or on batching.
+"""The rules of ``RabbitStones-v1`` that do not depend on the physics or on batching.
 
 :class:`StoneTask` holds what :class:`~stepstone_gym.envs.rabbit_stones.RabbitStonesEnv`
 and the batched :class:`~stepstone_gym.envs.vector.RabbitStonesVectorEnv` share, so
 that both draw, score and start their episodes by the same code (their meaning is in
 the environment's docstring):
 
-* the starting state (the gait's post-impact fixed point) and the observation layout;
+* the starting state (the gait's post-impact fixed point), the observation layout and
+  the stone preview of a step (:meth:`StoneTask.preview`);
 * the episode draw from the environment's generator, in this order: payload mass,
   payload offset, stones (:meth:`StoneTask.draw_episode`), then the reset noise
   (:meth:`StoneTask.noisy_starts`, for one robot or a batch);
   an unbounded stone sequence grows from the same generator
-  (:meth:`StoneTask.extended`);
+  (:meth:`StoneTask.extended`) whenever the preview would reach past its end
+  (:meth:`StoneTask.needs_more`);
 * the landing check at a touchdown (:meth:`StoneTask.landing`) and the five reward
   terms (:meth:`StoneTask.rewards`, for one robot or a batch alike).
 """
@@ -87,6 +89,8 @@ class StoneTask:
         theta_plus, inv_dtheta: phase ``s = (theta - theta_plus) * inv_dtheta``.
         phase_rows: ``theta = phase_rows[stance] @ q``, (2, 7).
         layout: the observation layout.
+        step_duration: the gait's nominal step duration, s: the tau at which the
+            observation previews the next stones' windows (with a preview).
         observation_space, action_space: one robot's spaces.
         weights: reward weight name -> value, in the order of the reward terms.
         unbounded: the stone sequence grows without end.
@@ -101,7 +105,9 @@ class StoneTask:
         self.theta_plus = self.gait.theta_plus
         self.inv_dtheta = 1.0 / self.gait.dtheta
         self.phase_rows = np.array([robot.phase_row(leg) for leg in Leg])
-        self.layout = ObservationLayout(config.observe_payload, config.payload_range)
+        self.layout = ObservationLayout(config.observe_payload, config.payload_range,
+                                        config.preview)
+        self.step_duration = nominal_step_duration(self.gait) if config.preview else math.nan
         self.observation_space = spaces.Box(self.layout.low, self.layout.high,
                                             dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, (robot.NU,), dtype=np.float32)
@@ -119,6 +125,9 @@ class StoneTask:
             self._fixed = self._static(STONE_CHUNK if self.unbounded else config.n_stones)
         else:
             self._fixed = None
+        if self._fixed is not None:  # a profile too long for the preview fails here
+            for index in range(len(self._fixed)):
+                self.preview(self._fixed, index)
 
     # ------------------------------------------------------------------ draws
     def draw_episode(self, rng: np.random.Generator) -> Episode:
@@ -139,6 +148,26 @@ class StoneTask:
             n = self.config.n_stones if first and not self.unbounded else STONE_CHUNK
             return random_stones(rng, n, self._random_config)
         return self._fixed if first else self._static(STONE_CHUNK)
+
+    def needs_more(self, stones: StoneSequence, step_index: int) -> bool:
+        """Whether an unbounded sequence must grow before stone ``step_index`` is observed.
+
+        It grows while the target stone or a previewed one lies past its end.
+        """
+        return self.unbounded and step_index + self.config.preview >= len(stones)
+
+    def preview(self, stones: StoneSequence, step_index: int) -> np.ndarray:
+        """The observation's preview block during step ``step_index`` (constant in the step).
+
+        The target stone is ``min(step_index, len(stones) - 1)`` (the last one after
+        the goal), previewed with the next ones by :meth:`ObservationLayout.preview_entries`
+        at the gait's nominal step duration.
+
+        Raises:
+            ValueError: if a previewed profile is too long for the preview.
+        """
+        return self.layout.preview_entries(stones, min(step_index, len(stones) - 1),
+                                           self.step_duration)
 
     def _static(self, n: int) -> StoneSequence:
         return static_stones(n, self.gait_step_length, STATIC_HALF_WIDTH)
@@ -194,7 +223,8 @@ class StoneTask:
         Args:
             dx: hip x after minus before the tick, m.
             landing_reward: ``reward_landing`` (0 without a touchdown).
-            terminated: the tick ends the episode (bool).
+            terminated: the tick ends the episode in a failure (bool; reaching the goal
+                is no failure and keeps ``reward_alive``).
             action_sq: squared norm of the clipped action.
             cost: the tick's constraint cost (0 or 1).
 
@@ -211,6 +241,22 @@ class StoneTask:
             -w["torque_cost_weight"] * action_sq,
             -w["constraint_cost_weight"] * cost,
         )
+
+
+def nominal_step_duration(gait: Gait) -> float:
+    """The gait's step duration on its periodic orbit, s (its closed-loop verification).
+
+    Raises:
+        ValueError: if the gait carries no verified step duration
+            (``gait.info["verification"]["step_duration_s"]``, written by ``stepstone
+            gait verify --store``).
+    """
+    duration = gait.info.get("verification", {}).get("step_duration_s")
+    if duration is None:
+        raise ValueError("a stone preview (preview > 0) needs the gait's nominal step duration, "
+                         "gait.info['verification']['step_duration_s'] (stepstone gait verify "
+                         "--store writes it); or use preview=0")
+    return float(duration)
 
 
 def post_impact_fixed_point(gait: Gait, model: RabbitModel

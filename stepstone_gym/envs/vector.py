@@ -1,6 +1,6 @@
-"""``RabbitStones-v0`` batched: N robots on the rigid hybrid physics, one compiled call a tick.
+"""``RabbitStones-v1`` batched: N robots on the rigid hybrid physics, one compiled call a tick.
 
-``gymnasium.make_vec("stepstone_gym/RabbitStones-v0", num_envs=N,
+``gymnasium.make_vec("stepstone_gym/RabbitStones-v1", num_envs=N,
 vectorization_mode="vector_entry_point", physics="hybrid")`` builds
 :class:`RabbitStonesVectorEnv`.
 """
@@ -103,8 +103,9 @@ class RabbitStonesVectorEnv(VectorEnv):
     raises ValueError.
 
     ## Observation Space
-    ``Box(low, high, (num_envs, 24 or 25), float64)``, row k laid out as the single
-    environment's (``env.layout``, :class:`~stepstone_gym.observation.ObservationLayout`).
+    ``Box(low, high, (num_envs, size), float64)``, row k laid out as the single
+    environment's (``env.layout``, :class:`~stepstone_gym.observation.ObservationLayout`;
+    ``size`` = 67 by default, 24 or 25 with ``preview=0``), the stone preview included.
 
     ## Rewards
     ``(num_envs,)`` float64: the single environment's five terms and their sum.
@@ -117,10 +118,11 @@ class RabbitStonesVectorEnv(VectorEnv):
 
     ## Episode End
     ``terminated`` and ``truncated``, (num_envs,) bool, as the single environment's
-    (terminations: ``"fall"``, ``"missed_stone"``, ``"slip"``, ``"liftoff"``,
-    ``"scuff"``, ``"invalid_impact"``; truncation: the last stone reached), and
-    truncation at ``max_episode_steps`` ticks per robot, as Gymnasium's ``TimeLimit``
-    (``gymnasium.make_vec`` passes the registered 20000).
+    (terminated: the last stone landed on, ``info["success"]``, or a failure:
+    ``"fall"``, ``"missed_stone"``, ``"slip"``, ``"liftoff"``, ``"scuff"``,
+    ``"invalid_impact"``); the only truncation is at ``max_episode_steps`` ticks per
+    robot, as Gymnasium's ``TimeLimit`` (``gymnasium.make_vec`` passes the registered
+    20000).
 
     Autoreset (``metadata["autoreset_mode"]``, the ``autoreset_mode`` argument):
 
@@ -153,6 +155,7 @@ class RabbitStonesVectorEnv(VectorEnv):
       and ``render_mode`` None (render a single environment instead).
 
     ## Version History
+    * v1: the single environment's v1 (goal terminal, stone preview, cost weight 0).
     * v0: initial version.
     """
 
@@ -209,6 +212,9 @@ class RabbitStonesVectorEnv(VectorEnv):
         self._hip_height, self._tau, self._phase = np.zeros(n), np.zeros(n), np.zeros(n)
         self._swing, self._window = np.zeros((n, 2)), np.zeros((n, 6))
         self._barriers = np.zeros((n, 2))
+        # Each robot's stone preview, constant during a step (StoneTask.preview).
+        block = self.layout.preview_block
+        self._preview = np.zeros((n, block.stop - block.start))
 
     @property
     def dt(self) -> float:
@@ -276,6 +282,8 @@ class RabbitStonesVectorEnv(VectorEnv):
         episodes = [task.draw_episode(rng) for rng in rngs]
         for k, episode in zip(idx.tolist(), episodes, strict=True):
             self._set_stones(k, episode.stones)
+            self._grow(k, 0)
+            self._preview[k] = task.preview(self._stones[k], 0)
         # HybridSimulator.reset pins the start again on the robot's own model: the
         # identity on these starts, pinned at x = 0 (a payload does not move the feet).
         self._q[idx], self._qd[idx] = task.noisy_starts(rngs)
@@ -290,6 +298,14 @@ class RabbitStonesVectorEnv(VectorEnv):
         self._step_index[idx] = 0
         self._elapsed[idx] = 0
         self._ended[idx] = False
+
+    def _grow(self, k: int, step_index: int) -> None:
+        """Extend robot k's unbounded sequence while the preview of step ``step_index`` needs it."""
+        stones = old = self._stones[k]
+        while self.task.needs_more(stones, step_index):
+            stones = self.task.extended(self._rngs[k], stones)
+        if stones is not old:
+            self._set_stones(k, stones, start=len(old))
 
     def _set_stones(self, k: int, stones: StoneSequence, start: int = 0) -> None:
         """Make ``stones`` robot k's sequence; its profiles from ``start`` on are new."""
@@ -351,9 +367,9 @@ class RabbitStonesVectorEnv(VectorEnv):
         tick = self._tick(a, active)
         if restart.any():
             tick = tick.blanked(restart)
-        terminated = tick.code != 0
-        truncated = tick.success.copy()
+        terminated = (tick.code != 0) | tick.success
         self._elapsed[active] += 1
+        truncated = np.zeros(n, bool)
         if self.max_episode_steps is not None:
             truncated |= self._elapsed >= self.max_episode_steps
         ended = terminated | truncated
@@ -402,11 +418,10 @@ class RabbitStonesVectorEnv(VectorEnv):
             self._step_index[k] = idx + 1
             if footstep[k]:
                 code[k] = _MISSED_STONE
-            elif idx + 1 >= len(stones):
-                if task.unbounded:
-                    self._set_stones(k, task.extended(self._rngs[k], stones), start=idx + 1)
-                else:
-                    success[k] = True
+            elif code[k] == 0:
+                self._grow(k, idx + 1)
+                success[k] = idx + 1 >= len(self._stones[k])
+            self._preview[k] = task.preview(self._stones[k], idx + 1)
         F, N = lam[:, 0], lam[:, 1]
         breakdown = violations(N, F, self._true_mass, self._friction, saturated, footstep,
                                False)
@@ -436,7 +451,7 @@ class RabbitStonesVectorEnv(VectorEnv):
         out = np.empty((self.num_envs, self.layout.size))
         return self.layout.encode_batch(out, self._q, self._qd, self._hip_height,
                                         self._stance, self._tau, self._phase, self._swing,
-                                        self._window, self._payload_kg)
+                                        self._window, self._payload_kg, self._preview)
 
     def _info(self, tick: _Tick, present: np.ndarray) -> dict[str, Any]:
         """The batched info (class docstring) of ``tick`` for the robots of ``present``."""

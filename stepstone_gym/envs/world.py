@@ -1,4 +1,4 @@
-"""The MuJoCo world of ``RabbitStones-v0``: the one robot MJCF on flat ground with stones.
+"""The MuJoCo world of ``RabbitStones-v1``: the one robot MJCF on flat ground with stones.
 
 The world is built with :class:`mujoco.MjSpec` from ``assets/rabbit.xml`` (the robot is
 loaded, never copied) and changed in three ways:

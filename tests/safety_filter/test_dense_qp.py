@@ -195,7 +195,7 @@ def controller_run():
 
     record(qp._backend, "main")
     record(qp._relaxed, "relaxed")
-    env = gym.make("stepstone_gym/RabbitStones-v0", physics="hybrid")
+    env = gym.make("stepstone_gym/RabbitStones-v1", physics="hybrid")
     obs, _ = env.reset(seed=0)
     observations, actions, statuses = [], [], []
     for _ in range(3000):  # 3 s; seed 0 ends earlier (about 2.6 s)
@@ -267,7 +267,7 @@ def test_controller_runs_end_to_end_on_the_activeset_backend(controller_run):
         np.testing.assert_allclose(mine, action, rtol=0, atol=1e-6)
     assert n_inaccurate <= 3
     # And it drives the environment itself.
-    env = gym.make("stepstone_gym/RabbitStones-v0", physics="hybrid")
+    env = gym.make("stepstone_gym/RabbitStones-v1", physics="hybrid")
     obs, _ = env.reset(seed=1)
     for _ in range(500):
         action, _ = agent.predict(obs)

@@ -1,4 +1,4 @@
-"""The RABBIT safety-filter wrapper (safety_filter.wrapper) on RabbitStones-v0."""
+"""The RABBIT safety-filter wrapper (safety_filter.wrapper) on RabbitStones-v1."""
 
 import math
 

@@ -59,17 +59,22 @@ def test_registration_is_idempotent():
     spec = gymnasium.spec(stepstone_gym.ENV_ID)
     assert spec.max_episode_steps == 20000
     assert spec.entry_point == "stepstone_gym.envs.rabbit_stones:RabbitStonesEnv"
-    env = gymnasium.make("stepstone_gym/RabbitStones-v0", physics="hybrid")
+    env = gymnasium.make("stepstone_gym/RabbitStones-v1", physics="hybrid")
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (24,)
+    # 24 base entries, then the target stone (11) and two next stones (16 each).
+    assert obs.shape == (67,) and env.unwrapped.layout.preview == 2
+    assert "stepstone_gym/RabbitStones-v0" not in gymnasium.registry
     env.close()
 
 
+@pytest.mark.parametrize("preview", [0, 2, 3])
 @pytest.mark.parametrize("physics", PHYSICS)
-def test_gymnasium_check_env(physics):
+def test_gymnasium_check_env(physics, preview):
     from gymnasium.utils.env_checker import check_env
 
-    env = RabbitStonesEnv(physics=physics, render_mode="rgb_array", width=64, height=48)
+    env = RabbitStonesEnv(physics=physics, render_mode="rgb_array", width=64, height=48,
+                          preview=preview)
+    assert env.observation_space.shape == (24 + (11 + 16 * preview if preview else 0),)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env, skip_render_check=False)
@@ -83,10 +88,11 @@ def test_gymnasium_check_env(physics):
     env.close()
 
 
+@pytest.mark.parametrize("preview", [0, 2, 3])
 @pytest.mark.parametrize("physics", PHYSICS)
-def test_sb3_check_env(physics):
+def test_sb3_check_env(physics, preview):
     import stable_baselines3.common.env_checker as sb3_env_checker
-    sb3_env_checker.check_env(RabbitStonesEnv(physics=physics), warn=True)
+    sb3_env_checker.check_env(RabbitStonesEnv(physics=physics, preview=preview), warn=True)
 
 
 def test_sync_and_async_vector_envs():
@@ -96,11 +102,11 @@ def test_sync_and_async_vector_envs():
     for vec in (gymnasium.vector.SyncVectorEnv([make("mujoco"), make("hybrid")]),
                 gymnasium.vector.AsyncVectorEnv([make("mujoco"), make("mujoco")])):
         obs, infos = vec.reset(seed=3)
-        assert obs.shape == (2, 24)
+        assert obs.shape == (2, 67)
         assert np.all(infos["payload_kg"] >= 0.0)
         for _ in range(5):
             obs, rew, term, trunc, infos = vec.step(np.zeros((2, 4), dtype=np.float32))
-        assert obs.shape == (2, 24) and rew.shape == (2,) and np.all(np.isfinite(obs))
+        assert obs.shape == (2, 67) and rew.shape == (2,) and np.all(np.isfinite(obs))
         vec.close()
 
 
@@ -203,7 +209,8 @@ def test_reset_state_is_the_gait_post_impact_fixed_point():
 @pytest.mark.parametrize("physics", PHYSICS)
 def test_observations_finite_in_bounds_and_decodable(physics):
     env = RabbitStonesEnv(physics=physics, observe_payload=True, payload_range=(1.0, 4.0))
-    assert env.observation_space.shape == (25,)
+    # The payload stays at index 24, the preview follows it.
+    assert env.observation_space.shape == (68,) and env.layout.payload == slice(24, 25)
     rng = np.random.default_rng(1)
     obs, info = env.reset(seed=2)
     for _ in range(500):
@@ -211,11 +218,11 @@ def test_observations_finite_in_bounds_and_decodable(physics):
         d = env.layout.decode(obs)
         assert d.payload == info["payload_kg"] and 1.0 <= d.payload <= 4.0
         assert (d.window.l_min, d.window.l_max) == info["window"]
-        again = env.layout.encode(np.zeros(25), d.q, d.qd, d.q[1], int(d.stance), d.tau,
+        again = env.layout.encode(np.zeros(68), d.q, d.qd, d.q[1], int(d.stance), d.tau,
                                   d.phase, *d.p_sw, [d.window.l_min, d.window.l_max,
                                                      d.window.l_min_dot, d.window.l_max_dot,
                                                      d.window.l_min_ddot, d.window.l_max_ddot],
-                                  d.payload)
+                                  d.payload, obs[env.layout.preview_block])
         np.testing.assert_array_equal(again, obs)
         obs, _, term, trunc, info = env.step(rng.uniform(-0.5, 0.5, 4))
         if term or trunc:
@@ -228,7 +235,7 @@ def test_payload_hidden_unless_observed_and_felt_alike_by_both_backends():
         for payload in (0.0, 15.0):
             env = RabbitStonesEnv(physics=physics, payload_range=(payload, payload))
             obs, info = env.reset(seed=0)
-            assert obs.shape == (24,) and info["payload_kg"] == payload
+            assert obs.shape == (67,) and info["payload_kg"] == payload
             assert env.layout.decode(obs).payload is None
             _, _, _, _, info = env.step(np.zeros(4))
             assert info["cost_breakdown"]["normal_force"] == 0.0
@@ -303,8 +310,12 @@ def test_hzd_walks_the_static_stones(physics):
             assert info["reward_landing"] > 0.0
         if terminated or truncated:
             break
+    # The goal terminates (success, no failure named); only the time limit truncates.
     assert info["termination"] is None, info["termination"]
-    assert truncated and info["success"] and info["step_index"] == 10
+    assert terminated and not truncated and info["success"] and info["step_index"] == 10
+    assert info["reward_alive"] == env.weights["alive_reward_weight"]
+    d = env.layout.decode(obs)  # the last stone shown, nothing past it
+    assert not d.next_valid.any() and len(d.preview_stones()) == 1
     assert np.allclose(landings, 0.425, atol=0.03)
 
 
@@ -424,7 +435,7 @@ def test_info_reports_the_footstep_barriers():
 
     from stepstone_gym.footstep import footstep_barriers
 
-    env = gym.make("stepstone_gym/RabbitStones-v0", physics="hybrid", reset_noise_scale=0.0)
+    env = gym.make("stepstone_gym/RabbitStones-v1", physics="hybrid", reset_noise_scale=0.0)
     obs, _ = env.reset(seed=1)
     obs, *_, info = env.step(np.zeros(4, dtype=np.float32))
     d = env.unwrapped.layout.decode(obs)

@@ -82,6 +82,11 @@ def _compare_with_single_envs(hzd, kwargs, n, ticks, seed, max_steps):
                 o, r, te, tr, info = env.step(actions[k])
             where = f"tick {tick}, robot {k}"
             np.testing.assert_array_equal(obs[k], o, err_msg=where)
+            # The preview rebuilds the episode's stones from the target on, exactly.
+            shown, stones = vec.layout.decode(o).preview_stones(), env.unwrapped.stones
+            target = info["stone_index"]
+            assert shown.steps == stones.steps[target:target + len(shown)], where
+            assert len(shown) == min(vec.layout.preview + 1, len(stones) - target), where
             assert (rewards[k], terminated[k], truncated[k]) == (r, te, tr), where
             _assert_info_equal(info, infos, k, where)
             ended[k] = te or tr
@@ -102,7 +107,7 @@ def test_paper_stones_match_single_envs(hzd):
 
 def test_random_stones_match_single_envs(hzd):
     seen = _compare_with_single_envs(
-        hzd, {"scenario": "random", "n_stones": 3, "observe_payload": True,
+        hzd, {"scenario": "random", "n_stones": 3, "observe_payload": True, "preview": 3,
               "random_stone_config": RandomStoneConfig(half_width=0.06)},
         n=3, ticks=2500, seed=3, max_steps=700)
     assert seen["touchdowns"] >= 3 and seen["time_limit"] and seen["resets"] > 10
@@ -114,11 +119,11 @@ def test_unbounded_random_stones_extend_as_single_envs(hzd):
                              max_deviation=0.0, max_rate=0.0, half_width=0.05)
     seen = _compare_with_single_envs(
         hzd, {"scenario": "random", "n_stones": None, "payload_range": (0.0, 3.0),
-              "random_stone_config": flat}, n=2, ticks=7800, seed=1, max_steps=7600)
+              "random_stone_config": flat, "preview": 3}, n=2, ticks=7800, seed=1, max_steps=7600)
     assert seen["max_stones"] > 16 and seen["time_limit"] and seen["resets"]
 
 
-def test_static_stones_success_truncates():
+def test_static_stones_success_terminates():
     vec = RabbitStonesVectorEnv(2, physics="hybrid", scenario="static", n_stones=1,
                                 payload_range=(0.0, 0.0), reset_noise_scale=0.0)
     from agents.hzd import HZDController
@@ -128,9 +133,10 @@ def test_static_stones_success_truncates():
     for _ in range(600):
         u = [ctrl.control(d.q, d.qd, d.stance).u / 150 for d in map(vec.layout.decode, obs)]
         obs, _, terminated, truncated, infos = vec.step(np.array(u))
-        if truncated.all():
+        if terminated.all():
             break
-    assert truncated.all() and not terminated.any() and infos["success"].all()
+    assert terminated.all() and not truncated.any() and infos["success"].all()
+    assert not infos["_termination"].any()  # success names no failure
     assert (infos["step_index"] == 1).all() and infos["_landing_position"].all()
 
 
@@ -143,7 +149,7 @@ def test_make_vec_builds_it_and_the_time_limit_truncates_per_env():
                              max_episode_steps=4)
     assert isinstance(vec.unwrapped, RabbitStonesVectorEnv)
     assert vec.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
-    assert vec.single_observation_space.shape == (24,) and vec.observation_space.shape == (3, 24)
+    assert vec.single_observation_space.shape == (67,) and vec.observation_space.shape == (3, 67)
     assert vec.single_action_space.shape == (4,) and vec.action_space.shape == (3, 4)
     assert gymnasium.make_vec(stepstone_gym.ENV_ID, num_envs=2,
                               physics="hybrid").unwrapped.max_episode_steps == 20000
@@ -168,7 +174,7 @@ def test_mujoco_is_refused_and_left_to_sync_vectorization():
                            vectorization_mode="vector_entry_point")
     sync = gymnasium.make_vec(stepstone_gym.ENV_ID, num_envs=2, vectorization_mode="sync",
                               physics="mujoco")
-    assert sync.reset(seed=0)[0].shape == (2, 24)
+    assert sync.reset(seed=0)[0].shape == (2, 67)
     sync.close()
 
 
@@ -313,7 +319,7 @@ def test_sb3_adapter_infos_and_ppo_trains():
     env = make_sb3_vec_env(4, max_episode_steps=50, scenario="random")
     env.seed(3)
     obs = env.reset()
-    assert obs.shape == (4, 24) and env.reset_infos[2]["step_index"] == 0
+    assert obs.shape == (4, 67) and env.reset_infos[2]["step_index"] == 0
     dones = np.zeros(4, bool)
     for _ in range(60):
         obs, rewards, dones, infos = env.step(np.zeros((4, 4), np.float32))
@@ -321,7 +327,7 @@ def test_sb3_adapter_infos_and_ppo_trains():
             break
     k = int(np.flatnonzero(dones)[0])
     tau = env.env.layout.tau
-    assert infos[k]["terminal_observation"].shape == (24,) and obs[k, tau] == 0.0
+    assert infos[k]["terminal_observation"].shape == (67,) and obs[k, tau] == 0.0
     assert infos[k]["termination"] is not None or infos[k]["TimeLimit.truncated"]
     assert rewards.dtype == np.float32 and set(infos[k]["cost_breakdown"]) >= {"torque"}
     model = PPO("MlpPolicy", VecMonitor(env), n_steps=64, batch_size=128, n_epochs=2,
