@@ -91,7 +91,7 @@ class HZDAgent:
         return self.last
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """Normalized torques for an observation (24,) or a batch (n, 24).
+        """Normalized torques for an observation (layout.size,) or a batch (n, layout.size).
 
         Returns:
             (action, None): action (4,) or (n, 4), float32, in [-1, 1].

@@ -68,7 +68,7 @@ class LearnedAgent:
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
-        """Normalized torques for one observation (24,).
+        """Normalized torques for one observation (the environment's, at least the policy's length).
 
         ``state`` is unused (SB3 signature); a true ``episode_start`` calls :meth:`reset`.
 

@@ -335,7 +335,7 @@ class RabbitSafetyFilter:
         uncertainty: calibrated bounds of the pointwise mode's gait (``bounds=
             "calibrated"``); default the shipped calibration.
         layout: the environment's observation layout (payload observed or not); default
-            ``ObservationLayout()`` (24 entries).
+            ``ObservationLayout()`` (the default environment's 67 entries).
         gait: the pointwise mode's gait; default the shipped one.
         library: the invariant mode's gaits; default the shipped library.
 

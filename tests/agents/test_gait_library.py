@@ -14,9 +14,10 @@ from safety_filter.library import (
     shipped_library,
 )
 from safety_filter.rabbit import calibrate
+from stepstone_gym.envs.rabbit_stones import RabbitStonesEnv
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel
-from stepstone_gym.stones import paper_stones, static_stones
+from stepstone_gym.stones import StoneSequence, static_stones
 
 
 @pytest.fixture(scope="module")
@@ -76,9 +77,32 @@ def test_planner_settings_and_agent_arguments(library):
     with pytest.raises(ValueError):
         RolloutPlanner(payloads=(-1.0,))
     with pytest.raises(ValueError):
-        GaitLibraryAgent([], paper_stones())
+        GaitLibraryAgent([])
     with pytest.raises(ValueError):
-        GaitLibraryAgent(library, paper_stones(), HZDConfig(footstep=False))
+        GaitLibraryAgent(library, HZDConfig(footstep=False))
+    # The planner looks two stones past the target: a preview of one is too short.
+    with pytest.raises(ValueError, match="must preview at least 2, got preview=1"):
+        GaitLibraryAgent(library, preview=1)
+    agent = GaitLibraryAgent(library)
+    short = RabbitStonesEnv(physics="hybrid", preview=0).reset(seed=0)[0]
+    with pytest.raises(ValueError, match="observations of 67 entries.*preview=2"):
+        agent.predict(short)
+
+
+def test_agent_plans_on_the_stones_the_observation_shows(library):
+    """It rebuilds the environment's stones from the preview, step by step, exactly."""
+    env = RabbitStonesEnv(physics="hybrid", scenario="random", n_stones=4,
+                          payload_range=(0.0, 0.0), reset_noise_scale=0.0)
+    agent = GaitLibraryAgent(library)
+    obs, info = env.reset(seed=2)
+    for _ in range(4000):
+        obs, _, terminated, truncated, info = env.step(agent.predict(obs)[0])
+        if terminated or truncated:
+            break
+    k = len(agent.choices)
+    assert k >= 2 and agent.stones.steps[:k] == env.stones.steps[:k]
+    assert agent.stones == StoneSequence(steps=env.stones.steps[:len(agent.stones)],
+                                         half_widths=env.stones.half_widths[:len(agent.stones)])
 
 
 @pytest.mark.parametrize("payload", [0.0, 15.0])

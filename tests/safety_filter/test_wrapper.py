@@ -238,7 +238,7 @@ def test_wrapper_runs_with_defaults_on_hybrid():
 def test_wrapper_reads_the_observe_payload_layout():
     env = SafetyFilterWrapper(make_env(observe_payload=True))
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (25,) and env.filter.layout.size == 25
+    assert obs.shape == (68,) and env.filter.layout.size == 68
     _, _, _, _, info = env.step(np.zeros(4))
     assert set(info["filter"]) == INFO_KEYS
 

@@ -133,7 +133,8 @@ def test_loaded_agent_matches_the_training_stack():
     cfg = agent.config
     train_env = make_training_env(cfg.mode, filter_on=False, repeat=cfg.repeat,
                                   residual_scale=cfg.residual_scale, hzd=cfg.hzd,
-                                  n_stones=10, max_seconds=1.0)
+                                  n_stones=10, max_seconds=1.0, preview=cfg.preview)
+    assert cfg.preview == 0  # the shipped policy reads v0's 24 entries
     obs, _ = train_env.reset(seed=SEED)
     for _ in range(30):
         action, _ = agent.model.predict(obs, deterministic=True)
@@ -147,7 +148,10 @@ def test_loaded_agent_matches_the_training_stack():
         raw_obs, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             break
-    np.testing.assert_array_equal(raw_obs, obs)
+    # The agent runs in the default preview's environment and feeds its policy the
+    # prefix of the policy's own preview: the same walk.
+    assert raw_obs.shape == (67,) and obs.shape == (24,)
+    np.testing.assert_array_equal(raw_obs[:24], obs)
 
 
 def test_shipped_policy_loads_and_predicts():
@@ -203,3 +207,12 @@ def test_a_crafted_policy_file_runs_no_code_on_load(tmp_path):
     obs[10] = 0.76  # a hip height: the decode is irrelevant, the network's output is not
     np.testing.assert_array_equal(agent.model.predict(obs, deterministic=True)[0],
                                   shipped.model.predict(obs, deterministic=True)[0])
+
+
+def test_sidecar_without_a_preview_is_a_v0_policy():
+    from agents.training.config import TrainConfig
+
+    assert TrainConfig().preview == 2 and TrainConfig.from_dict({}).preview == 0
+    assert TrainConfig.from_dict({"preview": 3}).preview == 3
+    with pytest.raises(ValueError, match="preview must be >= 0"):
+        TrainConfig(preview=-1)
