@@ -169,6 +169,7 @@ class DecodedObservation:
         if not len(self.stone_rows):
             raise ValueError("the observation has no stone preview (preview=0): make the "
                              "environment with preview >= 1")
+        # The target, then the next stones up to the first absent one (flags 1...1 0...0).
         n = 1 + int(np.argmin(np.r_[self.next_valid, False]))
         return StoneSequence(steps=tuple(unpack_profile(row) for row in self.stone_rows[:n]),
                              half_widths=tuple(self.stone_half_widths[:n].tolist()))
@@ -288,10 +289,10 @@ class ObservationLayout:
             ValueError: if a previewed profile packs to more than :data:`PROFILE_WIDTH`
                 numbers (a ramp of more than :data:`PREVIEW_RAMP_KNOTS` knots).
         """
-        block = np.zeros(self.preview_block.stop - self.preview_block.start)
-        if not self.preview:
-            return block
+        # Written through the layout's own slices into a whole observation (once a step).
         out = np.zeros(self.size)
+        if not self.preview:
+            return out[self.preview_block]
         shown = range(index, min(index + self.preview + 1, len(stones)))
         try:
             rows = pack_profiles(tuple(stones.steps[i] for i in shown), PROFILE_WIDTH)
@@ -309,8 +310,7 @@ class ObservationLayout:
                 out[self.next_valid[j - 1].start] = 1.0
                 out[self.next_window[j - 1]] = w[0], w[1]
                 out[self.next_window_rate[j - 1]] = w[2], w[3]
-        block[:] = out[self.preview_block]
-        return block
+        return out[self.preview_block].copy()
 
     def encode(
         self, out: np.ndarray, q: Sequence[float], qd: Sequence[float], hip_height: float,

@@ -24,6 +24,7 @@ from stepstone_gym.envs.world import (
 )
 from stepstone_gym.footstep import footstep_barriers
 from stepstone_gym.gait import Gait
+from stepstone_gym.observation import DEFAULT_PREVIEW
 from stepstone_gym.rendering import RENDER_MODES, SceneRenderer
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import RandomStoneConfig, StoneSequence
@@ -244,7 +245,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         payload_range: tuple[float, float] = (0.0, 15.0),
         payload_offset_range: tuple[float, float] = (0.0, 0.0),
         observe_payload: bool = False,
-        preview: int = 2,
+        preview: int = DEFAULT_PREVIEW,
         forward_reward_weight: float = 1.0,
         landing_reward_weight: float = 1.0,
         alive_reward_weight: float = 1e-3,
