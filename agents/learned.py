@@ -2,9 +2,11 @@
 
 :class:`LearnedAgent` holds a policy's output for ``repeat`` ticks (the policy acts at
 1 kHz / repeat, as under :class:`~agents.training.wrappers.ActionRepeat` in training)
-and, in residual mode, composes it with the HZD agent's torque of every tick
-(:func:`compose_residual`), so that evaluations run HZD and learned agents through the
-same loop. Loading a saved policy: :func:`agents.training.loading.load_agent`.
+and, in residual mode, composes it with the base agent's torque of every tick
+(:func:`compose_residual`; the base of the training configuration, the HZD agent or the
+gait library agent, built by :func:`agents.training.base.make_base`), so that
+evaluations run HZD and learned agents through the same loop. Loading a saved policy:
+:func:`agents.training.loading.load_agent`.
 
 torch and stable-baselines3 are not imported here: the agent takes any object with
 SB3's ``predict(obs, deterministic=...)``.
@@ -16,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agents.hzd import HZDAgent
+from agents.training.base import make_base
 
 if TYPE_CHECKING:
     from agents.training.config import TrainConfig
@@ -42,25 +44,29 @@ class LearnedAgent:
 
     The policy runs every ``config.repeat`` ticks on that tick's observation and its
     output is held in between, as under :class:`ActionRepeat` in training; in residual
-    mode each tick's torque is :func:`compose_residual` of the HZD agent's torque for
-    the current observation and the held output. It keeps per-episode state: pass
-    ``episode_start=True`` on an episode's first observation (or call :meth:`reset`).
+    mode each tick's torque is :func:`compose_residual` of the base agent's torque for
+    the current observation and the held output. It keeps per-episode state (the held
+    output; the library base's gait choices): pass ``episode_start=True`` on an
+    episode's first observation (or call :meth:`reset`).
 
     Args:
         model: the SB3 model (anything with ``predict(obs, deterministic=...)``).
-        config: the training configuration (repeat, mode, residual scale, HZD kind).
+        config: the training configuration (repeat, mode, residual scale, base, HZD kind).
     """
 
     def __init__(self, model: Any, config: TrainConfig) -> None:
         self.model = model
         self.config = config
-        self.hzd = HZDAgent.paper(config.hzd) if config.mode == "residual" else None
+        self.base = None
         self._held: np.ndarray | None = None
         self._age = 0
+        self.reset()
 
     def reset(self) -> None:
-        """Forget the held policy output (a new episode starts)."""
+        """Forget the held policy output and start a fresh base agent (a new episode)."""
         self._held = None
+        if self.config.mode == "residual":
+            self.base = make_base(self.config.base, self.config.hzd)
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
@@ -83,7 +89,7 @@ class LearnedAgent:
             self._held, _ = self.model.predict(obs, deterministic=deterministic)
             self._age = 0
         self._age += 1
-        if self.hzd is None:
+        if self.base is None:
             return np.clip(self._held, -1.0, 1.0).astype(np.float32), None
-        u_hzd, _ = self.hzd.predict(obs)
-        return compose_residual(u_hzd, self._held, self.config.residual_scale), None
+        u_base, _ = self.base.predict(obs)
+        return compose_residual(u_base, self._held, self.config.residual_scale), None

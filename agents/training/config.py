@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-import numpy as np
-
 from agents.hzd import CONTROLLERS
-from stepstone_gym.validation import check_payload_range
+from stepstone_gym.validation import check_choice, check_int, check_number, check_payload_range
 
 ALGOS = ("ppo", "sac")
 MODES = ("residual", "direct")
+#: The agent a residual policy corrects: the HZD agent on one gait, or the gait library.
+BASES = ("hzd", "library")
+#: Fields a resumed run may change: only how long it runs.
+RESUMABLE_CHANGES = ("steps",)
 
 
 @dataclass(frozen=True)
@@ -20,23 +22,29 @@ class TrainConfig:
 
     Attributes:
         algo: "ppo" or "sac".
-        mode: "residual" (correction of the HZD torque) or "direct" (the policy alone).
+        mode: "residual" (correction of the base agent's torque) or "direct" (the
+            policy alone).
         filter_on: train through the safety filter.
         steps: policy steps in total (each ``repeat`` ticks), all envs together.
         n_envs: parallel environments (> 1: one subprocess each).
         seed: seeds the model and the environments (env i: seed + i).
         repeat: ticks per policy step (policy rate 1 kHz / repeat).
         residual_scale: largest residual, normalized torque (x 150 N m).
-        hzd: the residual's HZD agent, "robust" or "nominal".
+        base: the residual's base agent, "hzd" (one gait) or "library" (the gait
+            library, planning gaits at step starts).
+        hzd: the base agent's QP, "robust" or "nominal".
         physics, scenario: the environment's.
         payload_range: payload mass range, kg.
         n_stones: stones per episode, None = unbounded.
         max_seconds: episode time limit, simulated s.
-        n_steps: PPO rollout length per env, policy steps.
+        n_steps: PPO rollout length per env, policy steps (also the progress log's
+            period, ``n_steps * n_envs`` policy steps, for both algorithms).
         learning_rate: optimizer step size.
         gamma: discount per policy step.
         log_std_init: initial log standard deviation of the Gaussian policy.
         checkpoint_every: policy steps between checkpoints (all envs together).
+        eval_every: policy steps between evaluations on held-out episodes (0: none).
+        eval_episodes: episodes per evaluation (filter on, deterministic policy).
     """
 
     algo: str = "ppo"
@@ -47,6 +55,7 @@ class TrainConfig:
     seed: int = 0
     repeat: int = 10
     residual_scale: float = 0.1
+    base: str = "hzd"
     hzd: str = "robust"
     physics: str = "hybrid"
     scenario: str = "random"
@@ -58,24 +67,31 @@ class TrainConfig:
     gamma: float = 0.99
     log_std_init: float = -1.0
     checkpoint_every: int = 20_000
+    eval_every: int = 20_000
+    eval_episodes: int = 10
 
     def __post_init__(self) -> None:
-        for name, choices in (("algo", ALGOS), ("mode", MODES), ("hzd", CONTROLLERS)):
-            if getattr(self, name) not in choices:
-                raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
-        for name in ("steps", "n_envs", "repeat", "n_steps", "checkpoint_every"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
-            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+        for name, choices in (("algo", ALGOS), ("mode", MODES), ("base", BASES),
+                              ("hzd", CONTROLLERS)):
+            check_choice(name, getattr(self, name), choices)
+        for name in ("steps", "n_envs", "repeat", "n_steps", "checkpoint_every",
+                     "eval_episodes"):
+            object.__setattr__(self, name, check_int(name, getattr(self, name), minimum=1))
+        object.__setattr__(self, "eval_every", check_int("eval_every", self.eval_every,
+                                                         minimum=0))
+        object.__setattr__(self, "seed", check_int("seed", self.seed))
+        if self.n_stones is not None:
+            object.__setattr__(self, "n_stones", check_int("n_stones", self.n_stones,
+                                                           minimum=1))
         object.__setattr__(self, "payload_range", check_payload_range(self.payload_range))
-        for name in ("residual_scale", "max_seconds", "learning_rate"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if not 0.0 < self.gamma <= 1.0:
-            raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
+        for name, maximum in (("residual_scale", 2.0), ("max_seconds", None),
+                              ("learning_rate", None)):
+            object.__setattr__(self, name, check_number(name, getattr(self, name), minimum=0.0,
+                                                        maximum=maximum, strict=True))
+        object.__setattr__(self, "gamma", check_number("gamma", self.gamma, minimum=0.0,
+                                                       maximum=1.0, strict=True))
+        object.__setattr__(self, "log_std_init", check_number("log_std_init",
+                                                              self.log_std_init))
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
@@ -85,6 +101,19 @@ class TrainConfig:
         if "payload_range" in kw:
             kw["payload_range"] = tuple(kw["payload_range"])
         return cls(**kw)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a JSON-ready dictionary (the inverse of :meth:`from_dict`)."""
+        return dict(asdict(self), payload_range=list(self.payload_range))
+
+    def changed(self, other: TrainConfig) -> list[str]:
+        """The fields, other than :data:`RESUMABLE_CHANGES`, where ``other`` differs.
+
+        A resumed run must be the same run: a checkpoint continues only under the
+        configuration it was trained with, except for its length.
+        """
+        return [f.name for f in fields(self) if f.name not in RESUMABLE_CHANGES
+                and getattr(self, f.name) != getattr(other, f.name)]
 
     def policy_kwargs(self) -> dict[str, Any]:
         """The SB3 policy's architecture (training and loading build the same network)."""

@@ -2,177 +2,171 @@
 
 torch and stable-baselines3 are optional (the ``rl`` extra): they are imported inside
 :func:`make_training_env` and :func:`train` only.
+
+A run lives in one folder (:mod:`agents.training.run`): it checkpoints every
+``checkpoint_every`` policy steps and ``train(..., resume=True)`` continues from the
+newest checkpoint under the same configuration.
+
+The safety filter runs per environment (one :class:`SafetyFilterWrapper` per env, its
+two robust QPs a tick in Python), so filtered training vectorizes over processes
+(``n_envs`` > 1: ``SubprocVecEnv``), not over the batched hybrid vector env of
+:mod:`stepstone_gym.envs.vector`, which has no filter.
 """
 
 from __future__ import annotations
 
 import json
-import time
-from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import gymnasium
-import numpy as np
 
 import stepstone_gym
 from agents.envs import make_env
-from agents.hzd import HZDAgent
-from agents.training.config import MODES, TrainConfig
-from agents.training.wrappers import ActionRepeat, ResidualHZD
+from agents.training.base import make_base
+from agents.training.config import TrainConfig
+from agents.training.run import TOTALS, Checkpoint, RunDir
+from agents.training.wrappers import ActionRepeat, Residual
 
 
-def make_training_env(
-    mode: str,
-    filter_on: bool,
-    physics: str = "hybrid",
-    scenario: str = "random",
-    repeat: int = 10,
-    payload_range: tuple[float, float] = (0.0, 15.0),
-    seed: int | None = None,
-    residual_scale: float = 0.1,
-    hzd: str = "robust",
-    n_stones: int | None = None,
-    max_seconds: float = 10.0,
-    filter_config: Any = None,
-) -> gymnasium.Env:
-    """The training stack of the module docstring, Monitor outermost.
+def make_training_env(config: TrainConfig, filter_on: bool | None = None,
+                      seed: int | None = None, filter_config: Any = None) -> gymnasium.Env:
+    """The training stack of :mod:`agents.training.wrappers`, Monitor outermost.
 
     Args:
-        mode: "residual" or "direct".
-        filter_on: put the safety filter right around the environment.
-        physics: "hybrid" or "mujoco".
-        scenario: "random", "paper" or "static".
-        repeat: ticks per policy step.
-        payload_range: payload mass range, kg.
+        config: the run's configuration (environment, mode, base, repeat).
+        filter_on: put the safety filter right around the environment (None: the
+            configuration's ``filter_on``).
         seed: if given, the first reset uses it (later resets continue its stream).
-        residual_scale: largest residual, normalized torque.
-        hzd: the residual's HZD agent, "robust" or "nominal".
-        n_stones: stones per episode (None: unbounded).
-        max_seconds: episode time limit, simulated s.
         filter_config: the filter's ``FilterConfig`` (None: its defaults).
     """
     from stable_baselines3.common.monitor import Monitor
 
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    env = make_env(physics, scenario=scenario, payload_range=payload_range, n_stones=n_stones,
-                   max_seconds=max_seconds, filter_on=filter_on, filter_config=filter_config)
-    if mode == "residual":
-        env = ResidualHZD(env, residual_scale, HZDAgent.paper(hzd))
-    env = Monitor(ActionRepeat(env, repeat))
+    env = make_env(config.physics, scenario=config.scenario,
+                   payload_range=config.payload_range, n_stones=config.n_stones,
+                   max_seconds=config.max_seconds,
+                   filter_on=config.filter_on if filter_on is None else filter_on,
+                   filter_config=filter_config)
+    if config.mode == "residual":
+        env = Residual(env, config.residual_scale, partial(make_base, config.base, config.hzd))
+    env = Monitor(ActionRepeat(env, config.repeat))
     if seed is not None:
         env.reset(seed=seed)
     return env
 
 
-def _callbacks(config: TrainConfig, log_dir: Path) -> list[Any]:
-    """SB3 callbacks: safety statistics and checkpoints (SB3 draws the progress bar)."""
-    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+def train(out_dir: str | Path, config: TrainConfig | None = None, *, resume: bool = False,
+          progress: bool = False, **fields: Any) -> Path:
+    """Train a policy with stable-baselines3 in the run folder ``out_dir``.
 
-    class SafetyStats(BaseCallback):
-        """Per rollout: filter intervention rate, constraint cost, stones reached."""
-
-        def _on_rollout_start(self) -> None:
-            self.ticks = self.cost = self.interventions = 0.0
-            self.stones: list[int] = []
-
-        def _on_step(self) -> bool:
-            for info in self.locals["infos"]:
-                self.ticks += info["ticks"]
-                self.cost += info["cost"]
-                self.interventions += info.get("filter_interventions", 0)
-                if "episode" in info:  # Monitor: the episode ended on this step
-                    self.stones.append(info["step_index"])
-            return True
-
-        def _on_rollout_end(self) -> None:
-            ticks = max(self.ticks, 1.0)
-            self.logger.record("safety/constraint_cost_per_1000_ticks", 1000.0 * self.cost / ticks)
-            self.logger.record("safety/filter_intervention_rate", self.interventions / ticks)
-            if self.stones:
-                self.logger.record("rollout/ep_stones_mean", float(np.mean(self.stones)))
-
-    checkpoints = CheckpointCallback(
-        save_freq=max(1, config.checkpoint_every // config.n_envs),
-        save_path=str(log_dir / "checkpoints"), name_prefix=f"{config.algo}_{config.mode}")
-    return [SafetyStats(), checkpoints]
-
-
-def train(
-    out_dir: str | Path,
-    algo: str = "ppo",
-    mode: str = "residual",
-    filter_on: bool = True,
-    steps: int = 100_000,
-    n_envs: int = 2,
-    seed: int = 0,
-    log_dir: str | Path | None = None,
-    progress: bool = True,
-    **config: Any,
-) -> Path:
-    """Train a policy with stable-baselines3 and save it with its JSON sidecar.
-
-    Writes ``OUT/{algo}_{mode}.zip`` (the SB3 model) and ``OUT/{algo}_{mode}.json``
-    (the :class:`TrainConfig`, wall time and versions), TensorBoard logs under
-    ``LOG/tensorboard`` and checkpoints under ``LOG/checkpoints``. The TensorBoard
-    scalars ``safety/filter_intervention_rate`` and
-    ``safety/constraint_cost_per_1000_ticks`` are logged per rollout.
+    Writes the run's folder (:mod:`agents.training.run`): ``config.json``,
+    checkpoints, ``progress.csv`` / ``progress.log`` (one row per rollout),
+    ``eval.csv`` (every ``eval_every`` steps), TensorBoard logs, and at the end
+    ``OUT/{algo}_{mode}.zip`` with its JSON sidecar (the :class:`TrainConfig`, wall
+    time, steps done, versions), which :func:`~agents.training.loading.load_agent`
+    reads as ``"ppo:OUT/ppo_residual.zip"``.
 
     Args:
-        out_dir: folder of the saved policy.
-        algo: "ppo" or "sac".
-        mode: "residual" or "direct".
-        filter_on: train through the safety filter.
-        steps: policy steps in total.
-        n_envs: parallel environments (DummyVecEnv for 1, SubprocVecEnv above).
-        seed: the run's seed.
-        log_dir: TensorBoard and checkpoint folder (default ``out_dir``).
-        progress: show a progress bar.
-        **config: further :class:`TrainConfig` fields.
+        out_dir: the run's folder.
+        config: the run's configuration (or give its fields as keywords).
+        resume: continue the run of ``out_dir`` from its newest checkpoint (a folder
+            without a checkpoint starts from scratch). Only ``steps`` may differ from
+            the saved configuration.
+        progress: show SB3's progress bar.
+        **fields: :class:`TrainConfig` fields, when ``config`` is None.
 
     Returns:
         The path of the saved model (``.zip``).
+
+    Raises:
+        ValueError: ``out_dir`` holds a run and ``resume`` is false, or it holds a run
+            of another configuration.
     """
     import stable_baselines3
     import torch
     from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    cfg = TrainConfig(algo=algo, mode=mode, filter_on=filter_on, steps=steps, n_envs=n_envs,
-                      seed=seed, **config)
-    out = Path(out_dir)
-    logs = Path(log_dir) if log_dir is not None else out
-    out.mkdir(parents=True, exist_ok=True)
-    env_kwargs = {"mode": cfg.mode, "filter_on": cfg.filter_on, "physics": cfg.physics,
-                  "scenario": cfg.scenario, "repeat": cfg.repeat,
-                  "payload_range": cfg.payload_range, "residual_scale": cfg.residual_scale,
-                  "hzd": cfg.hzd, "n_stones": cfg.n_stones, "max_seconds": cfg.max_seconds}
-    vec_env = make_vec_env(make_training_env, n_envs=cfg.n_envs, seed=cfg.seed,
-                           env_kwargs=env_kwargs,
-                           vec_env_cls=SubprocVecEnv if cfg.n_envs > 1 else DummyVecEnv)
-    policy_kwargs = cfg.policy_kwargs()
-    common = {"learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "seed": cfg.seed,
-              "tensorboard_log": str(logs / "tensorboard"), "verbose": 0}
-    if cfg.algo == "ppo":
-        rollout = cfg.n_steps * cfg.n_envs
-        model = PPO("MlpPolicy", vec_env, n_steps=cfg.n_steps, batch_size=min(256, rollout),
-                    n_epochs=10, policy_kwargs=policy_kwargs, **common)
-    else:
-        model = SAC("MlpPolicy", vec_env, learning_starts=min(1000, cfg.steps // 4),
-                    buffer_size=min(200_000, cfg.steps), policy_kwargs=policy_kwargs, **common)
-    start = time.perf_counter()
+    from agents.training.callbacks import Checkpoints, Evaluation, Progress
+
+    if config is None:
+        config = TrainConfig(**fields)
+    elif fields:
+        raise ValueError(f"give a TrainConfig or its fields, not both: {sorted(fields)}")
+    run = RunDir(out_dir)
+    checkpoint = _resume_point(run, config, resume)
+    run.write_config(config)
+    algo = PPO if config.algo == "ppo" else SAC
+    vec_cls = SubprocVecEnv if config.n_envs > 1 else DummyVecEnv
+    vec_env = vec_cls([partial(make_training_env, config) for _ in range(config.n_envs)])
     try:
-        model.learn(total_timesteps=cfg.steps, callback=_callbacks(cfg, logs),
-                    tb_log_name=f"{cfg.algo}_{cfg.mode}", progress_bar=progress)
+        if checkpoint is None:
+            run.rewind(0)
+            totals = dict.fromkeys(TOTALS, 0.0)
+            vec_env.seed(config.seed)
+            model = _new_model(algo, config, vec_env, run)
+        else:
+            run.rewind(checkpoint.state["steps"])
+            totals = {key: float(checkpoint.state[key]) for key in TOTALS}
+            model = algo.load(checkpoint.model, env=vec_env, device="cpu")
+            # Loading reseeds everything with the run's seed: reseed with the step count
+            # for fresh episodes and draws (not the first segment's again).
+            model.set_random_seed(config.seed + int(totals["steps"]))
+            if checkpoint.replay_buffer.is_file():
+                model.load_replay_buffer(checkpoint.replay_buffer)
+        watch = Progress(run, config, totals)
+        callbacks = [watch, Checkpoints(run, config, watch)]
+        if config.eval_every:
+            callbacks.insert(1, Evaluation(run, config, watch,
+                                           partial(make_training_env, config, True)))
+        remaining = config.steps - model.num_timesteps
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),
+                        tb_log_name=f"{config.algo}_{config.mode}", progress_bar=progress,
+                        reset_num_timesteps=checkpoint is None)
     finally:
         vec_env.close()
-    wall = time.perf_counter() - start
-    path = out / f"{cfg.algo}_{cfg.mode}.zip"
+    path = run.root / f"{config.algo}_{config.mode}.zip"
     model.save(path)
-    meta = dict(asdict(cfg), wall_s=wall, policy_steps_done=int(model.num_timesteps),
+    meta = dict(config.to_dict(), wall_s=totals["wall_s"], ticks=totals["ticks"],
+                episodes=totals["episodes"], policy_steps_done=int(model.num_timesteps),
                 versions={"stable_baselines3": stable_baselines3.__version__,
                           "torch": torch.__version__, "stepstone_gym": stepstone_gym.__version__})
     path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
     return path
+
+
+def _resume_point(run: RunDir, config: TrainConfig, resume: bool) -> Checkpoint | None:
+    """The checkpoint to continue from (None: start anew), after checking the folder.
+
+    Raises:
+        ValueError: a run is there and ``resume`` is false, or its configuration
+            differs from ``config`` in more than ``steps``.
+    """
+    saved = run.saved_config()
+    if saved is None:
+        return None
+    if not resume:
+        raise ValueError(f"{run.root} already holds a training run: resume it (--resume) "
+                         "or choose another folder")
+    changed = saved.changed(config)
+    if changed:
+        diffs = ", ".join(f"{name}: saved {getattr(saved, name)!r}, given "
+                          f"{getattr(config, name)!r}" for name in changed)
+        raise ValueError(f"cannot resume {run.root} with another configuration ({diffs})")
+    return run.newest_checkpoint()
+
+
+def _new_model(algo: type, config: TrainConfig, vec_env: Any, run: RunDir) -> Any:
+    """A fresh PPO or SAC model of the configuration on ``vec_env``."""
+    common = {"learning_rate": config.learning_rate, "gamma": config.gamma,
+              "seed": config.seed, "tensorboard_log": str(run.tensorboard), "verbose": 0,
+              "policy_kwargs": config.policy_kwargs(), "device": "cpu"}
+    if config.algo == "ppo":
+        rollout = config.n_steps * config.n_envs
+        return algo("MlpPolicy", vec_env, n_steps=config.n_steps,
+                    batch_size=min(256, rollout), n_epochs=10, **common)
+    return algo("MlpPolicy", vec_env, learning_starts=min(1000, config.steps // 4),
+                buffer_size=min(200_000, config.steps), **common)

@@ -10,7 +10,7 @@ from agents.envs import make_env
 from agents.learned import LearnedAgent, compose_residual
 from agents.training.config import TrainConfig
 from agents.training.loading import SHIPPED_POLICY
-from agents.training.wrappers import ActionRepeat, ResidualHZD
+from agents.training.wrappers import ActionRepeat, Residual
 
 SEED = 3
 
@@ -56,7 +56,7 @@ def test_residual_with_zero_action_is_the_hzd_agent_and_keeps_touchdowns():
     raw_touchdowns = [(t[4]["step_index"], t[4]["landing_position"]) for t in raw
                       if t[4]["touchdown"]]
     assert raw_touchdowns, "the HZD agent lands at least once in 1.2 s"
-    env = ActionRepeat(ResidualHZD(make_env(scenario="random", max_seconds=1.2)), repeat=10)
+    env = ActionRepeat(Residual(make_env(scenario="random", max_seconds=1.2)), repeat=10)
     env.reset(seed=SEED)
     touchdowns, done = [], False
     while not done:
@@ -79,6 +79,10 @@ def test_train_config_validates():
         TrainConfig(algo="dqn")
     with pytest.raises(ValueError, match="payload_range"):
         TrainConfig(payload_range=(5.0, 1.0))
+    with pytest.raises(ValueError, match="base must be one of"):
+        TrainConfig(base="mpc")
+    with pytest.raises(ValueError, match="residual_scale must be <= 2"):
+        TrainConfig(residual_scale=3.0)
     cfg = TrainConfig(steps=10, payload_range=[0, 15])
     assert TrainConfig.from_dict({**cfg.__dict__, "wall_s": 1.0}) == cfg
 
@@ -97,7 +101,7 @@ def test_tiny_ppo_run_saves_model_sidecar_logs_and_checkpoints(tiny_policy):
     meta = json.loads(tiny_policy.with_suffix(".json").read_text())
     assert (meta["algo"], meta["mode"], meta["filter_on"]) == ("ppo", "residual", True)
     assert (meta["steps"], meta["seed"], meta["policy_steps_done"]) == (256, 5, 256)
-    assert list((tiny_policy.parent / "checkpoints").glob("*.zip"))
+    assert list((tiny_policy.parent / "checkpoints").glob("step_*/model.zip"))
     assert list((tiny_policy.parent / "tensorboard").rglob("events.out.tfevents.*"))
 
 
@@ -126,14 +130,13 @@ def test_loaded_agent_holds_the_policy_output_for_repeat_ticks(tiny_policy):
 
 
 def test_loaded_agent_matches_the_training_stack():
-    """The loader's composition and hold equal ResidualHZD + ActionRepeat."""
+    """The loader's composition and hold equal Residual + ActionRepeat."""
     from agents.training.sb3 import make_training_env
 
     agent = load_agent("ppo")
     cfg = agent.config
-    train_env = make_training_env(cfg.mode, filter_on=False, repeat=cfg.repeat,
-                                  residual_scale=cfg.residual_scale, hzd=cfg.hzd,
-                                  n_stones=10, max_seconds=1.0)
+    train_env = make_training_env(TrainConfig.from_dict(
+        {**cfg.to_dict(), "n_stones": 10, "max_seconds": 1.0}), filter_on=False)
     obs, _ = train_env.reset(seed=SEED)
     for _ in range(30):
         action, _ = agent.model.predict(obs, deterministic=True)

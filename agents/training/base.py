@@ -1,0 +1,45 @@
+"""The agent a residual policy corrects: built in one place for training and loading.
+
+:func:`make_base` is the one function that turns a :class:`TrainConfig`'s ``base`` and
+``hzd`` into an agent, through :func:`agents.factory.hzd_agent`; the training stack
+(:class:`~agents.training.wrappers.Residual`) calls it at every episode reset and
+:class:`~agents.learned.LearnedAgent` at every episode start, so a saved policy runs on
+the base it was trained on.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from agents.training.config import BASES
+
+if TYPE_CHECKING:
+    from agents.gait_library import GaitLibraryAgent
+    from agents.hzd import HZDAgent
+    from stepstone_gym.stones import StoneSequence
+
+
+def make_base(base: str, hzd: str = "robust",
+              stones: StoneSequence | None = None) -> HZDAgent | GaitLibraryAgent:
+    """A fresh base agent for one episode.
+
+    Args:
+        base: "hzd" (the paper's QP on the shipped gait) or "library" (the same QP over
+            the shipped gait library, switching gaits at step starts).
+        hzd: the QP, "robust" or "nominal".
+        stones: the episode's stones, which the library agent plans on (ignored by
+            "hzd"; None: the factory's default, the paper's stones).
+
+    Raises:
+        ValueError: for an unknown base or QP kind.
+    """
+    # agents.factory imports the loader, which imports LearnedAgent, which imports this
+    # module: the factory is imported when a base is built, not at import time.
+    from agents.factory import hzd_agent
+    from agents.gait_library import shipped_library
+
+    if base not in BASES:
+        raise ValueError(f"base must be one of {BASES}, got {base!r}")
+    if base == "hzd":
+        return hzd_agent(hzd)
+    return hzd_agent(hzd, library=shipped_library(robust=False), stones=stones)
