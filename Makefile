@@ -48,9 +48,13 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks --json benchmarks/results.json
 
-# The shipped residual policy (agents/data/ppo_residual.zip) comes from this target.
+# The shipped residual policy (agents/data/ppo_residual.zip) comes from this target. The run
+# lives in runs/ppo_residual (checkpoints, progress.csv/.log, eval.csv, TensorBoard);
+# --resume continues it after an interruption (make train again).
 train: $(STAMP)
-	$(BIN)/stepstone train --algo ppo --mode residual --filter on --steps 60000 --seed 0 --envs 2 --repeat 10 --out agents/data --logs runs/ppo_residual
+	$(BIN)/stepstone train --algo ppo --mode residual --base hzd --filter on --steps 60000 --seed 0 --envs 2 --repeat 10 --out runs/ppo_residual --resume --quiet
+	$(BIN)/stepstone train-curves runs/ppo_residual --out runs/ppo_residual/curves.png
+	cp runs/ppo_residual/ppo_residual.zip runs/ppo_residual/ppo_residual.json agents/data/
 
 # Baseline vs learned on 100 seeded random episodes (the README's table).
 evaluate: $(STAMP)

@@ -25,6 +25,7 @@ from benchmarks.speed import (
     measure_vector_env_speed,
     measure_walker2d_speed,
 )
+from benchmarks.train import measure_train_speed
 from safety_filter.qp import available_backends
 from safety_filter.rabbit import io_map
 from safety_filter.wrapper import FilterConfig
@@ -261,6 +262,8 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["filter_us_per_tick_by_mode"] = {
         "invariant": results["filter_us_per_tick"],
         "pointwise": pointwise["filter_us_per_tick"]}
+    # Training through the filter, residual on the HZD agent, one env (PPO updates in).
+    results.update(measure_train_speed(rollouts=2 if quick else 3))
     _print(results)
     return results
 
