@@ -95,6 +95,10 @@ def train(out_dir: str | Path, config: TrainConfig | None = None, *, resume: boo
         config = TrainConfig(**fields)
     elif fields:
         raise ValueError(f"give a TrainConfig or its fields, not both: {sorted(fields)}")
+    # A 64x64 MLP gains nothing from intra-op threads, and they contend with the
+    # environments for the cores (measured: SAC updates 20x slower with 2 threads on a
+    # loaded 2-core machine).
+    torch.set_num_threads(1)
     run = RunDir(out_dir)
     checkpoint = _resume_point(run, config, resume)
     run.write_config(config)
