@@ -27,6 +27,7 @@ from agents.training.loading import PolicyFiles, load_agent
 from safety_filter.rabbit import RabbitUncertainty
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait
+from stepstone_gym.observation import DEFAULT_PREVIEW
 
 #: Spec -> the paper controller it names.
 HZD_SPECS = {"hzd": "robust", "hzd-nominal": "nominal"}
@@ -69,7 +70,8 @@ class RandomPolicy:
 def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None = None,
               backend: str | None = None, gait: Gait | None = None,
               library: Sequence[LibraryGait] | None = None,
-              bounds: str | None = None, compiled: bool = True) -> HZDAgent | GaitLibraryAgent:
+              bounds: str | None = None, compiled: bool = True,
+              preview: int = DEFAULT_PREVIEW) -> HZDAgent | GaitLibraryAgent:
     """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not.
 
     Args:
@@ -84,6 +86,8 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
             shipped calibration of the shipped gait when ``uncertainty`` is None).
         compiled: use the compiled controllers (:mod:`safety_filter.fastpath`, the same
             results) where the configuration has them.
+        preview: the environment's stone preview (the observations' length; the library
+            agent plans on the stones it shows).
     """
     bounds = bounds or ("calibrated" if uncertainty is not None else "certified")
     config = HZDConfig.paper(controller, backend, bounds)
@@ -92,11 +96,11 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
         if calibrated and uncertainty is None:
             uncertainty = RabbitUncertainty.load()
         return HZDAgent(config, uncertainty=uncertainty if calibrated else None, gait=gait,
-                        compiled=compiled)
+                        compiled=compiled, preview=preview)
     if calibrated and any(e.uncertainty is None for e in library):
         raise ValueError("a gait library with calibrated bounds needs them for every gait")
     entries = library if calibrated else [LibraryGait(e.gait, None) for e in library]
-    return GaitLibraryAgent(entries, config, compiled=compiled)
+    return GaitLibraryAgent(entries, config, compiled=compiled, preview=preview)
 
 
 def check_agent_spec(spec: str) -> None:
