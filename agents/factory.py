@@ -4,8 +4,15 @@ Specs (``stepstone evaluate --agents``, :func:`make_agent`):
 
 * ``"hzd"``: the paper's robust unified QP on the shipped gait (:class:`HZDAgent`);
 * ``"hzd-nominal"``: the same QP without the uncertainty bounds;
+* ``"hzd-library"``: the robust QP over the shipped gait library, switching gaits by
+  rollouts at step starts (:class:`GaitLibraryAgent`, certified bounds);
+  ``"hzd-library-nominal"``: the same without the uncertainty bounds;
 * ``"ppo"``: the shipped residual policy; ``"ppo:PATH"`` / ``"sac:PATH"``: a policy
-  saved by ``stepstone train`` (:class:`~agents.learned.LearnedAgent`);
+  saved by ``stepstone train`` (:class:`~agents.learned.LearnedAgent`), its residual
+  composed on the single-gait HZD agent it was trained with;
+* ``"ppo-residual-library"``, ``"ppo-residual-library:PATH"``,
+  ``"sac-residual-library:PATH"``: the same residual policy composed on the gait
+  library agent of the policy's HZD kind instead (residual policies only);
 * ``"random"``: uniformly random torques; ``"bang-bang"``: each joint at +-1, switching
   at random every 20-100 ms (:class:`RandomPolicy`; the safety filter's stress tests).
 
@@ -19,7 +26,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agents.gait_library import GaitLibraryAgent, LibraryGait
+from agents.gait_library import GaitLibraryAgent, LibraryGait, shipped_library
 from agents.hzd import HZDAgent, HZDConfig
 from agents.learned import LearnedAgent
 from agents.training.config import ALGOS
@@ -29,8 +36,14 @@ from stepstone_gym import robot
 from stepstone_gym.gait import Gait
 from stepstone_gym.stones import StoneSequence, paper_stones
 
-#: Spec -> the paper controller it names.
-HZD_SPECS = {"hzd": "robust", "hzd-nominal": "nominal"}
+#: Spec -> (the paper controller, the base: one gait or the gait library) it names.
+HZD_SPECS = {"hzd": ("robust", "single"), "hzd-nominal": ("nominal", "single"),
+             "hzd-library": ("robust", "library"),
+             "hzd-library-nominal": ("nominal", "library")}
+#: The bases a residual policy's torque is composed on.
+BASES = ("single", "library")
+#: A learned spec's algorithm with this suffix composes the residual on the library.
+LIBRARY_SUFFIX = "-residual-library"
 #: Spec -> the kind of :class:`RandomPolicy` it names.
 RANDOM_SPECS = {"random": "uniform", "bang-bang": "bang_bang"}
 
@@ -102,17 +115,62 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
     return GaitLibraryAgent(entries, stones or paper_stones(), config, compiled=compiled)
 
 
+def base_agent(controller: str, base: str,
+               stones: StoneSequence | None = None) -> HZDAgent | GaitLibraryAgent:
+    """The HZD agent of an HZD spec, or the base a residual policy is composed on.
+
+    Args:
+        controller: "robust" (certified bounds) or "nominal".
+        base: "single" (the shipped gait) or "library" (the shipped gait library).
+        stones: the episode's stone profiles the library plans on (default: the
+            paper's); unused by one gait.
+    """
+    if base not in BASES:
+        raise ValueError(f"base must be one of {BASES}, got {base!r}")
+    if base == "single":
+        return hzd_agent(controller)
+    return hzd_agent(controller, library=shipped_library(robust=False), stones=stones)
+
+
+def learned_spec(spec: str) -> tuple[str, str | None]:
+    """A learned spec's policy files spec (``"ppo[:PATH]"``) and its base override.
+
+    Returns:
+        (files spec for :func:`~agents.training.loading.read_policy`, "library" for a
+        ``-residual-library`` spec, else None: the base the policy was trained on).
+
+    Raises:
+        ValueError: when ``spec`` is not a learned spec.
+    """
+    name, sep, path = spec.partition(":")
+    base = None
+    if name.endswith(LIBRARY_SUFFIX):
+        name, base = name[: -len(LIBRARY_SUFFIX)], "library"
+    if name not in ALGOS:
+        raise ValueError(f"not a learned agent spec: {spec!r}")
+    return name + sep + path, base
+
+
+def is_learned(spec: str) -> bool:
+    """Whether ``spec`` names a learned policy (see the module docstring)."""
+    try:
+        learned_spec(spec)
+    except ValueError:
+        return False
+    return True
+
+
 def check_agent_spec(spec: str) -> None:
     """Raise ValueError unless ``spec`` names an agent (see the module docstring)."""
-    if (spec not in HZD_SPECS and spec not in RANDOM_SPECS
-            and spec.partition(":")[0] not in ALGOS):
+    if spec not in HZD_SPECS and spec not in RANDOM_SPECS and not is_learned(spec):
         raise ValueError(f"unknown agent {spec!r}: expected one of "
-                         f"{sorted(HZD_SPECS) + sorted(RANDOM_SPECS)}, 'ppo', 'ppo:PATH' or "
-                         "'sac:PATH'")
+                         f"{sorted(HZD_SPECS) + sorted(RANDOM_SPECS)}, 'ppo', 'ppo:PATH', "
+                         f"'sac:PATH' or 'ppo{LIBRARY_SUFFIX}[:PATH]'")
 
 
-def make_agent(spec: str, seed: int | None = None,
-               policy: PolicyFiles | None = None) -> HZDAgent | LearnedAgent | RandomPolicy:
+def make_agent(spec: str, seed: int | None = None, policy: PolicyFiles | None = None,
+               stones: StoneSequence | None = None
+               ) -> HZDAgent | GaitLibraryAgent | LearnedAgent | RandomPolicy:
     """The agent of a spec (see the module docstring).
 
     Args:
@@ -120,10 +178,22 @@ def make_agent(spec: str, seed: int | None = None,
         seed: seeds random policies.
         policy: a learned spec's files already read (:func:`read_policy`), so that a
             worker does not look for a path of its own.
+        stones: the episode's stone profiles, planned on by the library agents
+            (default: the paper's).
+
+    Raises:
+        ValueError: for an unknown spec, or a library base under a direct policy.
     """
     check_agent_spec(spec)
     if spec in HZD_SPECS:
-        return hzd_agent(HZD_SPECS[spec])
+        return base_agent(*HZD_SPECS[spec], stones)
     if spec in RANDOM_SPECS:
         return RandomPolicy(RANDOM_SPECS[spec], seed)
-    return load_agent(policy if policy is not None else spec)
+    files, base = learned_spec(spec)
+    agent = load_agent(policy if policy is not None else files)
+    if base is None:
+        return agent
+    if agent.config.mode != "residual":
+        raise ValueError(f"{spec!r}: a {agent.config.mode} policy has no base to compose on")
+    return LearnedAgent(agent.model, agent.config,
+                        base=base_agent(agent.config.hzd, base, stones))

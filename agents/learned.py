@@ -2,8 +2,9 @@
 
 :class:`LearnedAgent` holds a policy's output for ``repeat`` ticks (the policy acts at
 1 kHz / repeat, as under :class:`~agents.training.wrappers.ActionRepeat` in training)
-and, in residual mode, composes it with the HZD agent's torque of every tick
-(:func:`compose_residual`), so that evaluations run HZD and learned agents through the
+and, in residual mode, composes it with a base agent's torque of every tick
+(:func:`compose_residual`; the single-gait HZD agent it was trained with, or any agent
+with the same ``predict``, such as the gait library agent), so that evaluations run HZD and learned agents through the
 same loop. Loading a saved policy: :func:`agents.training.loading.load_agent`.
 
 torch and stable-baselines3 are not imported here: the agent takes any object with
@@ -43,18 +44,30 @@ class LearnedAgent:
     The policy runs every ``config.repeat`` ticks on that tick's observation and its
     output is held in between, as under :class:`ActionRepeat` in training; in residual
     mode each tick's torque is :func:`compose_residual` of the HZD agent's torque for
-    the current observation and the held output. It keeps per-episode state: pass
-    ``episode_start=True`` on an episode's first observation (or call :meth:`reset`).
+    the base agent for the current observation and the held output. It keeps
+    per-episode state: pass ``episode_start=True`` on an episode's first observation
+    (or call :meth:`reset`; a new agent per episode for a stateful base such as the
+    gait library).
 
     Args:
         model: the SB3 model (anything with ``predict(obs, deterministic=...)``).
         config: the training configuration (repeat, mode, residual scale, HZD kind).
+        base: the residual's base agent (``predict(obs) -> (action, state)``,
+            normalized torques); default ``HZDAgent.paper(config.hzd)``, the one the
+            policy was trained on. Residual mode only.
+
+    Raises:
+        ValueError: for a base under a direct-mode policy.
     """
 
-    def __init__(self, model: Any, config: TrainConfig) -> None:
+    def __init__(self, model: Any, config: TrainConfig, base: Any = None) -> None:
+        if base is not None and config.mode != "residual":
+            raise ValueError(f"a {config.mode} policy takes no base agent")
         self.model = model
         self.config = config
-        self.hzd = HZDAgent.paper(config.hzd) if config.mode == "residual" else None
+        if config.mode == "residual" and base is None:
+            base = HZDAgent.paper(config.hzd)
+        self.base = base
         self._held: np.ndarray | None = None
         self._age = 0
 
@@ -83,7 +96,7 @@ class LearnedAgent:
             self._held, _ = self.model.predict(obs, deterministic=deterministic)
             self._age = 0
         self._age += 1
-        if self.hzd is None:
+        if self.base is None:
             return np.clip(self._held, -1.0, 1.0).astype(np.float32), None
-        u_hzd, _ = self.hzd.predict(obs)
+        u_hzd, _ = self.base.predict(obs)
         return compose_residual(u_hzd, self._held, self.config.residual_scale), None
