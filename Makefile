@@ -52,10 +52,13 @@ bench: $(STAMP)
 train: $(STAMP)
 	$(BIN)/stepstone train --algo ppo --mode residual --filter on --steps 60000 --seed 0 --envs 2 --repeat 10 --out agents/data --logs runs/ppo_residual
 
-# Baseline vs learned on 100 seeded random episodes (the README's table).
+# Baselines (one gait, the gait library, nominal) vs the learned residual on either base,
+# on 100 seeded random episodes and on the paper's stones: the README's table is
+# runs/eval_random.md (the report: success by payload band with Wilson intervals, ...).
+EVAL_AGENTS := hzd,hzd-library,hzd-nominal,ppo,ppo-residual-library
 evaluate: $(STAMP)
-	$(BIN)/stepstone evaluate --agents hzd,hzd-nominal,ppo --filter on,off --scenario random --episodes 100 --payload-range 0:15 --seed 0 --workers 2 --json runs/eval_random.json --csv runs/eval_random.csv --plots runs/eval_random_plots
-	$(BIN)/stepstone evaluate --agents hzd,hzd-nominal,ppo --filter on,off --scenario paper --episodes 5 --payload-range 0:15 --seed 0 --workers 2 --json runs/eval_paper.json --csv runs/eval_paper.csv --plots runs/eval_paper_plots
+	$(BIN)/stepstone evaluate --agents $(EVAL_AGENTS) --filter on,off --scenario random --episodes 100 --payload-range 0:15 --seed 0 --workers 2 --json runs/eval_random.json --csv runs/eval_random.csv --markdown runs/eval_random.md --plots runs/eval_random_plots
+	$(BIN)/stepstone evaluate --agents $(EVAL_AGENTS) --filter on,off --scenario paper --episodes 10 --payload-range 0:15 --seed 0 --workers 2 --json runs/eval_paper.json --csv runs/eval_paper.csv --markdown runs/eval_paper.md --plots runs/eval_paper_plots
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache

@@ -4,8 +4,9 @@
 1 kHz / repeat, as under :class:`~agents.training.wrappers.ActionRepeat` in training)
 and, in residual mode, composes it with a base agent's torque of every tick
 (:func:`compose_residual`; the single-gait HZD agent it was trained with, or any agent
-with the same ``predict``, such as the gait library agent), so that evaluations run HZD and learned agents through the
-same loop. Loading a saved policy: :func:`agents.training.loading.load_agent`.
+with the same ``predict``, such as the gait library agent), so that evaluations run
+HZD and learned agents through the same loop. Loading a saved policy:
+:func:`agents.training.loading.load_agent`.
 
 torch and stable-baselines3 are not imported here: the agent takes any object with
 SB3's ``predict(obs, deterministic=...)``.

@@ -150,21 +150,51 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def policy_group(text: str) -> tuple[str, tuple[str, ...]]:
+    """``LABEL=SPEC,SPEC,...``: one learned agent trained with several seeds."""
+    from agents.factory import is_learned
+
+    label, sep, specs = text.partition("=")
+    members = tuple(m.strip() for m in specs.split(",") if m.strip())
+    if not sep or not label.strip() or len(members) < 2:
+        raise argparse.ArgumentTypeError(
+            f"expected LABEL=SPEC,SPEC,... with two or more specs, got {text!r}")
+    bad = [m for m in members if not is_learned(m)]
+    if bad:
+        raise argparse.ArgumentTypeError(
+            f"expected learned agent specs (ppo:PATH, ...), got {', '.join(bad)}")
+    return label.strip(), members
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    """Evaluate agents on the same seeded episodes; print and write the table."""
+    """Evaluate agents on the same seeded episodes; print and write the report."""
     from agents.experiments.evaluation import evaluate
     from agents.factory import check_agent_spec
 
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
     for spec in agents:
         check_agent_spec(spec)
+    groups = dict(args.policy_group or [])
     result = evaluate(agents, filter_modes=args.filter, payloads=args.payload_range,
                       episodes=args.episodes, scenario=args.scenario, seed=args.seed,
                       physics=args.physics, workers=args.workers, backend=args.backend,
                       address=args.address, max_seconds=args.max_seconds,
-                      n_stones=args.n_stones, progress=not args.quiet)
-    print(result.format_table())
-    print("(steps: stones landed on per episode; +- : 95 % Student-t half widths)")
+                      n_stones=args.n_stones, progress=not args.quiet, groups=groups)
+    print(result.format_table(report=args.report))
+    print("(stones: touchdowns per episode; success: 95 % Wilson score interval; "
+          "+- : 95 % Student-t half widths over episodes; KG columns: successes / "
+          "episodes per payload band)")
+    if result.groups:
+        print()
+        print(result.format_groups())
+        print("(IQM over seeds x payload bands, 95 % stratified bootstrap interval)")
+    if args.markdown:
+        md = Path(args.markdown)
+        md.parent.mkdir(parents=True, exist_ok=True)
+        tables = [result.format_table(markdown=True, report=args.report)]
+        tables += [result.format_groups(markdown=True)] if result.groups else []
+        md.write_text("\n\n".join(tables) + "\n")
+        print(f"wrote {md}")
     for path in ([result.write_json(args.json)] if args.json else []) + (
             [result.write_csv(args.csv)] if args.csv else []) + (
             result.plot(args.plots) if args.plots else []):
@@ -260,8 +290,18 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("evaluate", help="compare agents on the same seeded episodes",
                        formatter_class=Formatter)
     e.add_argument("--agents", default="hzd,hzd-nominal",
-                   help="comma-separated: hzd, hzd-nominal, random, bang-bang, ppo (the "
-                        "shipped policy), ppo:PATH, sac:PATH")
+                   help="comma-separated: hzd, hzd-nominal (one gait), hzd-library, "
+                        "hzd-library-nominal (the gait library), random, bang-bang, ppo "
+                        "(the shipped policy), ppo:PATH, sac:PATH, ppo-residual-library"
+                        "[:PATH] (the residual composed on the gait library)")
+    e.add_argument("--policy-group", type=policy_group, action="append", default=None,
+                   metavar="LABEL=SPEC,SPEC,...",
+                   help="one learned agent trained with several seeds (repeatable): each "
+                        "policy runs as an agent, and the report gives the IQM of their "
+                        "success with a stratified bootstrap interval")
+    e.add_argument("--report", choices=("compact", "full"), default="compact",
+                   help="compact: one row per configuration; full: every figure per "
+                        "configuration and payload band (the JSON/CSV always have all)")
     e.add_argument("--filter", type=choice_list(("on", "off")), default=("on", "off"),
                    metavar="on,off", help="with and/or without the safety filter")
     e.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
@@ -280,6 +320,8 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                    help="episode time limit, simulated s")
     e.add_argument("--json", default=None, help="write the table and the episodes here")
     e.add_argument("--csv", default=None, help="write the table here")
+    e.add_argument("--markdown", default=None,
+                   help="write the report's table (and the groups') as markdown here")
     e.add_argument("--plots", default=None, help="write the figures into this folder")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_evaluate)

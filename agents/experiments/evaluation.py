@@ -1,7 +1,7 @@
 """Compare agents, with and without the safety filter, on the same seeded episodes.
 
-Every (agent, filter) configuration runs the same episodes: episode ``i`` resets the
-environment with seed ``seeds[i]``, drawn from the master seed by
+Every (agent, filter, physics) configuration runs the same episodes: episode ``i``
+resets the environment with seed ``seeds[i]``, drawn from the master seed by
 ``numpy.random.SeedSequence(seed).generate_state(episodes)``, and the environment
 draws the payload, the stones and the reset noise from that seed alone, so that every
 agent meets the same stones with the same payload. Episodes run in parallel
@@ -9,75 +9,118 @@ agent meets the same stones with the same payload. Episodes run in parallel
 environment with a fresh agent, through :func:`agents.experiments.runner.run_episode` (the
 loop of ``stepstone walk`` and ``reproduce``).
 
-Per episode (all on the true robot, from the observation and ``info`` only):
+Per episode (all on the true robot, from the observation and ``info`` only; the
+success, landing and violation definitions are the environment's,
+:mod:`stepstone_gym.constraints`):
 
-* ``success``: the last stone was reached; ``steps_completed``: touchdowns;
-* ``landing_errors_m``: ``|l_s - c|`` per landing, the landing position ``l_s`` from
-  the window centre ``c`` at touchdown (``= half width - landing margin``);
-* ``violations_per_1000_ticks``: 1000 x the sum of ``info["cost"]`` (1 per tick with
-  any constraint violated: normal force, friction, torque, footstep) / ticks;
-* ``intervention_rate``: ticks where the filter changed the action / ticks (filter on);
-* ``cost_of_transport``: ``sum_k sum_j |u_jk qd_jk| dt / (m g d)``, with ``u_jk`` the
+* ``success``: ``info["success"]`` (the last stone reached); ``termination``:
+  ``"success"``, the environment's ``info["termination"]``, or ``"timeout"``;
+* ``steps_completed``: touchdowns (stones crossed);
+* ``landing_errors_m``: the foot-placement error ``|l_s - c|`` per landing, the landing
+  position ``l_s`` from the window centre ``c`` at touchdown (``= half width - landing
+  margin``); ``landing_margins_m``: ``info["landing_margin"]`` per landing (negative
+  outside), ``min_landing_margin_m`` their minimum;
+* ``min_barrier``: the minimum over the episode's ticks of ``min(h1, h2)``, the footstep
+  barriers of ``info["barriers"]`` (m, paper eq. 40; >= 0 inside the safe set);
+* ``violation_ticks``: the sum of ``info["cost"]`` (1 per tick with any constraint
+  violated: normal force, friction, torque, footstep), ``violations_per_1000_ticks``;
+* ``intervention_rate``: filter interventions per environment step (tick):
+  ticks where ``info["filter"]["intervened"]`` / ticks (filter on; None off);
+  ``certified_rate``, ``backup_rate`` likewise from ``info["filter"]``;
+* ``relaxed_ticks``: ticks whose applied QP needed slack (the filter's, else the HZD
+  agent's);
+* ``cost_of_transport``: ``sum_k sum_j |u_jk qd_jk| dt / (m g d)``, the absolute
+  mechanical work of the joints (negative work is not recovered), with ``u_jk`` the
   torque APPLIED at tick k on joint j (N m; after the filter), ``qd_jk`` the joint rate
-  at the start of the tick (rad/s), ``dt`` the control period (s), ``m`` the true mass
-  (robot + payload, kg), ``g = 9.81 m/s^2`` and ``d`` the hip's forward displacement
-  (m, the sum of the per-tick displacements behind ``reward_forward``); None when
-  ``d <= 0``. Negative joint work is not recovered;
-* ``speed_mps``: ``d`` / simulated time.
+  at the start of the tick as the observation gives it (rad/s), ``dt`` the control
+  period (s), ``m`` the true mass (robot + payload, kg), ``g = 9.81 m/s^2`` and ``d``
+  the hip's forward displacement (m, the sum of the per-tick displacements behind
+  ``reward_forward``); None when ``d <= 0``;
+* ``speed_mps``: ``d`` / simulated time; ``wall_s``: the episode's wall time;
+* ``difficulty`` (the environment config's, when it has one) and ``feasible``
+  (``info["feasible"]`` at reset or on the first tick, when the environment tags it):
+  None otherwise.
 
-The table gives, per configuration, the mean over episodes of each per-episode value
-(the per-episode mean landing error for ``landing_error_mean_m``; the max over all
-landings for ``landing_error_max_m``) and a 95 % confidence half width
-``t_{0.975, n-1} s / sqrt(n)`` (Student's t) over the n episodes that have the value.
+The report (:func:`summarize`) has one row per configuration (agent, filter, physics,
+scenario, and difficulty and feasibility when the records carry them) and payload band
+(``"all"`` and 0-5, 5-10, 10-15 kg: ``[lo, hi)``, the last band closed): episodes,
+successes with the 95 % Wilson score interval, termination counts, the mean of each
+per-episode value with its 95 % Student-t half width (:mod:`agents.experiments.stats`),
+the mean and max foot-placement error over all landings, and the minimum barrier and
+landing margins. For a learned agent trained with several seeds
+(:func:`evaluate`'s ``groups``), :func:`summarize_groups` aggregates the per-seed
+success rates by their interquartile mean with a stratified bootstrap interval
+(Agarwal et al. 2021: runs = the policies, tasks = the payload bands).
 """
 
 from __future__ import annotations
 
+import bisect
 import csv
 import json
 import math
 import time
 from collections import Counter
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
 from tqdm import tqdm
 
 from agents.envs import make_env
 from agents.experiments.parallel import BACKENDS, parallel_map
 from agents.experiments.runner import run_episode
+from agents.experiments.stats import (
+    iqm,
+    stratified_bootstrap_interval,
+    t_interval,
+    wilson_interval,
+)
 from agents.experiments.tables import format_table
-from agents.factory import check_agent_spec, make_agent
-from agents.training.config import ALGOS
-from agents.training.loading import PolicyFiles, load_agent, read_policy
+from agents.factory import check_agent_spec, is_learned, learned_spec, make_agent
+from agents.training.loading import PolicyFiles, read_policy
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.observation import JOINT_SLICE
 from stepstone_gym.validation import check_payload_range
 
 FILTER_MODES = ("on", "off")
-COT_FORMULA = "sum_k sum_j |u_jk * qd_jk| * dt / (m_true * g * hip_displacement)"
-# (key, table header, format): the per-configuration metrics, in table order.
+REPORTS = ("compact", "full")
+COT_FORMULA = ("sum_k sum_j |u_jk * qd_jk| * dt / (m_true * g * hip_displacement); "
+               "u applied torque, qd joint rates from the observation at the tick's start")
+#: Payload band edges, kg: bands [0, 5), [5, 10), [10, 15] (and "> 15" beyond).
+PAYLOAD_BANDS_KG = (0.0, 5.0, 10.0, 15.0)
+#: The band row over every payload.
+ALL_BANDS = "all"
+#: Record fields that make a configuration; the last two only when some record has them.
+CONFIG_KEYS = ("agent", "filter", "physics", "scenario", "difficulty", "feasible")
+_OPTIONAL_KEYS = ("difficulty", "feasible")
+#: (key, table header, format): the per-episode values averaged with a Student-t
+#: interval, in table order.
 METRICS = (
-    ("success_rate", "success", ".2f"),
-    ("steps_completed", "steps", ".2f"),
-    ("landing_error_mean_m", "land err mean m", ".4f"),
-    ("landing_error_max_m", "land err max m", ".4f"),
+    ("steps_completed", "stones", ".2f"),
     ("violation_ticks", "viol ticks", ".2f"),
     ("violations_per_1000_ticks", "viol/1000 ticks", ".2f"),
-    ("intervention_rate", "interv rate", ".3f"),
+    ("intervention_rate", "interv/tick", ".3f"),
     ("certified_rate", "certified", ".4f"),
     ("backup_rate", "backup", ".3f"),
     ("relaxed_ticks", "relaxed", ".2f"),
     ("cost_of_transport", "CoT", ".3f"),
     ("speed_mps", "speed m/s", ".3f"),
+    ("wall_s", "wall s", ".2f"),
 )
-# Per-episode value behind each metric (the max is over all landings, not a mean).
-_EPISODE_VALUE = {"success_rate": "success", "landing_error_max_m": "landing_error_max_m"}
+#: The compact table's metrics (the full table and the JSON/CSV have all).
+COMPACT_METRICS = ("steps_completed", "violation_ticks", "intervention_rate",
+                   "relaxed_ticks", "cost_of_transport")
+#: (key, header, format) of the landing and barrier columns (no interval).
+LANDING_COLUMNS = (
+    ("landing_error_mean_m", "land err mean m", ".4f"),
+    ("landing_error_max_m", "land err max m", ".4f"),
+    ("min_landing_margin_m", "min land margin m", ".4f"),
+    ("min_barrier", "min barrier", ".4f"),
+)
 
 
 @dataclass(frozen=True)
@@ -94,6 +137,8 @@ class EpisodeTask:
         n_stones: stones per episode.
         max_seconds: episode time limit, simulated s.
         policy: a learned agent's files, read by the driver (workers read no paths).
+        difficulty: the environment's scenario difficulty (None: the env's default;
+            passed only when given).
     """
 
     agent: str
@@ -106,6 +151,7 @@ class EpisodeTask:
     n_stones: int
     max_seconds: float
     policy: PolicyFiles | None = None
+    difficulty: str | None = None
 
     def __post_init__(self) -> None:
         check_agent_spec(self.agent)
@@ -123,18 +169,30 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
 
 def run_task(task: EpisodeTask) -> dict[str, Any]:
     """Run one episode and return its record (see the module docstring)."""
+    env_kwargs = {} if task.difficulty is None else {"difficulty": task.difficulty}
     env = make_env(task.physics, scenario=task.scenario, payload_range=task.payload_range,
                    n_stones=task.n_stones, max_seconds=task.max_seconds,
-                   filter_on=task.filter_on)
-    agent = make_agent(task.agent, seed=task.seed, policy=task.policy)
+                   filter_on=task.filter_on, **env_kwargs)
     base = env.unwrapped
+    # STONES-PREVIEW: the library agents plan on the episode's stone profiles, drawn at
+    # reset; a reset with the episode's seed draws the stones run_episode's own reset
+    # (same seed) meets. Drop this reset and the ``stones`` argument once the library
+    # reads the previewed stones from the observation.
+    _, reset_info = env.reset(seed=task.seed)
+    agent = make_agent(task.agent, seed=task.seed, policy=task.policy, stones=base.stones)
     forward_weight = base.weights["forward_reward_weight"]
-    totals = {"cost": 0.0, "distance": 0.0, "interventions": 0, "backup": 0}
+    totals = {"cost": 0.0, "distance": 0.0, "interventions": 0, "backup": 0,
+              "barrier": math.inf}
+    first: dict[str, Any] = {"feasible": reset_info.get("feasible")}
     breakdown: dict[str, float] = {}
 
     def on_tick(info: dict[str, Any]) -> None:
+        if first["feasible"] is None:
+            first["feasible"] = info.get("feasible")
         totals["cost"] += info["cost"]
         totals["distance"] += info["reward_forward"] / forward_weight
+        totals["barrier"] = min(totals["barrier"], info["barriers"]["h1"],
+                                info["barriers"]["h2"])
         for key, value in info["cost_breakdown"].items():
             breakdown[key] = breakdown.get(key, 0.0) + value
         if task.filter_on:
@@ -153,25 +211,32 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
     for td in log.touchdowns:
         l_min, l_max = log.windows[log.step_index == td.index][-1]
         errors.append(float(0.5 * (l_max - l_min) - td.margin))
+    filtered = task.filter_on and ticks > 0
     return {
         "agent": task.agent, "filter": "on" if task.filter_on else "off",
-        "physics": task.physics, "episode": task.episode, "seed": task.seed,
+        "physics": task.physics, "scenario": task.scenario,
+        "difficulty": getattr(base.config, "difficulty", None),
+        "feasible": None if first["feasible"] is None else bool(first["feasible"]),
+        "episode": task.episode, "seed": task.seed,
         "payload_kg": float(base.payload_kg),
         "start_window_m": [float(v) for v in log.windows[0]] if ticks else None,
         "success": bool(log.success),
-        "termination": log.termination or (None if log.success else "timeout"),
+        "termination": "success" if log.success else (log.termination or "timeout"),
         "steps_completed": len(log.touchdowns), "ticks": ticks, "sim_time_s": ticks * dt,
         "distance_m": distance, "speed_mps": distance / (ticks * dt) if ticks else 0.0,
         "violation_ticks": totals["cost"],
         "violations_per_1000_ticks": 1000.0 * totals["cost"] / ticks if ticks else 0.0,
         "cost_breakdown_ticks": breakdown,
         "filter_interventions": totals["interventions"] if task.filter_on else None,
-        "intervention_rate": totals["interventions"] / ticks if task.filter_on and ticks
-        else None,
-        "certified_rate": float(log.certified.mean()) if task.filter_on and ticks else None,
-        "backup_rate": totals["backup"] / ticks if task.filter_on and ticks else None,
+        "intervention_rate": totals["interventions"] / ticks if filtered else None,
+        "certified_rate": float(log.certified.mean()) if filtered else None,
+        "backup_rate": totals["backup"] / ticks if filtered else None,
         "relaxed_ticks": int(log.relaxed.sum()),
         "max_slack": log.slack_summary(),
+        "min_barrier": totals["barrier"] if ticks else None,
+        "landing_margins_m": [float(td.margin) for td in log.touchdowns],
+        "min_landing_margin_m": min((float(td.margin) for td in log.touchdowns),
+                                    default=None),
         "energy_J": energy,
         "cost_of_transport": energy / (log.mass * GRAVITY * distance) if distance > 0 else None,
         "landing_errors_m": errors,
@@ -187,124 +252,342 @@ def short_name(spec: str) -> str:
     return f"{algo}:{Path(path).name}" if sep else spec
 
 
-def _ci95(values: Sequence[float]) -> float | None:
-    """Half width ``t_{0.975, n-1} s / sqrt(n)`` of the 95 % Student-t interval."""
-    if len(values) < 2:
-        return None
-    n = len(values)
-    return float(stats.t.ppf(0.975, n - 1) * np.std(values, ddof=1) / math.sqrt(n))
+def payload_band(payload_kg: float, edges: Sequence[float] = PAYLOAD_BANDS_KG) -> str:
+    """The band label of a payload: ``"lo-hi"`` for ``[lo, hi)`` (the last band closed).
+
+    Args:
+        payload_kg: the payload, kg.
+        edges: increasing band edges, kg.
+    """
+    if payload_kg < edges[0]:
+        return f"< {edges[0]:g}"
+    if payload_kg > edges[-1]:
+        return f"> {edges[-1]:g}"
+    i = min(bisect.bisect_right(edges, payload_kg), len(edges) - 1)
+    return f"{edges[i - 1]:g}-{edges[i]:g}"
 
 
-def _config(record: dict[str, Any]) -> tuple[str, str, str]:
-    """The configuration of an episode record: (agent, filter, physics)."""
-    return record["agent"], record["filter"], record.get("physics", "hybrid")
+def _band_labels(records: Sequence[dict[str, Any]]) -> list[str]:
+    """The bands the records fall in, in payload order."""
+    return sorted({payload_band(r["payload_kg"]) for r in records},
+                  key=lambda b: min(r["payload_kg"] for r in records
+                                    if payload_band(r["payload_kg"]) == b))
+
+
+def config_keys(records: Sequence[dict[str, Any]]) -> tuple[str, ...]:
+    """The configuration fields of these records: difficulty, feasible only when present."""
+    return tuple(k for k in CONFIG_KEYS if k not in _OPTIONAL_KEYS
+                 or any(r.get(k) is not None for r in records))
+
+
+def _config(record: dict[str, Any], keys: Sequence[str]) -> tuple[Any, ...]:
+    """The configuration of an episode record."""
+    return tuple(record.get(k) for k in keys)
+
+
+def _stats(eps: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """A report row's figures over some episodes (see the module docstring)."""
+    n = len(eps)
+    k = sum(bool(r["success"]) for r in eps)
+    row: dict[str, Any] = {
+        "episodes": n, "successes": k, "success_rate": k / n,
+        "success_ci95": list(wilson_interval(k, n)),
+        "terminations": dict(Counter(r["termination"] for r in eps)),
+    }
+    for key, _, _ in METRICS:
+        values = [float(r[key]) for r in eps if r.get(key) is not None]
+        row[key] = float(np.mean(values)) if values else None
+        row[f"{key}_ci95"] = t_interval(values)
+    errors = [e for r in eps for e in r["landing_errors_m"]]
+    row["landings"] = len(errors)
+    row["landing_error_mean_m"] = float(np.mean(errors)) if errors else None
+    row["landing_error_max_m"] = max(errors) if errors else None
+    for key in ("min_landing_margin_m", "min_barrier"):
+        values = [r[key] for r in eps if r.get(key) is not None]
+        row[key] = min(values) if values else None
+    return row
 
 
 def summarize(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per-(agent, filter, physics) rows: each metric's mean over episodes and its 95 % CI."""
-    configs = list(dict.fromkeys(_config(r) for r in records))
+    """Report rows: per configuration, one row over all payloads and one per band.
+
+    Args:
+        records: episode records (:func:`run_task`).
+
+    Returns:
+        Rows in configuration order, each with the configuration fields
+        (:func:`config_keys`), ``payload_band`` and the figures of the module docstring.
+    """
+    keys = config_keys(records)
     rows = []
-    for agent, mode, physics in configs:
-        eps = [r for r in records if _config(r) == (agent, mode, physics)]
-        row: dict[str, Any] = {"agent": agent, "filter": mode, "physics": physics,
-                               "episodes": len(eps),
-                               "terminations": dict(Counter(r["termination"] or "success"
-                                                            for r in eps))}
-        for key, _, _ in METRICS:
-            field = _EPISODE_VALUE.get(key, key)
-            values = [float(r[field]) for r in eps if r[field] is not None]
-            if key == "landing_error_max_m":
-                row[key] = max(values) if values else None
-            else:
-                row[key] = float(np.mean(values)) if values else None
-            row[f"{key}_ci95"] = _ci95(values)
-        rows.append(row)
+    for config in dict.fromkeys(_config(r, keys) for r in records):
+        eps = [r for r in records if _config(r, keys) == config]
+        for band in (ALL_BANDS, *_band_labels(eps)):
+            sel = eps if band == ALL_BANDS else [r for r in eps
+                                                 if payload_band(r["payload_kg"]) == band]
+            rows.append({**dict(zip(keys, config, strict=True)), "payload_band": band,
+                         **_stats(sel)})
     return rows
+
+
+def summarize_groups(records: Sequence[dict[str, Any]], groups: Mapping[str, Sequence[str]],
+                     n_boot: int = 2000, seed: int = 0) -> list[dict[str, Any]]:
+    """Per-seed success of agents trained with several seeds: IQM and its interval.
+
+    For each group and configuration (filter, physics, scenario[, difficulty,
+    feasible]), the score matrix holds each member policy's (run's) success rate per
+    payload band (task); the row gives the per-seed success rates over all bands,
+    their mean, the IQM of the matrix and its 95 % stratified bootstrap interval
+    (:func:`~agents.experiments.stats.stratified_bootstrap_interval`, ``seed``).
+
+    Args:
+        records: episode records.
+        groups: label -> the member agent specs (one per training seed).
+        n_boot: bootstrap resamples.
+        seed: seeds the bootstrap.
+    """
+    keys = config_keys(records)[1:]  # the agent is the group's member
+    rows = []
+    for label, members in groups.items():
+        mine = [r for r in records if r["agent"] in members]
+        bands = _band_labels(mine)
+        for config in dict.fromkeys(_config(r, keys) for r in mine):
+            eps = [r for r in mine if _config(r, keys) == config]
+            scores = np.array([[np.mean([r["success"] for r in eps if r["agent"] == m
+                                         and payload_band(r["payload_kg"]) == b] or [np.nan])
+                                for b in bands] for m in members])
+            scores = scores[:, ~np.isnan(scores).any(axis=0)]
+            per_seed = [float(np.mean([r["success"] for r in eps if r["agent"] == m]))
+                        for m in members]
+            rows.append({"group": label, **dict(zip(keys, config, strict=True)),
+                         "seeds": len(members), "members": list(members),
+                         "tasks": bands, "per_seed_success": per_seed,
+                         "mean_success": float(np.mean(per_seed)),
+                         "iqm_success": iqm(scores),
+                         "iqm_ci95": list(stratified_bootstrap_interval(
+                             scores, iqm, n_boot=n_boot, seed=seed))})
+    return rows
+
+
+def _interval(lo_hi: Sequence[float], fmt: str = ".2f") -> str:
+    return f"[{lo_hi[0]:{fmt}}, {lo_hi[1]:{fmt}}]"
+
+
+def _mean_cell(row: dict[str, Any], key: str, fmt: str) -> str | None:
+    mean, half = row[key], row[f"{key}_ci95"]
+    if mean is None:
+        return None
+    return format(mean, fmt) + ("" if half is None else f"±{half:{fmt}}")
 
 
 @dataclass(frozen=True)
 class Evaluation:
-    """An evaluation's settings, per-episode records and table.
+    """An evaluation's settings, per-episode records and report.
 
     Attributes:
         settings: the arguments, the episode seeds, the CoT formula and the wall time.
         records: one dict per episode (see the module docstring), in configuration
             then episode order.
-        table: one row per (agent, filter) (:func:`summarize`).
+        table: one row per configuration and payload band (:func:`summarize`).
+        groups: one row per seed group and configuration (:func:`summarize_groups`).
     """
 
     settings: dict[str, Any]
     records: tuple[dict[str, Any], ...]
     table: tuple[dict[str, Any], ...]
+    groups: tuple[dict[str, Any], ...] = field(default=())
 
-    def format_table(self, markdown: bool = False) -> str:
-        """The table as fixed-width text (or markdown), with the 95 % half widths.
+    def _config_columns(self) -> list[tuple[str, str, str]]:
+        keys = config_keys(self.records)
+        return [(k, k, "s") for k in keys]
 
-        "steps" is the mean number of stones landed on per episode.
+    def _config_cells(self, row: dict[str, Any]) -> dict[str, Any]:
+        cells = {k: str(row[k]) for k in config_keys(self.records)}
+        cells["agent"] = short_name(row["agent"])
+        return cells
+
+    def format_table(self, markdown: bool = False, report: str = "compact") -> str:
+        """The report as fixed-width text (or markdown).
+
+        Args:
+            markdown: a markdown table.
+            report: "compact": one row per configuration, success with its Wilson
+                interval and per payload band (successes / episodes), the main means
+                with their t half widths; "full": one row per configuration and band,
+                every figure.
         """
+        if report not in REPORTS:
+            raise ValueError(f"report must be one of {REPORTS}, got {report!r}")
+        config = self._config_columns()
+        if report == "full":
+            return self._full_table(config, markdown)
+        bands = list(dict.fromkeys(r["payload_band"] for r in self.table
+                                   if r["payload_band"] != ALL_BANDS))
+        metrics = [m for m in METRICS if m[0] in COMPACT_METRICS]
+        rows = []
+        for row in (r for r in self.table if r["payload_band"] == ALL_BANDS):
+            cells = {**self._config_cells(row), "episodes": row["episodes"],
+                     "success": f"{row['success_rate']:.2f} "
+                                + _interval(row["success_ci95"])}
+            for band in bands:
+                (b,) = [r for r in self.table if r["payload_band"] == band
+                        and _config(r, [c for c, _, _ in config]) == _config(
+                            row, [c for c, _, _ in config])] or [None]
+                cells[band] = None if b is None else f"{b['successes']}/{b['episodes']}"
+            for key, _, fmt in metrics:
+                cells[key] = _mean_cell(row, key, fmt)
+            for key, _, fmt in LANDING_COLUMNS:
+                cells[key] = None if row[key] is None else format(row[key], fmt)
+            rows.append(cells)
+        columns = [*config, ("episodes", "n", "d"), ("success", "success [95% Wilson]", "s"),
+                   *((b, f"{b} kg", "s") for b in bands),
+                   *((k, h, "s") for k, h, _ in metrics),
+                   *((k, h, "s") for k, h, _ in LANDING_COLUMNS[:1] + LANDING_COLUMNS[2:])]
+        return format_table(rows, columns, markdown)
+
+    def _full_table(self, config: list[tuple[str, str, str]], markdown: bool) -> str:
         rows = []
         for row in self.table:
-            cells = {"agent": short_name(row["agent"]), "filter": row["filter"],
-                     "physics": row.get("physics", "hybrid"), "episodes": row["episodes"]}
+            cells = {**self._config_cells(row), "payload_band": row["payload_band"],
+                     "episodes": row["episodes"],
+                     "success": f"{row['successes']} ({row['success_rate']:.2f}) "
+                                + _interval(row["success_ci95"]),
+                     "terminations": " ".join(f"{k}:{v}" for k, v in
+                                              sorted(row["terminations"].items()))}
             for key, _, fmt in METRICS:
-                mean, half = row[key], row[f"{key}_ci95"]
-                cells[key] = None if mean is None else (
-                    format(mean, fmt) + ("" if half is None or key == "landing_error_max_m"
-                                         else f"±{half:{fmt}}"))
+                cells[key] = _mean_cell(row, key, fmt)
+            for key, _, fmt in LANDING_COLUMNS:
+                cells[key] = None if row[key] is None else format(row[key], fmt)
             rows.append(cells)
-        columns = [("agent", "agent", "s"), ("filter", "filter", "s"),
-                   ("physics", "physics", "s"), ("episodes", "n", "d"),
-                   *((key, header, "s") for key, header, _ in METRICS)]
+        columns = [*config, ("payload_band", "payload kg", "s"), ("episodes", "n", "d"),
+                   ("success", "success [95% Wilson]", "s"),
+                   ("terminations", "terminations", "s"),
+                   *((k, h, "s") for k, h, _ in METRICS),
+                   *((k, h, "s") for k, h, _ in LANDING_COLUMNS)]
+        return format_table(rows, columns, markdown)
+
+    def format_groups(self, markdown: bool = False) -> str:
+        """The seed groups' table: per-seed success, mean, IQM and its interval."""
+        keys = [k for k in config_keys(self.records) if k != "agent"]
+        rows = [{**{k: str(g[k]) for k in keys}, "group": g["group"], "seeds": g["seeds"],
+                 "per_seed": " ".join(f"{v:.2f}" for v in g["per_seed_success"]),
+                 "mean": g["mean_success"],
+                 "iqm": f"{g['iqm_success']:.2f} " + _interval(g["iqm_ci95"])}
+                for g in self.groups]
+        columns = [("group", "group", "s"), *((k, k, "s") for k in keys),
+                   ("seeds", "seeds", "d"), ("per_seed", "success per seed", "s"),
+                   ("mean", "mean", ".2f"), ("iqm", "IQM [95% strat. bootstrap]", "s")]
         return format_table(rows, columns, markdown)
 
     def write_json(self, path: str | Path) -> Path:
-        """Write settings, table and records as JSON; return the path."""
+        """Write settings, table, groups and records as JSON; return the path."""
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_text(json.dumps(asdict(self), indent=2) + "\n")
         return p
 
+    @classmethod
+    def read_json(cls, path: str | Path) -> Evaluation:
+        """An evaluation written by :meth:`write_json`, its report recomputed.
+
+        The table and groups are recomputed from the records with this version's
+        :func:`summarize` (the records are what was measured).
+        """
+        data = json.loads(Path(path).read_text())
+        records = tuple(data["records"])
+        groups = data["settings"].get("groups") or {}
+        return cls(settings=data["settings"], records=records,
+                   table=tuple(summarize(records)),
+                   groups=tuple(summarize_groups(records, groups,
+                                                 seed=data["settings"]["seed"])))
+
     def write_csv(self, path: str | Path) -> Path:
-        """Write the table as CSV (one row per configuration); return the path."""
+        """Write the table as CSV (one row per configuration and band); return the path.
+
+        Intervals become ``KEY_low`` / ``KEY_high`` columns, the termination counts a
+        JSON object.
+        """
+        flat = []
+        for row in self.table:
+            out: dict[str, Any] = {}
+            for key, value in row.items():
+                if isinstance(value, dict):
+                    out[key] = json.dumps(value, sort_keys=True)
+                elif isinstance(value, list):
+                    out[f"{key}_low"], out[f"{key}_high"] = value
+                else:
+                    out[key] = value
+            flat.append(out)
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         with p.open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=list(self.table[0]))
+            writer = csv.DictWriter(fh, fieldnames=list(dict.fromkeys(
+                k for row in flat for k in row)))
             writer.writeheader()
-            writer.writerows(self.table)
+            writer.writerows(flat)
         return p
 
     def plot(self, out_dir: str | Path) -> list[Path]:
-        """Bar charts with 95 % CIs per metric and landing error vs payload; return paths."""
+        """Bar charts with 95 % intervals, success by payload band, landing error vs payload.
+
+        Returns:
+            The paths: ``bar_success_rate.png``, ``bar_KEY.png`` per metric of
+            :data:`METRICS`, ``success_by_payload_band.png``,
+            ``landing_error_vs_payload.png``.
+        """
         from matplotlib.figure import Figure
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        labels = [f"{short_name(r['agent'])}\nfilter {r['filter']}\n{r['physics']}"
-                  for r in self.table]
+        keys = [c for c, _, _ in self._config_columns()]
+        overall = [r for r in self.table if r["payload_band"] == ALL_BANDS]
+        labels = ["\n".join(self._config_cells(r).values()) for r in overall]
+        x = np.arange(len(labels))
         paths = []
-        for key, header, _ in METRICS:
-            means = [np.nan if r[key] is None else r[key] for r in self.table]
-            errs = [0.0 if r[f"{key}_ci95"] is None or key == "landing_error_max_m"
-                    else r[f"{key}_ci95"] for r in self.table]
+
+        def bar(name: str, means: list[float], errs: Any, ylabel: str, title: str) -> None:
             fig = Figure(figsize=(1.6 * len(labels) + 2.0, 3.6))
             ax = fig.subplots()
-            ax.bar(range(len(labels)), means, yerr=errs, capsize=4, color="tab:blue")
-            ax.set_xticks(range(len(labels)), labels, fontsize=8)
-            ci = "" if key == "landing_error_max_m" else " (mean, 95 % CI)"
-            ax.set(ylabel=header, title=f"{header}{ci}")
+            ax.bar(x, means, yerr=errs, capsize=4, color="tab:blue")
+            ax.set_xticks(x, labels, fontsize=8)
+            ax.set(ylabel=ylabel, title=title)
             fig.tight_layout()
-            paths.append(out / f"bar_{key}.png")
+            paths.append(out / name)
             fig.savefig(paths[-1], dpi=110)
+
+        rates = [r["success_rate"] for r in overall]
+        bar("bar_success_rate.png", rates,
+            [[p - r["success_ci95"][0] for p, r in zip(rates, overall, strict=True)],
+             [r["success_ci95"][1] - p for p, r in zip(rates, overall, strict=True)]],
+            "success", "success rate (95 % Wilson interval)")
+        for key, header, _ in METRICS:
+            bar(f"bar_{key}.png", [np.nan if r[key] is None else r[key] for r in overall],
+                [r[f"{key}_ci95"] or 0.0 for r in overall], header,
+                f"{header} (mean, 95 % t interval)")
+        bands = list(dict.fromkeys(r["payload_band"] for r in self.table
+                                   if r["payload_band"] != ALL_BANDS))
+        fig = Figure(figsize=(1.6 * len(labels) + 3.0, 3.8))
+        ax = fig.subplots()
+        width = 0.8 / max(1, len(bands))
+        for j, band in enumerate(bands):
+            rows = [next((b for b in self.table if b["payload_band"] == band
+                          and _config(b, keys) == _config(r, keys)), None) for r in overall]
+            ax.bar(x + (j - 0.5 * (len(bands) - 1)) * width,
+                   [np.nan if b is None else b["success_rate"] for b in rows], width,
+                   label=f"{band} kg")
+        ax.set_xticks(x, labels, fontsize=8)
+        ax.set(ylabel="success", title="success rate by payload band")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        paths.append(out / "success_by_payload_band.png")
+        fig.savefig(paths[-1], dpi=110)
         fig = Figure(figsize=(7.0, 4.2))
         ax = fig.subplots()
-        for row in self.table:
-            eps = [r for r in self.records if _config(r) == _config(row)]
-            x = [r["payload_kg"] for r in eps for _ in r["landing_errors_m"]]
-            y = [e for r in eps for e in r["landing_errors_m"]]
-            ax.scatter(x, y, s=10, alpha=0.6,
-                       label=f"{short_name(row['agent'])} filter {row['filter']} "
-                             f"{row['physics']}")
+        for row, label in zip(overall, labels, strict=True):
+            eps = [r for r in self.records if _config(r, keys) == _config(row, keys)]
+            ax.scatter([r["payload_kg"] for r in eps for _ in r["landing_errors_m"]],
+                       [e for r in eps for e in r["landing_errors_m"]], s=10, alpha=0.6,
+                       label=label.replace("\n", " "))
         half = max((0.5 * (r["start_window_m"][1] - r["start_window_m"][0])
                     for r in self.records if r["start_window_m"]), default=None)
         if half is not None:  # inside the window: below the stones' half width
@@ -333,17 +616,21 @@ def evaluate(
     n_stones: int = 10,
     max_seconds: float = 20.0,
     progress: bool = True,
+    groups: Mapping[str, Sequence[str]] | None = None,
+    difficulty: str | None = None,
 ) -> Evaluation:
     """Run every agent with every filter mode on the same seeded episodes.
 
     Args:
-        agents: agent specs: "hzd" (robust), "hzd-nominal", "ppo" (the shipped policy),
-            "ppo:PATH", "sac:PATH".
+        agents: agent specs (:mod:`agents.factory`): "hzd" (robust, one gait),
+            "hzd-nominal", "hzd-library", "hzd-library-nominal", "random", "bang-bang",
+            "ppo" (the shipped policy), "ppo:PATH", "sac:PATH", "ppo-residual-library"
+            [":PATH"] (the residual on the gait library).
         filter_modes: "on" and/or "off".
         payloads: payload mass range, kg, sampled per episode.
         episodes: episodes per configuration.
         scenario: "random", "paper" or "static".
-        seed: master seed of the episode seeds.
+        seed: master seed of the episode seeds (and of the groups' bootstrap).
         physics: "hybrid" and/or "mujoco" (one name or a sequence).
         workers: parallel episodes (1: in this process).
         backend: "local" (process pool) or "ray" (``ray.init(address)``; a local Ray
@@ -352,10 +639,20 @@ def evaluate(
         n_stones: stones per episode (at most 10 for "paper").
         max_seconds: episode time limit, simulated s.
         progress: show a progress bar over the episodes.
+        groups: label -> learned agent specs of one agent trained with several seeds;
+            each member runs as an agent of its own (added to ``agents``), and the
+            report aggregates them (:func:`summarize_groups`).
+        difficulty: the environment's scenario difficulty (None: the env's default).
 
     Returns:
-        The settings, the per-episode records and the table.
+        The settings, the per-episode records, the table and the groups.
     """
+    groups = {label: list(members) for label, members in (groups or {}).items()}
+    for label, members in groups.items():
+        if len(members) < 2 or not all(is_learned(m) for m in members):
+            raise ValueError(f"group {label!r} needs two or more learned agent specs, "
+                             f"got {members}")
+    agents = list(dict.fromkeys([*agents, *(m for ms in groups.values() for m in ms)]))
     if not agents:
         raise ValueError("give at least one agent")
     for mode in filter_modes:
@@ -368,16 +665,16 @@ def evaluate(
     policies = {}
     for spec in agents:  # fail here, not in a worker: a missing file or package
         check_agent_spec(spec)
-        if spec.partition(":")[0] in ALGOS:
-            policies[spec] = read_policy(spec)
-            load_agent(policies[spec])
+        if is_learned(spec):
+            policies[spec] = read_policy(learned_spec(spec)[0])
+            make_agent(spec, policy=policies[spec])
     seeds = episode_seeds(seed, episodes)
     physics = (physics,) if isinstance(physics, str) else tuple(physics)
     configs = [(a, m, ph) for ph in physics for a in agents for m in filter_modes]
     tasks = [EpisodeTask(agent=a, filter_on=m == "on", episode=i, seed=s, scenario=scenario,
                          physics=ph, payload_range=(float(payloads[0]), float(payloads[1])),
                          n_stones=n_stones, max_seconds=float(max_seconds),
-                         policy=policies.get(a))
+                         policy=policies.get(a), difficulty=difficulty)
              for i, s in enumerate(seeds) for a, m, ph in configs]
     start = time.perf_counter()
     results = parallel_map(run_task, tasks, workers, backend, address)
@@ -387,12 +684,18 @@ def evaluate(
             records.append(record)
             bar.update(1)
     order = {c: k for k, c in enumerate(configs)}
-    records.sort(key=lambda r: (order[_config(r)], r["episode"]))
+    records.sort(key=lambda r: (order[r["agent"], r["filter"], r["physics"]], r["episode"]))
     settings = {
-        "agents": list(agents), "filter_modes": list(filter_modes),
+        "agents": agents, "filter_modes": list(filter_modes),
         "payload_range_kg": list(payloads), "episodes": episodes, "scenario": scenario,
-        "seed": seed, "episode_seeds": seeds, "physics": list(physics), "n_stones": n_stones,
-        "max_seconds": max_seconds, "workers": workers, "backend": backend,
-        "cost_of_transport": COT_FORMULA, "wall_s": time.perf_counter() - start,
+        "difficulty": difficulty, "seed": seed, "episode_seeds": seeds,
+        "physics": list(physics), "n_stones": n_stones, "max_seconds": max_seconds,
+        "workers": workers, "backend": backend, "groups": groups,
+        "cost_of_transport": COT_FORMULA,
+        "intervals": "success: Wilson score; means: Student-t; group IQM: stratified "
+                     "bootstrap over seeds within payload bands (percentile)",
+        "wall_s": time.perf_counter() - start,
     }
-    return Evaluation(settings=settings, records=tuple(records), table=tuple(summarize(records)))
+    return Evaluation(settings=settings, records=tuple(records),
+                      table=tuple(summarize(records)),
+                      groups=tuple(summarize_groups(records, groups, seed=seed)))

@@ -1,20 +1,45 @@
-"""Agent evaluation: same seeded episodes for every agent, outputs, local and Ray backends."""
+"""Agent evaluation: same seeded episodes for every agent, the report, outputs, backends."""
 
 import csv
 import json
 
+import numpy as np
 import pytest
 
-from agents.cli import main
-from agents.experiments.evaluation import METRICS, episode_seeds, evaluate, summarize
+from agents.cli import build_parser, main
+from agents.experiments.evaluation import (
+    ALL_BANDS,
+    LANDING_COLUMNS,
+    METRICS,
+    Evaluation,
+    episode_seeds,
+    evaluate,
+    payload_band,
+    summarize,
+    summarize_groups,
+)
+from agents.experiments.stats import iqm, t_interval, wilson_interval
+from agents.factory import learned_spec, make_agent
+from agents.gait_library import GaitLibraryAgent
+from agents.hzd import HZDAgent
 
 EPISODE_KEYS = ("seed", "payload_kg", "start_window_m")
+ROW_KEYS = ("episodes", "successes", "success_rate", "success_ci95", "terminations",
+            "landings", *(k for k, _, _ in LANDING_COLUMNS),
+            *(k for k, _, _ in METRICS), *(f"{k}_ci95" for k, _, _ in METRICS))
 
 
 @pytest.fixture(scope="module")
 def result():
     return evaluate(["hzd", "hzd-nominal"], filter_modes=("on", "off"), episodes=2,
                     max_seconds=0.3, workers=2, seed=7, progress=False)
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    """Library, one gait and the residual on the library, 3 short hybrid episodes."""
+    return evaluate(["hzd-library", "hzd", "ppo-residual-library"], filter_modes=("off",),
+                    episodes=3, n_stones=2, max_seconds=2.0, seed=3, progress=False)
 
 
 def _by_episode(records):
@@ -25,8 +50,19 @@ def _by_episode(records):
     return out
 
 
+def _record(**kw):
+    """A synthetic episode record with every field the report reads."""
+    base = {"agent": "a", "filter": "off", "physics": "hybrid", "scenario": "random",
+            "difficulty": None, "feasible": None, "payload_kg": 1.0, "success": False,
+            "termination": "fall", "landing_errors_m": [], "min_landing_margin_m": None,
+            "min_barrier": -0.1, **{k: 0.0 for k, _, _ in METRICS},
+            "intervention_rate": None, "certified_rate": None, "backup_rate": None}
+    return {**base, **kw}
+
+
 def test_every_configuration_meets_the_same_episodes(result):
-    assert [(r["agent"], r["filter"]) for r in result.table] == [
+    overall = [r for r in result.table if r["payload_band"] == ALL_BANDS]
+    assert [(r["agent"], r["filter"]) for r in overall] == [
         ("hzd", "on"), ("hzd", "off"), ("hzd-nominal", "on"), ("hzd-nominal", "off")]
     assert len(result.records) == 8
     episodes = _by_episode(result.records)
@@ -42,50 +78,125 @@ def test_records_hold_the_metrics(result):
         assert 0 < r["ticks"] <= 300 and r["sim_time_s"] == pytest.approx(r["ticks"] * 1e-3)
         assert (r["intervention_rate"] is None) == (r["filter"] == "off")
         assert 0.0 <= r["violations_per_1000_ticks"] <= 1000.0
-        assert r["energy_J"] >= 0.0
-    row = result.table[0]
-    assert set(k for k, _, _ in METRICS) <= set(row)
+        assert r["energy_J"] >= 0.0 and r["min_barrier"] is not None
+        assert r["difficulty"] is None and r["feasible"] is None  # the env has neither yet
+    assert set(ROW_KEYS) <= set(result.table[0])
     assert "hzd-nominal" in result.format_table()
 
 
-def test_json_csv_and_plots_are_written(result, tmp_path):
+def test_the_short_run_report_is_complete_and_consistent(short_run):
+    assert {r["agent"] for r in short_run.records} == {"hzd-library", "hzd",
+                                                      "ppo-residual-library"}
+    assert all(len(set(same)) == 1 for same in _by_episode(short_run.records).values())
+    for row in short_run.table:
+        assert set(ROW_KEYS) <= set(row)
+        eps = [r for r in short_run.records if r["agent"] == row["agent"] and (
+            row["payload_band"] == ALL_BANDS
+            or payload_band(r["payload_kg"]) == row["payload_band"])]
+        assert row["episodes"] == len(eps) and row["successes"] == sum(r["success"]
+                                                                       for r in eps)
+        assert sum(row["terminations"].values()) == len(eps)
+        assert row["terminations"].get("success", 0) == row["successes"]
+        assert row["success_ci95"] == list(wilson_interval(row["successes"], len(eps)))
+        assert row["steps_completed"] == pytest.approx(
+            np.mean([r["steps_completed"] for r in eps]))
+        assert row["steps_completed_ci95"] == t_interval([r["steps_completed"] for r in eps])
+        assert row["landings"] == sum(r["steps_completed"] for r in eps)
+        margins = [m for r in eps for m in r["landing_margins_m"]]
+        assert row["min_landing_margin_m"] == (min(margins) if margins else None)
+        assert row["min_barrier"] == min(r["min_barrier"] for r in eps)
+    for agent in ("hzd-library", "hzd", "ppo-residual-library"):
+        bands = [r for r in short_run.table if r["agent"] == agent]
+        assert sum(r["episodes"] for r in bands if r["payload_band"] != ALL_BANDS) == 3
+    for r in short_run.records:  # success is the env's: only on the last stone
+        assert r["success"] == (r["steps_completed"] == 2 and r["termination"] == "success")
+    full = short_run.format_table(report="full")
+    assert "terminations" in full and "min barrier" in full
+    compact = short_run.format_table()
+    assert "hzd-library" in compact and "ppo-residual-library" in compact
+    with pytest.raises(ValueError, match="report must be one of"):
+        short_run.format_table(report="long")
+
+
+def test_report_groups_by_payload_band_difficulty_and_feasibility():
+    assert [payload_band(p) for p in (0.0, 4.99, 5.0, 10.0, 15.0, 16.0)] == [
+        "0-5", "0-5", "5-10", "10-15", "10-15", "> 15"]
+    records = [_record(payload_kg=2.0, success=True, termination="success",
+                       steps_completed=10, landing_errors_m=[0.01, 0.03]),
+               _record(payload_kg=7.0, steps_completed=4, landing_errors_m=[0.02]),
+               _record(payload_kg=12.0, steps_completed=7, min_barrier=-0.3),
+               _record(payload_kg=13.0, success=True, termination="success",
+                       steps_completed=10)]
+    rows = summarize(records)
+    assert [r["payload_band"] for r in rows] == ["all", "0-5", "5-10", "10-15"]
+    assert "difficulty" not in rows[0] and "feasible" not in rows[0]
+    overall, light, _, heavy = rows
+    assert overall["successes"] == 2 and overall["success_rate"] == 0.5
+    assert overall["terminations"] == {"success": 2, "fall": 2}
+    # Student's t with n - 1 = 3 degrees of freedom, not 1.96.
+    assert overall["steps_completed_ci95"] == pytest.approx(
+        3.182446 * np.std([10, 4, 7, 10], ddof=1) / 2.0, rel=1e-6)
+    assert overall["landing_error_mean_m"] == pytest.approx(0.02)   # per landing
+    assert overall["landing_error_max_m"] == 0.03 and overall["min_barrier"] == -0.3
+    assert light["episodes"] == 1 and light["success_ci95"] == list(wilson_interval(1, 1))
+    assert heavy["episodes"] == 2 and heavy["steps_completed"] == 8.5
+    tagged = [dict(r, difficulty=d, feasible=f) for r, d, f in
+              zip(records, ("easy", "easy", "hard", "hard"), (True, True, True, False),
+                  strict=True)]
+    rows = summarize(tagged)
+    overall = [r for r in rows if r["payload_band"] == ALL_BANDS]
+    assert [(r["difficulty"], r["feasible"], r["episodes"]) for r in overall] == [
+        ("easy", True, 2), ("hard", True, 1), ("hard", False, 1)]
+    ev = Evaluation(settings={}, records=tuple(tagged), table=tuple(rows))
+    assert "difficulty" in ev.format_table() and "feasible" in ev.format_table()
+
+
+def test_seed_groups_aggregate_by_iqm_over_seeds_and_bands():
+    members = ["ppo:s0.zip", "ppo:s1.zip", "ppo:s2.zip"]
+    wins = {"ppo:s0.zip": (1, 1, 0, 0), "ppo:s1.zip": (1, 0, 0, 0), "ppo:s2.zip": (1, 1, 1, 1)}
+    payloads = (1.0, 2.0, 11.0, 12.0)
+    records = [_record(agent=m, payload_kg=p, success=bool(w))
+               for m in members for p, w in zip(payloads, wins[m], strict=True)]
+    (row,) = summarize_groups(records, {"ppo x3": members}, n_boot=500, seed=1)
+    assert row["seeds"] == 3 and row["tasks"] == ["0-5", "10-15"]
+    assert row["per_seed_success"] == [0.5, 0.25, 1.0]
+    scores = np.array([[1.0, 0.0], [0.5, 0.0], [1.0, 1.0]])   # seeds x bands
+    assert row["iqm_success"] == pytest.approx(iqm(scores))
+    lo, hi = row["iqm_ci95"]
+    assert lo <= row["iqm_success"] <= hi
+    assert summarize_groups(records, {"ppo x3": members}, n_boot=500, seed=1) == [row]
+
+
+def test_json_csv_plots_and_the_report_read_back(result, tmp_path):
     data = json.loads(result.write_json(tmp_path / "eval.json").read_text())
     assert data["settings"]["episode_seeds"] == episode_seeds(7, 2)
-    assert len(data["records"]) == 8 and len(data["table"]) == 4
+    assert len(data["records"]) == 8 and len(data["table"]) == len(result.table)
+    again = Evaluation.read_json(tmp_path / "eval.json")
+    assert again.table == result.table and again.records == result.records
     with result.write_csv(tmp_path / "eval.csv").open() as fh:
         rows = list(csv.DictReader(fh))
-    assert [r["agent"] for r in rows] == ["hzd", "hzd", "hzd-nominal", "hzd-nominal"]
+    assert len(rows) == len(result.table)
+    assert {"success_ci95_low", "success_ci95_high", "terminations"} <= set(rows[0])
     paths = result.plot(tmp_path / "plots")
-    assert len(paths) == len(METRICS) + 1 and all(p.stat().st_size > 0 for p in paths)
+    assert len(paths) == len(METRICS) + 3 and all(p.stat().st_size > 0 for p in paths)
 
 
-def test_summarize_means_and_confidence_intervals():
-    base = {"agent": "a", "filter": "off", "steps_completed": 0, "landing_error_mean_m": None,
-            "landing_error_max_m": None, "violations_per_1000_ticks": 0.0,
-            "violation_ticks": 0.0, "intervention_rate": None, "certified_rate": None,
-            "backup_rate": None, "relaxed_ticks": 0, "cost_of_transport": None,
-            "speed_mps": 1.0, "termination": None}
-    records = [dict(base, success=True, steps_completed=10, landing_error_mean_m=0.01,
-                    landing_error_max_m=0.02),
-               dict(base, success=False, steps_completed=4, landing_error_mean_m=0.03,
-                    landing_error_max_m=0.04, termination="fall"),
-               dict(base, success=False, steps_completed=7, landing_error_mean_m=0.02,
-                    landing_error_max_m=0.03, termination="fall")]
-    (row,) = summarize(records)
-    assert row["success_rate"] == pytest.approx(1 / 3) and row["steps_completed"] == 7.0
-    assert row["landing_error_mean_m"] == pytest.approx(0.02)
-    assert row["landing_error_max_m"] == 0.04
-    # Student's t with n - 1 = 2 degrees of freedom: 4.303 s / sqrt(n), not 1.96.
-    assert row["steps_completed_ci95"] == pytest.approx(4.302653 * 3.0 / 3**0.5, rel=1e-6)
-    assert row["cost_of_transport"] is None and row["intervention_rate_ci95"] is None
-    assert row["terminations"] == {"success": 1, "fall": 2}
+def test_agent_specs_of_the_library_and_the_learned_residuals():
+    assert isinstance(make_agent("hzd-library"), GaitLibraryAgent)
+    assert isinstance(make_agent("hzd"), HZDAgent)
+    assert learned_spec("ppo-residual-library:x/p.zip") == ("ppo:x/p.zip", "library")
+    assert learned_spec("sac:p.zip") == ("sac:p.zip", None)
+    assert isinstance(make_agent("ppo").base, HZDAgent)
+    assert isinstance(make_agent("ppo-residual-library").base, GaitLibraryAgent)
 
 
-def test_rejects_unknown_agents_and_modes():
+def test_rejects_unknown_agents_modes_and_groups():
     with pytest.raises(ValueError, match="unknown agent"):
         evaluate(["mpc"], episodes=1)
     with pytest.raises(ValueError, match="filter modes"):
         evaluate(["hzd"], filter_modes=("maybe",), episodes=1)
+    with pytest.raises(ValueError, match="two or more learned"):
+        evaluate(["hzd"], groups={"g": ["ppo", "hzd"]}, episodes=1)
 
 
 def test_learned_agent_is_evaluated_like_the_hzd_agents():
@@ -105,13 +216,38 @@ def test_ray_backend_gives_the_local_results():
         {k: v for k, v in r.items() if k not in drop} for r in local.records]
 
 
+def test_cli_evaluate_options_parse():
+    args = build_parser().parse_args(
+        ["evaluate", "--agents", "hzd,hzd-library", "--report", "full",
+         "--policy-group", "ppo3=ppo:a.zip,ppo:b.zip,ppo:c.zip",
+         "--policy-group", "sac2=sac:a.zip, sac:b.zip"])
+    assert args.report == "full"
+    assert dict(args.policy_group) == {"ppo3": ("ppo:a.zip", "ppo:b.zip", "ppo:c.zip"),
+                                       "sac2": ("sac:a.zip", "sac:b.zip")}
+    assert build_parser().parse_args(["evaluate"]).report == "compact"
+
+
+@pytest.mark.parametrize("argv", [["--policy-group", "ppo:a.zip,ppo:b.zip"],
+                                  ["--policy-group", "g=ppo:a.zip"],
+                                  ["--policy-group", "g=hzd,ppo:a.zip"],
+                                  ["--report", "long"]])
+def test_cli_evaluate_refuses_bad_options(capsys, argv):
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", *argv])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert argv[0] in err and len(err.strip().splitlines()) == 1
+
+
 def test_cli_evaluate_writes_json_and_csv(tmp_path, capsys):
     code = main(["evaluate", "--agents", "hzd", "--filter", "off", "--episodes", "1",
                  "--max-seconds", "0.2", "--scenario", "paper", "--payload-range", "5:5",
                  "--json", str(tmp_path / "e.json"), "--csv", str(tmp_path / "e.csv"),
-                 "--quiet"])
+                 "--markdown", str(tmp_path / "e.md"), "--quiet"])
     assert code == 0
     data = json.loads((tmp_path / "e.json").read_text())
     assert data["records"][0]["payload_kg"] == 5.0
     assert (tmp_path / "e.csv").is_file()
-    assert "success" in capsys.readouterr().out
+    assert (tmp_path / "e.md").read_text().startswith("| agent | filter |")
+    out = capsys.readouterr().out
+    assert "success" in out and "Wilson" in out and "5-10 kg" in out
