@@ -356,12 +356,15 @@ def summarize_groups(records: Sequence[dict[str, Any]], groups: Mapping[str, Seq
             scores = np.array([[np.mean([r["success"] for r in eps if r["agent"] == m
                                          and payload_band(r["payload_kg"]) == b] or [np.nan])
                                 for b in bands] for m in members])
-            scores = scores[:, ~np.isnan(scores).any(axis=0)]
+            # A band some member has no episode in (another configuration's) is no task.
+            kept = ~np.isnan(scores).any(axis=0)
+            scores = scores[:, kept]
             per_seed = [float(np.mean([r["success"] for r in eps if r["agent"] == m]))
                         for m in members]
             rows.append({"group": label, **dict(zip(keys, config, strict=True)),
                          "seeds": len(members), "members": list(members),
-                         "tasks": bands, "per_seed_success": per_seed,
+                         "tasks": [b for b, k in zip(bands, kept, strict=True) if k],
+                         "per_seed_success": per_seed,
                          "mean_success": float(np.mean(per_seed)),
                          "iqm_success": iqm(scores),
                          "iqm_ci95": list(stratified_bootstrap_interval(
@@ -421,8 +424,9 @@ class Evaluation:
         config = self._config_columns()
         if report == "full":
             return self._full_table(config, markdown)
-        bands = list(dict.fromkeys(r["payload_band"] for r in self.table
-                                   if r["payload_band"] != ALL_BANDS))
+        keys = [c for c, _, _ in config]
+        by_band = {(_config(r, keys), r["payload_band"]): r for r in self.table}
+        bands = list(dict.fromkeys(band for _, band in by_band if band != ALL_BANDS))
         metrics = [m for m in METRICS if m[0] in COMPACT_METRICS]
         rows = []
         for row in (r for r in self.table if r["payload_band"] == ALL_BANDS):
@@ -430,9 +434,7 @@ class Evaluation:
                      "success": f"{row['success_rate']:.2f} "
                                 + _interval(row["success_ci95"])}
             for band in bands:
-                (b,) = [r for r in self.table if r["payload_band"] == band
-                        and _config(r, [c for c, _, _ in config]) == _config(
-                            row, [c for c, _, _ in config])] or [None]
+                b = by_band.get((_config(row, keys), band))
                 cells[band] = None if b is None else f"{b['successes']}/{b['episodes']}"
             for key, _, fmt in metrics:
                 cells[key] = _mean_cell(row, key, fmt)
