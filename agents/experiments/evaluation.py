@@ -269,9 +269,11 @@ def payload_band(payload_kg: float, edges: Sequence[float] = PAYLOAD_BANDS_KG) -
 
 def _band_labels(records: Sequence[dict[str, Any]]) -> list[str]:
     """The bands the records fall in, in payload order."""
-    return sorted({payload_band(r["payload_kg"]) for r in records},
-                  key=lambda b: min(r["payload_kg"] for r in records
-                                    if payload_band(r["payload_kg"]) == b))
+    lightest: dict[str, float] = {}
+    for r in records:
+        band = payload_band(r["payload_kg"])
+        lightest[band] = min(lightest.get(band, math.inf), r["payload_kg"])
+    return sorted(lightest, key=lightest.__getitem__)
 
 
 def config_keys(records: Sequence[dict[str, Any]]) -> tuple[str, ...]:
