@@ -4,8 +4,16 @@ Specs (``stepstone evaluate --agents``, :func:`make_agent`):
 
 * ``"hzd"``: the paper's robust unified QP on the shipped gait (:class:`HZDAgent`);
 * ``"hzd-nominal"``: the same QP without the uncertainty bounds;
+* ``"hzd-library"``: the robust QP over the shipped gait library, switching gaits by
+  rollouts at step starts (:class:`GaitLibraryAgent`, certified bounds);
+  ``"hzd-library-nominal"``: the same without the uncertainty bounds;
 * ``"ppo"``: the shipped residual policy; ``"ppo:PATH"`` / ``"sac:PATH"``: a policy
-  saved by ``stepstone train`` (:class:`~agents.learned.LearnedAgent`);
+  saved by ``stepstone train`` (:class:`~agents.learned.LearnedAgent`), its residual
+  composed on the base it was trained on (its configuration's ``base``: one gait or the
+  gait library);
+* ``"ppo-residual-library:PATH"``, ``"sac-residual-library:PATH"``: the same, and the
+  policy must be a residual trained on the gait library (a check of the name, not a
+  different composition: a residual runs only on its own base);
 * ``"random"``: uniformly random torques; ``"bang-bang"``: each joint at +-1, switching
   at random every 20-100 ms (:class:`RandomPolicy`; the safety filter's stress tests).
 
@@ -22,6 +30,7 @@ import numpy as np
 from agents.gait_library import GaitLibraryAgent, LibraryGait
 from agents.hzd import HZDAgent, HZDConfig
 from agents.learned import LearnedAgent
+from agents.training.base import make_base
 from agents.training.config import ALGOS
 from agents.training.loading import PolicyFiles, load_agent
 from safety_filter.rabbit import RabbitUncertainty
@@ -29,8 +38,12 @@ from stepstone_gym import robot
 from stepstone_gym.gait import Gait
 from stepstone_gym.observation import DEFAULT_PREVIEW
 
-#: Spec -> the paper controller it names.
-HZD_SPECS = {"hzd": "robust", "hzd-nominal": "nominal"}
+#: Spec -> (the paper controller, the base: one gait or the gait library) it names.
+HZD_SPECS = {"hzd": ("robust", "hzd"), "hzd-nominal": ("nominal", "hzd"),
+             "hzd-library": ("robust", "library"),
+             "hzd-library-nominal": ("nominal", "library")}
+#: A learned spec's algorithm with this suffix names a residual on the library.
+LIBRARY_SUFFIX = "-residual-library"
 #: Spec -> the kind of :class:`RandomPolicy` it names.
 RANDOM_SPECS = {"random": "uniform", "bang-bang": "bang_bang"}
 
@@ -103,17 +116,45 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
     return GaitLibraryAgent(entries, config, compiled=compiled, preview=preview)
 
 
+def learned_spec(spec: str) -> tuple[str, str | None]:
+    """A learned spec's policy files spec (``"ppo[:PATH]"``) and the base it names.
+
+    Returns:
+        (files spec for :func:`~agents.training.loading.read_policy`, "library" for a
+        ``-residual-library`` spec, else None: any base).
+
+    Raises:
+        ValueError: when ``spec`` is not a learned spec.
+    """
+    name, sep, path = spec.partition(":")
+    base = None
+    if name.endswith(LIBRARY_SUFFIX):
+        name, base = name[: -len(LIBRARY_SUFFIX)], "library"
+    if name not in ALGOS:
+        raise ValueError(f"not a learned agent spec: {spec!r}")
+    return name + sep + path, base
+
+
+def is_learned(spec: str) -> bool:
+    """Whether ``spec`` names a learned policy (see the module docstring)."""
+    try:
+        learned_spec(spec)
+    except ValueError:
+        return False
+    return True
+
+
 def check_agent_spec(spec: str) -> None:
     """Raise ValueError unless ``spec`` names an agent (see the module docstring)."""
-    if (spec not in HZD_SPECS and spec not in RANDOM_SPECS
-            and spec.partition(":")[0] not in ALGOS):
+    if spec not in HZD_SPECS and spec not in RANDOM_SPECS and not is_learned(spec):
         raise ValueError(f"unknown agent {spec!r}: expected one of "
-                         f"{sorted(HZD_SPECS) + sorted(RANDOM_SPECS)}, 'ppo', 'ppo:PATH' or "
-                         "'sac:PATH'")
+                         f"{sorted(HZD_SPECS) + sorted(RANDOM_SPECS)}, 'ppo', 'ppo:PATH', "
+                         f"'sac:PATH' or 'ppo{LIBRARY_SUFFIX}[:PATH]'")
 
 
-def make_agent(spec: str, seed: int | None = None,
-               policy: PolicyFiles | None = None) -> HZDAgent | LearnedAgent | RandomPolicy:
+def make_agent(spec: str, seed: int | None = None, policy: PolicyFiles | None = None,
+               preview: int = DEFAULT_PREVIEW
+               ) -> HZDAgent | GaitLibraryAgent | LearnedAgent | RandomPolicy:
     """The agent of a spec (see the module docstring).
 
     Args:
@@ -121,10 +162,24 @@ def make_agent(spec: str, seed: int | None = None,
         seed: seeds random policies.
         policy: a learned spec's files already read (:func:`read_policy`), so that a
             worker does not look for a path of its own.
+        preview: the environment's stone preview (the HZD agents' observation length;
+            a learned agent reads the prefix of its own).
+
+    Raises:
+        ValueError: for an unknown spec, or a ``-residual-library`` spec whose policy
+            is not a residual on the library.
     """
     check_agent_spec(spec)
     if spec in HZD_SPECS:
-        return hzd_agent(HZD_SPECS[spec])
+        controller, base = HZD_SPECS[spec]
+        return make_base(base, controller, preview)
     if spec in RANDOM_SPECS:
         return RandomPolicy(RANDOM_SPECS[spec], seed)
-    return load_agent(policy if policy is not None else spec)
+    files, base = learned_spec(spec)
+    agent = load_agent(policy if policy is not None else files)
+    cfg = agent.config
+    if base is not None and (cfg.mode, cfg.base) != ("residual", base):
+        raise ValueError(f"{spec!r} names a residual on the {base}, but the policy is "
+                         f"{cfg.mode}" + (f" on the {cfg.base}" if cfg.mode == "residual"
+                                          else ""))
+    return agent
