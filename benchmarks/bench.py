@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import platform
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -25,6 +26,7 @@ from benchmarks.speed import (
     measure_vector_env_speed,
     measure_walker2d_speed,
 )
+from benchmarks.train import measure_train_speed
 from safety_filter.qp import available_backends
 from safety_filter.rabbit import io_map
 from safety_filter.wrapper import FilterConfig
@@ -205,6 +207,48 @@ def bench_reproduce_realtime(steps: int, library: bool = True, compiled: bool = 
     return float(log.t[-1] / (time.perf_counter() - t0))
 
 
+def bench_planner(steps: int) -> dict:
+    """Wall time of the gait library's planning at each step start, ms per step.
+
+    The compiled rollouts of ``stepstone reproduce`` (paper stones, 15 kg, hybrid):
+    each step start rolls out the library's plans on both ends of the declared payload
+    set over the previewed stones (branch and bound).
+    """
+    settings = ReproduceSettings(payload_kg=15.0, steps=steps)
+    agent = settings_agent(settings)
+    library = agent.library
+    plan = library.start_step
+    times: list[float] = []
+
+    def timed_plan(*args, **kwargs):
+        t0 = time.perf_counter()
+        out = plan(*args, **kwargs)
+        times.append(time.perf_counter() - t0)
+        return out
+
+    library.start_step = timed_plan  # instance attribute: this agent only
+    reproduce(settings, agent=agent)
+    ms = np.array(times) * 1e3
+    return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
+            "steps": len(times)}
+
+
+def bench_cold_start() -> float:
+    """Seconds from a fresh interpreter to the first ``gymnasium.make`` + ``step``.
+
+    Run in a subprocess (imports included) with the compiled kernels already cached,
+    as after ``make``; the first run after a fresh install also pays the compilation
+    (``python -m benchmarks.warm`` prints that).
+    """
+    code = ("import time; t0 = time.perf_counter(); import gymnasium, numpy, stepstone_gym; "
+            "env = gymnasium.make(stepstone_gym.ENV_ID); env.reset(seed=0); "
+            "env.step(numpy.zeros(4, dtype=numpy.float32)); "
+            "print(time.perf_counter() - t0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def bench_env(seconds: float) -> dict:
     """Env ticks per second per physics backend (random actions), and env_vs_walker2d.
 
@@ -226,6 +270,9 @@ def bench_env(seconds: float) -> dict:
     out["vector_env_ticks_per_s"] = {
         str(n): measure_vector_env_speed(n, seconds=seconds)["ticks_per_s"] for n in (1, 16, 64)
     }
+    # Each robot's filter runs in Python: the figure is per-robot filter bound.
+    out["vector_filtered_ticks_per_s"] = measure_vector_env_speed(
+        16, seconds=seconds, filtered=True)["ticks_per_s"]
     out["walker2d_steps_per_s"] = walker["steps_per_s"]
     out["env_vs_walker2d"] = ours / walker["sim_s_per_wall_s"]
     return out
@@ -252,6 +299,8 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["reproduce_realtime_factor"] = bench_reproduce_realtime(n)
     results["reproduce_python_realtime_factor"] = bench_reproduce_realtime(n, compiled=False)
     results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, False)
+    results["planner_ms_per_step"] = bench_planner(n)
+    results["cold_start_s"] = bench_cold_start()
     results.update(bench_env(1.0 if quick else 3.0))
     results.update(measure_filtered_speed(seconds=1.0 if quick else 3.0))
     # The invariant filter (default: backup QP + filter QP per tick, planning at step
@@ -261,6 +310,8 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["filter_us_per_tick_by_mode"] = {
         "invariant": results["filter_us_per_tick"],
         "pointwise": pointwise["filter_us_per_tick"]}
+    # Training through the filter, residual on the HZD agent, one env (PPO updates in).
+    results.update(measure_train_speed(rollouts=2 if quick else 3))
     _print(results)
     return results
 

@@ -53,13 +53,14 @@ def survey(label: str, episodes: int, seed: int, n_stones: int) -> dict[str, Any
         ``feasible``, ``tag_s``; the summary of them (see :func:`summarize`).
     """
     from agents.envs import make_env
+    from stepstone_gym.envs.task import nominal_step_duration
     from stepstone_gym.scenarios import touchdown_summary
 
     scenario, difficulty = FAMILIES[label]
     env = make_env("hybrid", scenario=scenario, difficulty=difficulty, n_stones=n_stones,
                    payload_range=PAYLOAD_RANGE, feasibility="tag")
     base = env.unwrapped
-    step_duration = base.gait.info["verification"]["step_duration_s"]
+    step_duration = nominal_step_duration(base.gait)
     record: dict[str, list] = {"centres_m": [], "speeds_mps": [], "short_share": [],
                                "longest_short_run": [], "feasible": [], "tag_s": []}
     for episode in range(episodes):
