@@ -9,7 +9,9 @@ import numpy as np
 
 from agents.cli.common import (
     Formatter,
+    add_env_arguments,
     choice_list,
+    env_options,
     existing_file,
     integer,
     number,
@@ -20,7 +22,7 @@ from agents.cli.common import (
 from agents.experiments.tables import format_table
 from safety_filter.controller import CONTROLLERS
 from safety_filter.qp import DEFAULT_BACKEND, available_backends
-from stepstone_gym.envs.config import PHYSICS, SCENARIOS
+from stepstone_gym.envs.config import PHYSICS
 
 STEP_COLUMNS = [
     ("index", "step", "d"), ("step_length_m", "length m", ".4f"),
@@ -178,7 +180,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         check_agent_spec(spec)
     groups = dict(args.policy_group or [])
     result = evaluate(agents, filter_modes=args.filter, payloads=args.payload_range,
-                      episodes=args.episodes, scenario=args.scenario, seed=args.seed,
+                      episodes=args.episodes, seed=args.seed, **env_options(args),
                       physics=args.physics, workers=args.workers, backend=args.backend,
                       address=args.address, max_seconds=args.max_seconds,
                       n_stones=args.n_stones, progress=not args.quiet, groups=groups)
@@ -309,7 +311,7 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
                    metavar="LO:HI", help="payload range, kg (sampled per episode)")
     e.add_argument("--episodes", type=integer(1), default=10, help="episodes per agent")
-    e.add_argument("--scenario", choices=SCENARIOS, default="random", help="stone scenario")
+    add_env_arguments(e)
     e.add_argument("--n-stones", type=integer(1), default=10, help="stones per episode")
     e.add_argument("--seed", type=int, default=0, help="master seed of the episode seeds")
     e.add_argument("--workers", type=integer(1), default=1, help="parallel episodes")

@@ -8,6 +8,7 @@ from agents.cli.common import Formatter, integer, number, on_off, payload_range
 from agents.training.config import ALGOS, BASES, MODES, TrainConfig
 from agents.training.sweep import BACKENDS
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
+from stepstone_gym.scenarios import DIFFICULTIES
 
 
 def _seeds(text: str) -> list[int]:
@@ -28,6 +29,7 @@ def _config(args: argparse.Namespace, seed: int) -> TrainConfig:
         algo=args.algo, mode=args.mode, filter_on=args.filter, steps=args.steps,
         n_envs=args.envs, seed=seed, repeat=args.repeat, residual_scale=args.residual_scale,
         base=args.base, hzd=args.hzd, physics=args.physics, scenario=args.scenario,
+        difficulty=args.difficulty,
         payload_range=args.payload_range, n_stones=args.n_stones,
         max_seconds=args.max_seconds, n_steps=args.n_steps, learning_rate=args.lr,
         gamma=args.gamma, checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
@@ -91,6 +93,8 @@ def _training_options(p: argparse.ArgumentParser) -> None:
                                                   "(x 150 N m)")
     p.add_argument("--physics", choices=PHYSICS, default=d.physics, help="physics backend")
     p.add_argument("--scenario", choices=SCENARIOS, default=d.scenario, help="stone scenario")
+    p.add_argument("--difficulty", choices=DIFFICULTIES, default=d.difficulty,
+                   help="envelope of the random stones (stepstone scenarios shows them)")
     p.add_argument("--payload-range", type=payload_range, default=d.payload_range,
                    help="payload mass range LO:HI, kg")
     p.add_argument("--n-stones", type=integer(1), default=d.n_stones,

@@ -139,6 +139,8 @@ class EpisodeTask:
         policy: a learned agent's files, read by the driver (workers read no paths).
         difficulty: the environment's scenario difficulty (None: the env's default;
             passed only when given).
+        feasibility: None, "tag" (``info["feasible"]`` from the gait library's planner)
+            or "reject" (redraw infeasible stones); :func:`agents.envs.make_env`.
     """
 
     agent: str
@@ -152,6 +154,7 @@ class EpisodeTask:
     max_seconds: float
     policy: PolicyFiles | None = None
     difficulty: str | None = None
+    feasibility: str | None = None
 
     def __post_init__(self) -> None:
         check_agent_spec(self.agent)
@@ -172,7 +175,7 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
     env_kwargs = {} if task.difficulty is None else {"difficulty": task.difficulty}
     env = make_env(task.physics, scenario=task.scenario, payload_range=task.payload_range,
                    n_stones=task.n_stones, max_seconds=task.max_seconds,
-                   filter_on=task.filter_on, **env_kwargs)
+                   filter_on=task.filter_on, feasibility=task.feasibility, **env_kwargs)
     base = env.unwrapped
     agent = make_agent(task.agent, seed=task.seed, policy=task.policy,
                        preview=base.layout.preview)
@@ -618,6 +621,7 @@ def evaluate(
     progress: bool = True,
     groups: Mapping[str, Sequence[str]] | None = None,
     difficulty: str | None = None,
+    feasibility: str | None = None,
 ) -> Evaluation:
     """Run every agent with every filter mode on the same seeded episodes.
 
@@ -629,7 +633,7 @@ def evaluate(
         filter_modes: "on" and/or "off".
         payloads: payload mass range, kg, sampled per episode.
         episodes: episodes per configuration.
-        scenario: "random", "paper" or "static".
+        scenario: "paper", "paper-jitter", "random" or "static".
         seed: master seed of the episode seeds (and of the groups' bootstrap).
         physics: "hybrid" and/or "mujoco" (one name or a sequence).
         workers: parallel episodes (1: in this process).
@@ -643,6 +647,8 @@ def evaluate(
             each member runs as an agent of its own (added to ``agents``), and the
             report aggregates them (:func:`summarize_groups`).
         difficulty: the environment's scenario difficulty (None: the env's default).
+        feasibility: None, "tag" or "reject" (:func:`agents.envs.make_env`): tag every
+            episode with the gait library's feasibility, or redraw infeasible stones.
 
     Returns:
         The settings, the per-episode records, the table and the groups.
@@ -674,7 +680,8 @@ def evaluate(
     tasks = [EpisodeTask(agent=a, filter_on=m == "on", episode=i, seed=s, scenario=scenario,
                          physics=ph, payload_range=(float(payloads[0]), float(payloads[1])),
                          n_stones=n_stones, max_seconds=float(max_seconds),
-                         policy=policies.get(a), difficulty=difficulty)
+                         policy=policies.get(a), difficulty=difficulty,
+                         feasibility=feasibility)
              for i, s in enumerate(seeds) for a, m, ph in configs]
     start = time.perf_counter()
     results = parallel_map(run_task, tasks, workers, backend, address)
@@ -688,7 +695,7 @@ def evaluate(
     settings = {
         "agents": agents, "filter_modes": list(filter_modes),
         "payload_range_kg": list(payloads), "episodes": episodes, "scenario": scenario,
-        "difficulty": difficulty, "seed": seed, "episode_seeds": seeds,
+        "difficulty": difficulty, "feasibility": feasibility, "seed": seed, "episode_seeds": seeds,
         "physics": list(physics), "n_stones": n_stones, "max_seconds": max_seconds,
         "workers": workers, "backend": backend, "groups": groups,
         "cost_of_transport": COT_FORMULA,

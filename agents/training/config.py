@@ -7,6 +7,7 @@ from typing import Any
 
 from agents.hzd import CONTROLLERS
 from stepstone_gym.observation import DEFAULT_PREVIEW
+from stepstone_gym.scenarios import DIFFICULTIES, SCENARIOS
 from stepstone_gym.validation import check_choice, check_int, check_number, check_payload_range
 
 ALGOS = ("ppo", "sac")
@@ -34,7 +35,8 @@ class TrainConfig:
         base: the residual's base agent, "hzd" (one gait) or "library" (the gait
             library, planning gaits at step starts).
         hzd: the base agent's QP, "robust" or "nominal".
-        physics, scenario: the environment's.
+        physics, scenario, difficulty: the environment's (``difficulty`` for
+            "random": :mod:`stepstone_gym.scenarios`).
         payload_range: payload mass range, kg.
         n_stones: stones per episode, None = unbounded.
         max_seconds: episode time limit, simulated s.
@@ -62,6 +64,7 @@ class TrainConfig:
     hzd: str = "robust"
     physics: str = "hybrid"
     scenario: str = "random"
+    difficulty: str = "medium"
     payload_range: tuple[float, float] = (0.0, 15.0)
     n_stones: int | None = None
     max_seconds: float = 10.0
@@ -76,7 +79,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         for name, choices in (("algo", ALGOS), ("mode", MODES), ("base", BASES),
-                              ("hzd", CONTROLLERS)):
+                              ("hzd", CONTROLLERS), ("scenario", SCENARIOS),
+                              ("difficulty", DIFFICULTIES)):
             check_choice(name, getattr(self, name), choices)
         for name in ("steps", "n_envs", "repeat", "n_steps", "checkpoint_every",
                      "eval_episodes"):

@@ -43,7 +43,7 @@ def make_training_env(config: TrainConfig, filter_on: bool | None = None,
     """
     from stable_baselines3.common.monitor import Monitor
 
-    env = make_env(config.physics, scenario=config.scenario,
+    env = make_env(config.physics, scenario=config.scenario, difficulty=config.difficulty,
                    payload_range=config.payload_range, n_stones=config.n_stones,
                    max_seconds=config.max_seconds,
                    filter_on=config.filter_on if filter_on is None else filter_on,
