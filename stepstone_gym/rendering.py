@@ -96,6 +96,29 @@ class SceneRenderer:
             self._viewer = None
 
 
+def annotate(frame: np.ndarray, lines: Iterable[str]) -> np.ndarray:
+    """A frame with text lines drawn in its top-left corner (white on a dark band).
+
+    Args:
+        frame: (height, width, 3) uint8 image.
+        lines: the caption, one string per line.
+
+    Returns:
+        A new (height, width, 3) uint8 image.
+    """
+    from PIL import Image, ImageDraw  # matplotlib's dependency: always installed
+
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image)
+    lines = list(lines)
+    line_height = 12
+    # PIL rectangles include their end row: the band is rows [0, 6 + 12 n).
+    draw.rectangle((0, 0, image.width - 1, 5 + line_height * len(lines)), fill=(20, 20, 20))
+    for k, line in enumerate(lines):
+        draw.text((6, 3 + line_height * k), line, fill=(255, 255, 255))
+    return np.asarray(image)
+
+
 def write_video(frames: Iterable[np.ndarray], path: str | Path, fps: float) -> Path:
     """Encode RGB frames into a video file (the format follows the suffix, e.g. ``.mp4``).
 

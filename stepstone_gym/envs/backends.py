@@ -125,6 +125,11 @@ class MujocoBackend:
         """Time since the current step started, s."""
         return (self._substep - self._step_start) * self.timestep
 
+    @property
+    def time(self) -> float:
+        """Time since the episode started, s."""
+        return self._substep * self.timestep
+
     def feet_xz(self) -> tuple[float, float, float, float]:
         """World (x_left, z_left, x_right, z_right) of the foot points, m."""
         left, right = self.world.foot_site
@@ -150,6 +155,17 @@ class MujocoBackend:
         self._substep = 0
         self._step_start = 0
         self.report = TickReport()
+
+    def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Put the robot in a state mid-episode (the step's clock and stance kept).
+
+        Args:
+            q: qpos, (7,), world frame (root x, z in m; angles in rad).
+            qd: qvel, (7,), m/s and rad/s.
+        """
+        self.q[:] = q
+        self.qd[:] = qd
+        mujoco.mj_forward(self.model, self.data)
 
     def tick(self, u: np.ndarray) -> TickReport:
         """Advance one control period with torques u (4,), N m, in actuator order."""
@@ -272,6 +288,11 @@ class HybridBackend:
         """Time since the current step started, s."""
         return self.sim.tau
 
+    @property
+    def time(self) -> float:
+        """Time since the episode started, s."""
+        return self.sim.t
+
     def feet_xz(self) -> tuple[float, float, float, float]:
         """World (x_left, z_left, x_right, z_right) of the foot points, m."""
         return tuple(self.sim.model.foot_positions(self.sim.q).ravel().tolist())
@@ -288,6 +309,19 @@ class HybridBackend:
             self.sim.model.set_payload(payload_mass, payload_pos)
         self.sim.reset(q, qd, stance, foot_x=0.0)
         self.report = TickReport()
+
+    def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Put the robot in a state mid-episode (the step's clock and stance kept).
+
+        The rigid model's stance foot is pinned: the state is projected onto the stance
+        manifold with the foot where it is (:meth:`~stepstone_gym.model.RabbitModel.pin`).
+
+        Args:
+            q: qpos, (7,), world frame (root x, z in m; angles in rad).
+            qd: qvel, (7,), m/s and rad/s.
+        """
+        sim = self.sim
+        sim.q, sim.qd = sim.model.pin(q, qd, sim.stance, (sim.foot_x, 0.0))
 
     def tick(self, u: np.ndarray) -> TickReport:
         """Advance one control period with torques u (4,), N m, in actuator order."""

@@ -64,6 +64,7 @@ class EnvConfig:
     render_mode: str | None = None
     width: int = 480
     height: int = 480
+    render_overlay: bool = True
     gait: Gait | None = None
 
     def __post_init__(self) -> None:
@@ -91,8 +92,9 @@ class EnvConfig:
         self._set("payload_range", check_payload_range(self.payload_range))
         self._set("payload_offset_range",
                   check_range("payload_offset_range", self.payload_offset_range))
-        if not isinstance(self.observe_payload, bool):
-            raise ValueError(f"observe_payload must be a bool, got {self.observe_payload!r}")
+        for name in ("observe_payload", "render_overlay"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         self._set("preview", check_int("preview", self.preview, minimum=0))
         for name in WEIGHT_NAMES:
             self._set(name, check_number(name, getattr(self, name), minimum=0.0))

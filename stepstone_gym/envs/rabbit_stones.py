@@ -25,7 +25,7 @@ from stepstone_gym.envs.world import (
 from stepstone_gym.footstep import footstep_barriers
 from stepstone_gym.gait import Gait
 from stepstone_gym.observation import DEFAULT_PREVIEW
-from stepstone_gym.rendering import RENDER_MODES, SceneRenderer
+from stepstone_gym.rendering import RENDER_MODES, SceneRenderer, annotate
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import RandomStoneConfig, StoneSequence
 
@@ -192,7 +192,9 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     display); both draw the stones (target orange, reached grey). Headless:
     ``MUJOCO_GL=egl``. The hybrid backend is drawn by writing its state into the
     MuJoCo world. ``metadata["render_fps"]`` is
-    ``1 / control_dt``; see :func:`stepstone_gym.rendering.write_video`.
+    ``1 / control_dt`` (a frame per step); for a real-time video record
+    ``stepstone_gym.wrappers.ActionRepeat(env, 20)`` (50 fps, its ``render_fps``) with
+    ``gymnasium.wrappers.RecordVideo``, or see :func:`stepstone_gym.rendering.write_video`.
 
     ## Arguments
     * ``physics`` ("mujoco"): "mujoco" or "hybrid".
@@ -227,6 +229,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
       at most 0.01 s.
     * ``min_step_time`` (0.1): no touchdown is accepted earlier in a step, s.
     * ``render_mode`` (None), ``width`` (480), ``height`` (480).
+    * ``render_overlay`` (True): ``"rgb_array"`` frames carry a caption: the episode
+      time, the step and its ``tau``, the payload and the target window.
 
     ## Version History
     * v1: reaching the goal terminates (``terminated=True``, ``info["success"]``; only
@@ -263,6 +267,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         render_mode: str | None = None,
         width: int = 480,
         height: int = 480,
+        render_overlay: bool = True,
         gait: Gait | None = None,
     ) -> None:
         config = EnvConfig(
@@ -276,7 +281,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             torque_cost_weight=torque_cost_weight, constraint_cost_weight=constraint_cost_weight,
             reset_noise_scale=reset_noise_scale, friction=friction, control_dt=control_dt,
             min_step_time=min_step_time, render_mode=render_mode, width=width, height=height,
-            gait=gait,
+            render_overlay=render_overlay, gait=gait,
         )
         EzPickle.__init__(self, **config.kwargs())
         self.config = config
@@ -294,6 +299,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self.min_step_time = config.min_step_time
         self.render_mode = config.render_mode
         self.width, self.height = config.width, config.height
+        self.render_overlay = config.render_overlay
         self._unbounded = config.unbounded
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
         self._soft_contact = self.physics == "mujoco"
@@ -346,6 +352,43 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
     def stones(self) -> StoneSequence:
         """This episode's stone sequence (grows as it goes when unbounded)."""
         return self._stones
+
+    def state_vector(self) -> np.ndarray:
+        """The robot's state, ``concatenate([qpos, qvel])``, (14,) (as Gymnasium's MuJoCo envs).
+
+        World frame: root x, z (m), torso pitch and the four joint angles (rad), then
+        their rates (m/s, rad/s); :mod:`stepstone_gym.robot` names the indices.
+        """
+        return np.concatenate([self._backend.q, self._backend.qd])
+
+    def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """Put the robot in a state during an episode; returns the new observation.
+
+        The episode goes on from there: its step, the step's clock (``tau``), the
+        stance leg, the stones and the payload are kept. MuJoCo takes the state as
+        given; the rigid hybrid model projects it onto its stance manifold: the angles
+        and their rates are kept, the root position and velocity recomputed so that the
+        stance foot stays pinned where it is.
+
+        Args:
+            qpos: (7,) world-frame configuration, m and rad.
+            qvel: (7,) its rates, m/s and rad/s.
+
+        Raises:
+            RuntimeError: before the first reset or after the episode ended.
+            ValueError: for a wrong shape or a non-finite entry.
+        """
+        if self._done:
+            raise RuntimeError("set_state needs a running episode: call reset() first")
+        q = np.asarray(qpos, dtype=np.float64)
+        qd = np.asarray(qvel, dtype=np.float64)
+        if q.shape != (robot.NQ,) or qd.shape != (robot.NQ,):
+            raise ValueError(f"qpos and qvel must have shape ({robot.NQ},), got {q.shape} "
+                             f"and {qd.shape}")
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            raise ValueError("qpos and qvel must be finite")
+        self._backend.set_state(q, qd)
+        return self._observe()
 
     # ------------------------------------------------------------------ episode
     def reset(
@@ -543,7 +586,21 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
             # Mocap bodies reach xpos in mj_kinematics; the robot's own kinematics are
             # recomputed from the same qpos to the same bits, so the physics is untouched.
             mujoco.mj_kinematics(model, data)
-        return self._renderer.render(data)
+        frame = self._renderer.render(data)
+        if frame is not None and self.render_overlay:
+            frame = annotate(frame, self._overlay_lines())
+        return frame
+
+    def _overlay_lines(self) -> list[str]:
+        """The video caption: time, step, payload, the target window (m from the stance foot)."""
+        be = self._backend
+        lines = [f"t = {be.time:6.3f} s   step {self._step_index + 1}   tau = {be.tau:5.3f} s",
+                 f"payload {self.payload_kg:4.1f} kg (hidden from the agent)"]
+        if self._stones is not None and self._step_index < len(self._stones):
+            lines.append(f"target window {self._window[0]:.3f} - {self._window[1]:.3f} m")
+        else:
+            lines.append("last stone reached")
+        return lines
 
     def _place_stones(self, data: mujoco.MjData) -> None:
         """Write the stone markers: reached stones frozen, the target on its profile."""

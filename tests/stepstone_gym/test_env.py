@@ -475,3 +475,61 @@ def test_custom_gait_starts_the_episode_on_its_orbit():
     assert not np.allclose(obs0, obs)  # a different gait, a different start
     with pytest.raises(ValueError):
         RabbitStonesEnv(physics="hybrid", gait="walk fast")
+
+
+@pytest.mark.parametrize("physics", ["hybrid", "mujoco"])
+def test_state_vector_and_set_state(physics):
+    from stepstone_gym import robot
+
+    envs = [RabbitStonesEnv(physics=physics) for _ in range(2)]
+    for env in envs:
+        env.reset(seed=3)
+        for _ in range(40):
+            env.step(np.zeros(4, dtype=np.float32))
+    state = envs[0].state_vector()
+    assert state.shape == (14,)
+    np.testing.assert_array_equal(state, np.concatenate([envs[0].unwrapped._backend.q,
+                                                         envs[0].unwrapped._backend.qd]))
+    q, qd = state[:7].copy(), state[7:].copy()
+    qd[robot.PITCH] += 0.3  # a push on the torso
+    obs = [env.set_state(q, qd) for env in envs]
+    got = envs[0].state_vector()
+    angles = slice(robot.PITCH, robot.NQ)
+    np.testing.assert_array_equal(got[angles], q[angles])
+    np.testing.assert_array_equal(got[7:][angles], qd[angles])
+    if physics == "mujoco":
+        np.testing.assert_array_equal(got, np.concatenate([q, qd]))
+    decoded = envs[0].layout.decode(obs[0])
+    np.testing.assert_array_equal(decoded.qd[angles], got[7:][angles])
+    # The same state set at the same tick: the same continuation.
+    np.testing.assert_array_equal(obs[0], obs[1])
+    steps = [env.step(np.full(4, 0.1, dtype=np.float32)) for env in envs]
+    np.testing.assert_array_equal(steps[0][0], steps[1][0])
+    with pytest.raises(ValueError, match="shape"):
+        envs[0].set_state(q[:6], qd)
+    with pytest.raises(ValueError, match="finite"):
+        envs[0].set_state(np.full(7, np.nan), qd)
+    with pytest.raises(RuntimeError, match="reset"):
+        RabbitStonesEnv(physics=physics).set_state(q, qd)
+
+
+def test_rendered_frames_carry_the_caption_and_action_repeat_makes_real_time_video():
+    from stepstone_gym.wrappers import ActionRepeat
+
+    frames = {}
+    for overlay in (True, False):
+        env = RabbitStonesEnv(physics="hybrid", render_mode="rgb_array", width=160,
+                              height=120, render_overlay=overlay)
+        env.reset(seed=2)
+        frames[overlay] = env.render()
+        lines = env._overlay_lines()
+        env.close()
+    assert frames[True].shape == frames[False].shape == (120, 160, 3)
+    band = 6 + 12 * len(lines)
+    assert not np.array_equal(frames[True][:band], frames[False][:band])
+    np.testing.assert_array_equal(frames[True][band:], frames[False][band:])
+    assert lines[0].startswith("t =  0.000 s   step 1")
+    assert f"payload {env.payload_kg:4.1f} kg" in lines[1] and "target window" in lines[2]
+    with pytest.raises(ValueError, match="render_overlay must be a bool"):
+        RabbitStonesEnv(render_overlay=1)
+    assert ActionRepeat(RabbitStonesEnv(), 20).metadata["render_fps"] == 50

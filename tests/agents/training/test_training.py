@@ -217,3 +217,8 @@ def test_sidecar_without_a_preview_is_a_v0_policy():
     assert TrainConfig.from_dict({"preview": 3}).preview == 3
     with pytest.raises(ValueError, match="preview must be >= 0"):
         TrainConfig(preview=-1)
+
+
+def test_action_repeat_divides_the_render_rate():
+    env = ActionRepeat(make_env(), repeat=20)
+    assert env.metadata["render_fps"] == env.unwrapped.metadata["render_fps"] / 20 == 50
