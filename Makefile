@@ -4,7 +4,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-quick demo bench lint install clean train evaluate docs
+.PHONY: test test-quick demo bench lint install clean train train-hzd-residual evaluate docs
+
+comma := ,
+space := $(subst ,, )
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -48,21 +51,33 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks --json benchmarks/results.json
 
-# The shipped residual policy (agents/data/ppo_residual.zip) comes from this target. The run
-# lives in runs/ppo_residual (checkpoints, progress.csv/.log, eval.csv, TensorBoard);
-# --resume continues it after an interruption (make train again).
+# The learned gait of the comparison: PPO residuals on the gait library, trained through
+# the safety filter on random medium stones, one run per seed in runs/train/ (checkpoints,
+# progress.csv/.log, eval.csv, TensorBoard); --resume continues an interrupted run (make
+# train again). The shipped agents/data/ppo_residual_library.zip is the seed with the
+# higher held-out success (README, "Learned gaits and evaluation").
+TRAIN_SEEDS := 0 1
+TRAIN_RUNS := $(foreach s,$(TRAIN_SEEDS),runs/train/ppo_residual_library_s$(s))
 train: $(STAMP)
+	for s in $(TRAIN_SEEDS); do \
+		$(BIN)/stepstone train --algo ppo --mode residual --base library --filter on --steps 60000 --envs 1 --repeat 10 --scenario random --difficulty medium --n-stones 10 --seed $$s --checkpoint-every 10000 --eval-every 20000 --eval-episodes 10 --out runs/train/ppo_residual_library_s$$s --resume --quiet || exit 1; \
+	done
+	$(BIN)/stepstone train-curves $(TRAIN_RUNS) --out runs/train/curves.png --csv runs/train/curves.csv
+
+# The earlier shipped residual on one gait (agents/data/ppo_residual.zip, spec "ppo").
+train-hzd-residual: $(STAMP)
 	$(BIN)/stepstone train --algo ppo --mode residual --base hzd --filter on --steps 60000 --seed 0 --envs 2 --repeat 10 --out runs/ppo_residual --resume --quiet
 	$(BIN)/stepstone train-curves runs/ppo_residual --out runs/ppo_residual/curves.png
 	cp runs/ppo_residual/ppo_residual.zip runs/ppo_residual/ppo_residual.json agents/data/
 
-# Baselines (one gait, the gait library, nominal) vs the learned residual on either base,
-# on 100 seeded random episodes and on the paper's stones: the README's table is
-# runs/eval_random.md (the report: success by payload band with Wilson intervals, ...).
-EVAL_AGENTS := hzd,hzd-library,hzd-nominal,ppo,ppo-residual-library
+# Baselines against the learned gait on 200 seeded random medium episodes, payloads
+# 0-15 kg (the README's table: runs/eval/medium_200.md), the learned residual's seeds
+# aggregated by IQM; and the paper's stones.
+EVAL_AGENTS := hzd,hzd-library,ppo-residual-library
+EVAL_GROUP := learned=$(subst $(space),$(comma),$(foreach r,$(TRAIN_RUNS),ppo:$(r)/ppo_residual.zip))
 evaluate: $(STAMP)
-	$(BIN)/stepstone evaluate --agents $(EVAL_AGENTS) --filter on,off --scenario random --episodes 100 --payload-range 0:15 --seed 0 --workers 2 --json runs/eval_random.json --csv runs/eval_random.csv --markdown runs/eval_random.md --plots runs/eval_random_plots
-	$(BIN)/stepstone evaluate --agents $(EVAL_AGENTS) --filter on,off --scenario paper --episodes 10 --payload-range 0:15 --seed 0 --workers 2 --json runs/eval_paper.json --csv runs/eval_paper.csv --markdown runs/eval_paper.md --plots runs/eval_paper_plots
+	$(BIN)/stepstone evaluate --agents $(EVAL_AGENTS) --policy-group $(EVAL_GROUP) --filter on,off --scenario random --difficulty medium --episodes 200 --payload-range 0:15 --seed 0 --workers 2 --json runs/eval/medium_200.json --csv runs/eval/medium_200.csv --markdown runs/eval/medium_200.md --plots runs/eval/medium_200_plots
+	$(BIN)/stepstone evaluate --agents $(EVAL_AGENTS),hzd-nominal --filter on,off --scenario paper --episodes 10 --payload-range 0:15 --seed 0 --workers 2 --json runs/eval/paper.json --csv runs/eval/paper.csv --markdown runs/eval/paper.md --plots runs/eval/paper_plots
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache

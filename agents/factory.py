@@ -11,9 +11,10 @@ Specs (``stepstone evaluate --agents``, :func:`make_agent`):
   saved by ``stepstone train`` (:class:`~agents.learned.LearnedAgent`), its residual
   composed on the base it was trained on (its configuration's ``base``: one gait or the
   gait library);
-* ``"ppo-residual-library:PATH"``, ``"sac-residual-library:PATH"``: the same, and the
-  policy must be a residual trained on the gait library (a check of the name, not a
-  different composition: a residual runs only on its own base);
+* ``"ppo-residual-library"``: the shipped PPO residual on the gait library (``make
+  train``); ``"ppo-residual-library:PATH"``, ``"sac-residual-library:PATH"``: a saved
+  policy, which must be a residual trained on the gait library (a check of the name,
+  not a different composition: a residual runs only on its own base);
 * ``"random"``: uniformly random torques; ``"bang-bang"``: each joint at +-1, switching
   at random every 20-100 ms (:class:`RandomPolicy`; the safety filter's stress tests).
 
@@ -32,7 +33,7 @@ from agents.hzd import HZDAgent, HZDConfig
 from agents.learned import LearnedAgent
 from agents.training.base import make_base
 from agents.training.config import ALGOS
-from agents.training.loading import PolicyFiles, load_agent
+from agents.training.loading import SHIPPED_LIBRARY_POLICY, PolicyFiles, load_agent
 from safety_filter.rabbit import RabbitUncertainty
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait
@@ -130,6 +131,8 @@ def learned_spec(spec: str) -> tuple[str, str | None]:
     base = None
     if name.endswith(LIBRARY_SUFFIX):
         name, base = name[: -len(LIBRARY_SUFFIX)], "library"
+        if not sep and name == "ppo":
+            sep, path = ":", str(SHIPPED_LIBRARY_POLICY)
     if name not in ALGOS:
         raise ValueError(f"not a learned agent spec: {spec!r}")
     return name + sep + path, base

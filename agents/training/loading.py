@@ -25,6 +25,9 @@ from stepstone_gym import robot
 from stepstone_gym.observation import ObservationLayout
 
 SHIPPED_POLICY = Path(__file__).parent.parent / "data" / "ppo_residual.zip"
+#: The shipped PPO residual on the gait library (``make train``; spec
+#: ``"ppo-residual-library"``).
+SHIPPED_LIBRARY_POLICY = SHIPPED_POLICY.with_name("ppo_residual_library.zip")
 
 
 @dataclass(frozen=True)

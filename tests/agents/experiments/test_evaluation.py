@@ -23,6 +23,7 @@ from agents.experiments.stats import iqm, t_interval, wilson_interval
 from agents.factory import learned_spec, make_agent
 from agents.gait_library import GaitLibraryAgent
 from agents.hzd import HZDAgent
+from agents.training.loading import SHIPPED_POLICY
 
 EPISODE_KEYS = ("seed", "payload_kg", "start_window_m")
 ROW_KEYS = ("episodes", "successes", "success_rate", "success_ci95", "terminations",
@@ -194,9 +195,10 @@ def test_agent_specs_of_the_library_and_the_learned_residuals(library_policy):
     assert isinstance(make_agent(f"ppo:{library_policy}").base, GaitLibraryAgent)
     assert isinstance(make_agent(f"ppo-residual-library:{library_policy}").base,
                       GaitLibraryAgent)
+    assert isinstance(make_agent("ppo-residual-library").base, GaitLibraryAgent)  # shipped
     with pytest.raises(ValueError, match="names a residual on the library, but the policy "
                                          "is residual on the hzd"):
-        make_agent("ppo-residual-library")
+        make_agent(f"ppo-residual-library:{SHIPPED_POLICY}")
 
 
 def test_rejects_unknown_agents_modes_and_groups():
