@@ -246,9 +246,16 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
 
 
 def short_name(spec: str) -> str:
-    """A label for an agent spec: a learned policy's file name without its folder."""
+    """A label for an agent spec: a learned policy's file name and its folder's name.
+
+    The folder tells apart the runs of one study (``runs/train/s0/ppo_residual.zip``,
+    ``runs/train/s1/ppo_residual.zip`` -> ``ppo:s0/ppo_residual.zip``, ...).
+    """
     algo, sep, path = spec.partition(":")
-    return f"{algo}:{Path(path).name}" if sep else spec
+    if not sep:
+        return spec
+    p = Path(path)
+    return f"{algo}:{p.parent.name}/{p.name}" if p.parent.name else f"{algo}:{p.name}"
 
 
 def payload_band(payload_kg: float, edges: Sequence[float] = PAYLOAD_BANDS_KG) -> str:

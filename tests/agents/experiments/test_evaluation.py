@@ -262,3 +262,8 @@ def test_cli_evaluate_writes_json_and_csv(tmp_path, capsys):
     assert (tmp_path / "e.md").read_text().startswith("| agent | filter |")
     out = capsys.readouterr().out
     assert "success" in out and "Wilson" in out and "5-10 kg" in out
+
+
+def test_short_names_tell_runs_of_one_study_apart():
+    assert short_name("ppo:runs/train/s0/ppo_residual.zip") == "ppo:s0/ppo_residual.zip"
+    assert short_name("ppo:p.zip") == "ppo:p.zip" and short_name("hzd-library") == "hzd-library"
