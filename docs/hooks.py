@@ -1,7 +1,9 @@
 """mkdocs hooks: the command-line reference from the parser, the tutorial from notebooks/.
 
 ``cli.md`` is written from ``stepstone ... --help`` at every build, so it cannot drift
-from the code; the tutorial notebook is copied in so that mkdocs-jupyter executes it.
+from the code; the tutorial notebook is copied in so that mkdocs-jupyter executes it;
+the README's links into ``docs/`` (figures) are made relative to the site in the page
+that includes it.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
 COMMANDS = ["", "walk", "reproduce", "sweep", "evaluate", "render", "gait optimize",
-            "gait verify", "calibrate", "check-bounds", "train"]
+            "gait verify", "calibrate", "check-bounds", "scenarios", "train", "train-curves",
+            "train-sweep"]
 
 
 def _help(command: str) -> str:
@@ -34,3 +37,13 @@ def on_pre_build(config, **kwargs) -> None:  # noqa: ARG001 (mkdocs hook signatu
                   else "## `stepstone`", "", "```text", _help(command).rstrip(), "```", ""]
     (DOCS / "cli.md").write_text("\n".join(lines))
     shutil.copy(DOCS.parent / "notebooks" / "tutorial.ipynb", DOCS / "tutorial.ipynb")
+
+
+def on_page_markdown(markdown: str, page, **kwargs) -> str:  # noqa: ARG001
+    """The home page is README.md, with its links into docs/ made relative to the site.
+
+    (index.md's snippet include expands only after this hook: the README is read here.)
+    """
+    if page.file.src_uri == "index.md":
+        return (DOCS.parent / "README.md").read_text(encoding="utf-8").replace("](docs/", "](")
+    return markdown
