@@ -157,17 +157,23 @@ def _existing_file(text: str) -> str:
 existing_file = _typed(_existing_file, "an existing file")
 
 
+def add_stone_arguments(parser: argparse.ArgumentParser, scenario: str = "random",
+                        difficulty: str = "medium") -> None:
+    """``--scenario`` and ``--difficulty`` (for "random"), with these defaults."""
+    parser.add_argument("--scenario", choices=SCENARIOS, default=scenario,
+                        help="stone scenario")
+    parser.add_argument("--difficulty", choices=DIFFICULTIES, default=difficulty,
+                        help="envelope of the random stones (stepstone scenarios shows them)")
+
+
 def add_env_arguments(parser: argparse.ArgumentParser, scenario: str = "random") -> None:
     """The stone options every command that builds episodes shares.
 
-    ``--scenario``, ``--difficulty`` (for "random") and the feasibility tag
-    (``--tag-feasibility``, ``--reject-infeasible``); :func:`env_options` turns them
-    into :func:`agents.envs.make_env`'s arguments.
+    :func:`add_stone_arguments` and the feasibility tag (``--tag-feasibility``,
+    ``--reject-infeasible``); :func:`env_options` turns them into
+    :func:`agents.envs.make_env`'s arguments.
     """
-    parser.add_argument("--scenario", choices=SCENARIOS, default=scenario,
-                        help="stone scenario")
-    parser.add_argument("--difficulty", choices=DIFFICULTIES, default="medium",
-                        help="envelope of the random stones (stepstone scenarios shows them)")
+    add_stone_arguments(parser, scenario)
     parser.add_argument("--tag-feasibility", action="store_true",
                         help="tag each episode with the gait library's feasibility "
                              "(info['feasible'])")

@@ -4,11 +4,17 @@ from __future__ import annotations
 
 import argparse
 
-from agents.cli.common import Formatter, integer, number, on_off, payload_range
+from agents.cli.common import (
+    Formatter,
+    add_stone_arguments,
+    integer,
+    number,
+    on_off,
+    payload_range,
+)
 from agents.training.config import ALGOS, BASES, MODES, TrainConfig
 from agents.training.sweep import BACKENDS
-from stepstone_gym.envs.config import PHYSICS, SCENARIOS
-from stepstone_gym.scenarios import DIFFICULTIES
+from stepstone_gym.envs.config import PHYSICS
 
 
 def _seeds(text: str) -> list[int]:
@@ -92,9 +98,7 @@ def _training_options(p: argparse.ArgumentParser) -> None:
                    default=d.residual_scale, help="largest residual, normalized torque "
                                                   "(x 150 N m)")
     p.add_argument("--physics", choices=PHYSICS, default=d.physics, help="physics backend")
-    p.add_argument("--scenario", choices=SCENARIOS, default=d.scenario, help="stone scenario")
-    p.add_argument("--difficulty", choices=DIFFICULTIES, default=d.difficulty,
-                   help="envelope of the random stones (stepstone scenarios shows them)")
+    add_stone_arguments(p, d.scenario, d.difficulty)
     p.add_argument("--payload-range", type=payload_range, default=d.payload_range,
                    help="payload mass range LO:HI, kg")
     p.add_argument("--n-stones", type=integer(1), default=d.n_stones,

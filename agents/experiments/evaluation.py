@@ -384,6 +384,15 @@ def _interval(lo_hi: Sequence[float], fmt: str = ".2f") -> str:
     return f"[{lo_hi[0]:{fmt}}, {lo_hi[1]:{fmt}}]"
 
 
+def _metric_cells(row: dict[str, Any], metrics: Sequence[tuple[str, str, str]]
+                  ) -> dict[str, str | None]:
+    """A table row's metric cells (mean +- interval) and its landing cells."""
+    cells = {key: _mean_cell(row, key, fmt) for key, _, fmt in metrics}
+    for key, _, fmt in LANDING_COLUMNS:
+        cells[key] = None if row[key] is None else format(row[key], fmt)
+    return cells
+
+
 def _mean_cell(row: dict[str, Any], key: str, fmt: str) -> str | None:
     mean, half = row[key], row[f"{key}_ci95"]
     if mean is None:
@@ -444,11 +453,7 @@ class Evaluation:
             for band in bands:
                 b = by_band.get((_config(row, keys), band))
                 cells[band] = None if b is None else f"{b['successes']}/{b['episodes']}"
-            for key, _, fmt in metrics:
-                cells[key] = _mean_cell(row, key, fmt)
-            for key, _, fmt in LANDING_COLUMNS:
-                cells[key] = None if row[key] is None else format(row[key], fmt)
-            rows.append(cells)
+            rows.append({**cells, **_metric_cells(row, metrics)})
         columns = [*config, ("episodes", "n", "d"), ("success", "success [95% Wilson]", "s"),
                    *((b, f"{b} kg", "s") for b in bands),
                    *((k, h, "s") for k, h, _ in metrics),
@@ -464,11 +469,7 @@ class Evaluation:
                                 + _interval(row["success_ci95"]),
                      "terminations": " ".join(f"{k}:{v}" for k, v in
                                               sorted(row["terminations"].items()))}
-            for key, _, fmt in METRICS:
-                cells[key] = _mean_cell(row, key, fmt)
-            for key, _, fmt in LANDING_COLUMNS:
-                cells[key] = None if row[key] is None else format(row[key], fmt)
-            rows.append(cells)
+            rows.append({**cells, **_metric_cells(row, METRICS)})
         columns = [*config, ("payload_band", "payload kg", "s"), ("episodes", "n", "d"),
                    ("success", "success [95% Wilson]", "s"),
                    ("terminations", "terminations", "s"),
