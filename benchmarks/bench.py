@@ -271,8 +271,10 @@ def bench_env(seconds: float) -> dict:
         str(n): measure_vector_env_speed(n, seconds=seconds)["ticks_per_s"] for n in (1, 16, 64)
     }
     # Each robot's filter runs in Python: the figure is per-robot filter bound.
+    # Every robot's filter plans its first step at the first tick (~0.15 s each): few
+    # robots and a longer run keep that start-up from dominating the figure.
     out["vector_filtered_ticks_per_s"] = measure_vector_env_speed(
-        16, seconds=seconds, filtered=True)["ticks_per_s"]
+        4, seconds=3.0 * seconds, filtered=True)["ticks_per_s"]
     out["walker2d_steps_per_s"] = walker["steps_per_s"]
     out["env_vs_walker2d"] = ours / walker["sim_s_per_wall_s"]
     return out
@@ -323,7 +325,8 @@ def _print(results: dict) -> None:
         if key == "machine":
             continue
         if isinstance(val, dict) and "median" in val:
-            print(f"{key:<42} {val['median']:>10.1f}us {val['p95']:>8.1f}us")
+            unit = "ms" if "_ms_" in key else "us"
+            print(f"{key:<42} {val['median']:>10.1f}{unit} {val['p95']:>8.1f}{unit}")
         elif isinstance(val, dict):
             for sub, v in val.items():
                 if isinstance(v, dict) and "median" in v:
