@@ -77,7 +77,7 @@ from safety_filter.rabbit import (
     contact_rows_matrix,
     payload_factors,
 )
-from safety_filter.robust_qp import FilterStatus, QPLayout, QPResult
+from safety_filter.robust_qp import FilterStatus, QPLayout, QPResult, RobustCBFCLFQP
 from stepstone_gym import hybrid, planar, robot
 from stepstone_gym.gait import Gait, _io_linearization, _outputs
 from stepstone_gym.model import PAYLOAD_SITE, RabbitModel
@@ -119,9 +119,9 @@ _N_I_SLOTS = 4
 (_S_THETA_PLUS, _S_DTHETA, _S_LAM, _S_R1, _S_R2, _S_GAMMA1, _S_GAMMA, _S_M_LO, _S_M_HI,
  _S_TOL, _S_FEAS_TOL) = range(11)
 # _I_LAYOUT entries (row numbers -1: the block is absent).
-(_L_CERTIFIED, _L_R_FOOT, _L_R_CONTACT, _L_R_CLF, _L_N, _L_M, _L_I_DELTA, _L_S0,
- _L_NEEDS_S, _L_T0, _L_R_IN, _L_R_T, _L_N_MARGIN, _L_N_GROUP, _L_RELAX,
- _L_ITER_LIMIT) = range(16)
+(_L_CERTIFIED, _L_R_FOOT, _L_R_CONTACT, _L_R_CLF, _L_R_TUBE, _L_N, _L_M, _L_I_DELTA,
+ _L_S0, _L_NEEDS_S, _L_T0, _L_R_IN, _L_R_T, _L_N_MARGIN, _L_N_GROUP, _L_RELAX,
+ _L_ITER_LIMIT) = range(17)
 
 # The output slot: applied torque, mu, the QP's u, delta, V, s, y, y_dot, barriers
 # (h1, h2, B1, B2), FilterStatus and QPStatus codes, iterations, then the slacks of the
@@ -186,7 +186,8 @@ def _pack(ctrl: HZDController, layout: QPLayout):
     ]
     lay = np.array([  # in the order of the _L_* indices
         ctrl.certified, rows.get("footstep", -1), rows.get("contact", -1),
-        layout.clf.r0 if layout.clf is not None else -1, layout.n, layout.m, layout.i_delta,
+        layout.clf.r0 if layout.clf is not None else -1, rows.get("tube", -1), layout.n,
+        layout.m, layout.i_delta,
         layout.s0, layout.needs_s, layout.t0, layout.r_in, layout.r_t, layout.n_margin_rows,
         n_group,
         cfg.infeasible_policy == "relax" and relaxed is not None, dense_qp.DEFAULT_MAX_ITER,
@@ -305,6 +306,54 @@ def control_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2):
     Returns:
         OPTIMAL, RELAXED or FAILED (the output's status), or an error code < 0.
     """
+    no_filter = np.zeros(0)
+    return _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2,
+                 np.zeros(0, np.int64), no_filter, np.zeros(0, np.int8), no_filter, no_filter,
+                 no_filter)[0]
+
+
+@njit(cache=True)
+def filter_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, active_f,
+                u_des, W, tube):
+    """One tick of the invariant safety filter (:meth:`RabbitSafetyFilter.filter`), compiled.
+
+    The backup controller's tick (:func:`control_tick`) and, where its QP is OPTIMAL,
+    the filter's QP on the same rows: the backup's footstep and contact rows, the
+    torque bounds, the tube ``|u - u_b|_j <= tube[0] max(0, 1 - V / tube[1])``
+    (:func:`~safety_filter.kernels.band_rows`) and the objective ``(u - u_des)' diag(W)
+    (u - u_des)`` (:func:`~safety_filter.kernels.weighted_objective`).
+
+    Args:
+        q: qpos, (7,).
+        qd: qvel, (7,).
+        stance: the stance leg (its int).
+        window: the target window, as for :func:`control_tick`.
+        ip: the backup's nominal model's packed integers.
+        fp: its floats.
+        ii: the backup controller's packed ints.
+        ff: its packed floats; its output lands in slot ``_F_OUT``.
+        active: its QP's warm start.
+        active2: its relaxed QP's warm start.
+        fi: the filter QP's packed ints (:func:`_pack` on its layout, without relaxation).
+        ffi: its packed floats; its output lands in slot ``_F_OUT``.
+        active_f: its warm start, (m_f,) int8.
+        u_des: the desired torque, (4,), N m.
+        W: the objective's weights, (4,).
+        tube: ``(tube_torque, tube_level)``, N m and the CLF's unit.
+
+    Returns:
+        ``(backup, filter)``: the backup's code (as :func:`control_tick`) and the filter
+        QP's status (OPTIMAL or FAILED), or -1 where the filter's QP was not solved
+        (the backup's QP was not OPTIMAL, or an error) or an error code < 0.
+    """
+    return _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, active_f,
+                 u_des, W, tube)
+
+
+@njit(cache=True)
+def _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, active_f, u_des,
+          W, tube):
+    """The model query and IO map of a tick, then :func:`_solve_ticks`."""
     certified = _ivec(ii, _I_LAYOUT)[_L_CERTIFIED] == 1
     swing = 1 - stance
     if certified:
@@ -312,22 +361,43 @@ def control_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2):
          R_sw) = planar.payload_response(q, qd, stance, swing, PAYLOAD_SITE, ip, fp)
         y, y_dot, u_star, U, J_y, theta, ok = _io(q, qd, stance, a, b, ii, ff)
         if not ok:
-            return SINGULAR
+            return SINGULAR, -1
         sc = _vec(ii, ff, _F_SCALARS)
         theta_lo, theta_hi, zeta0, Zeta, C_output, C_swing, C_contact = payload_factors(
             s, V, pdd0, Pdd, _vec(ii, ff, _F_G_TILDE), R_qdd, R_sw, Gamma, J_y, u_star, U,
             _mat(ii, ff, _F_W_CONTACT), sc[_S_M_LO], sc[_S_M_HI])
-        return _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta,
-                           theta_lo, theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii,
-                           ff, active, active2)
+        return _solve_ticks(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta,
+                            theta_lo, theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii,
+                            ff, active, active2, fi, ffi, active_f, u_des, W, tube)
     _, _, a, b, c, d, p_sw, v_sw, e, E = planar.stance_dynamics(q, qd, stance, swing, ip, fp)
     y, y_dot, u_star, U, _, theta, ok = _io(q, qd, stance, a, b, ii, ff)
     if not ok:
-        return SINGULAR
+        return SINGULAR, -1
     none = np.zeros(0)  # no parametric uncertainty: the QP core's empty factors
-    return _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, none,
-                       none, none, np.zeros((0, NU)), np.zeros((NU, 0)), np.zeros((2, 0)),
-                       np.zeros((3, 0)), ii, ff, active, active2)
+    return _solve_ticks(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, none,
+                        none, none, np.zeros((0, NU)), np.zeros((NU, 0)), np.zeros((2, 0)),
+                        np.zeros((3, 0)), ii, ff, active, active2, fi, ffi, active_f, u_des,
+                        W, tube)
+
+
+@njit(cache=True)
+def _solve_ticks(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, theta_lo,
+                 theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii, ff, active, active2,
+                 fi, ffi, active_f, u_des, W, tube):
+    """The controller's QP, then the filter's where ``fi`` is given (:func:`filter_tick`)."""
+    no_rows = np.zeros((0, NU))
+    status = _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta,
+                         theta_lo, theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii, ff,
+                         active, active2, np.zeros(0), no_rows, no_rows, np.zeros(0))
+    if fi.shape[0] == 0 or status != OPTIMAL:
+        return status, -1
+    out = _vec(ii, ff, _F_OUT)
+    r = tube[0] * max(0.0, 1.0 - out[_O_V] / tube[1])
+    a_t, b_t = kernels.band_rows(U, out[_O_MU:_O_MU + NU], r)
+    H_mu, f_mu = kernels.weighted_objective(W, U, u_star, u_des)
+    return status, _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta,
+                               theta_lo, theta_hi, zeta0, Zeta, C_output, C_swing, C_contact,
+                               fi, ffi, active_f, np.zeros(0, np.int8), a_t, b_t, H_mu, f_mu)
 
 
 @njit(cache=True)
@@ -335,7 +405,13 @@ def _fill(A, l, r0, t0, a, b, w, sign, C, theta_lo, theta_hi, zeta0, Zeta, robus
     """A block of rows as RobustCBFCLFQP._fill writes it (certified or nominal)."""
     if robust:
         kernels.factor_rows(A, l, r0, t0, a, b, w, sign, C, theta_lo, theta_hi, zeta0, Zeta)
-        return
+    else:
+        _nominal_rows(A, l, r0, a, b)
+
+
+@njit(cache=True, inline="always")
+def _nominal_rows(A, l, r0, a, b):
+    """Rows ``a + b mu >= 0`` without uncertainty from row r0 (``l = -a``)."""
     for i in range(a.shape[0]):
         for j in range(b.shape[1]):
             A[r0 + i, j] = b[i, j]
@@ -344,8 +420,14 @@ def _fill(A, l, r0, t0, a, b, w, sign, C, theta_lo, theta_hi, zeta0, Zeta, robus
 
 @njit(cache=True)
 def _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, theta_lo,
-                theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii, ff, active, active2):
-    """Rows, QP (relaxed if need be), result and output of :func:`control_tick`."""
+                theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii, ff, active, active2,
+                a_tube, b_tube, H_mu, f_mu):
+    """Rows, QP (relaxed if need be), result and output of one QP of a tick.
+
+    ``a_tube``, ``b_tube``: the tube group's rows (nominal), written where the layout
+    has that group; ``H_mu``, ``f_mu``: this tick's objective in mu, written where given
+    (else the packed constant one).
+    """
     lay = _ivec(ii, _I_LAYOUT)
     sc = _vec(ii, ff, _F_SCALARS)
     out = _vec(ii, ff, _F_OUT)
@@ -356,6 +438,11 @@ def _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, thet
     t0 = lay[_L_T0]
 
     # The rows, as assemble_tick and RobustCBFCLFQP._assemble write them.
+    if H_mu.shape[0] > 0:
+        for i in range(NU):
+            f[i] = f_mu[i]
+            for j in range(NU):
+                H[i, j] = H_mu[i, j]
     r_in = lay[_L_R_IN]
     for i in range(NU):
         for j in range(NU):
@@ -390,6 +477,8 @@ def _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, thet
         a_clf[0] = -(Lf_V + sc[_S_LAM] * V)
         _fill(A, l, lay[_L_R_CLF], t0, a_clf, (-Lg_V).reshape((1, NU)), Lg_V.reshape((1, NU)),
               -1.0, C_output, theta_lo, theta_hi, zeta0, Zeta, robust)
+    if lay[_L_R_TUBE] >= 0:  # a group without channel: nominal rows in every mode
+        _nominal_rows(A, l, lay[_L_R_TUBE], a_tube, b_tube)
     if not kernels.assembled_ok(H, f, A, u_star, l, u, r_in, r_in + NU, lay[_L_N_MARGIN]):
         return INVALID
 
@@ -598,7 +687,12 @@ class CompiledHZDController(HZDController):
         elapsed = time.perf_counter() - start
         if status < 0:
             self.raise_error(status, q, qd, stance, window)
-        return CompiledOutput(self, self._out.copy(), q, qd, int(stance), window, elapsed)
+        return self.output(q, qd, stance, window, elapsed)
+
+    def output(self, q: np.ndarray, qd: np.ndarray, stance: Leg, window: StoneWindow | None,
+               solve_time_s: float) -> CompiledOutput:
+        """The last compiled tick's output (a copy), for the state it was run on."""
+        return CompiledOutput(self, self._out.copy(), q, qd, int(stance), window, solve_time_s)
 
     def raise_error(self, code: int, q: np.ndarray, qd: np.ndarray, stance: Leg,
                     window: StoneWindow | None) -> None:
@@ -712,18 +806,89 @@ class CompiledOutput:
                          tick=self.tick)
 
     def _qp_result(self) -> QPResult:
-        out, layout = self._out, self._ctrl.layout
-        n_group = sum(g.r1 - g.r0 for g in layout.groups)
-        values = out[_O_SLACKS + n_group:]
-        slacks = {g.name: out[_O_SLACKS + g.r0:_O_SLACKS + g.r1] for g in layout.groups}
-        margins = {g.name: values[g.r0:g.r1] for g in layout.groups}
-        if layout.clf is not None:
-            margins["clf"] = values[layout.clf.r0:layout.clf.r1]
-        margins["input"] = values[layout.n_margin_rows:]
-        return QPResult(
-            mu=out[_O_MU:_O_MU + NU], u=out[_O_QP_U:_O_QP_U + NU],
-            delta=float(out[_O_DELTA]), status=self.status, slacks=slacks, margins=margins,
-            solve_time_s=self.solve_time_s, backend_time_s=math.nan,
-            iterations=int(out[_O_ITERATIONS]), backend="activeset",
-            qp_status=QP_STATUSES[int(out[_O_QP_STATUS])])
+        return qp_result(self._out, self._ctrl.layout, self.solve_time_s)
 
+
+def qp_result(out: np.ndarray, layout: QPLayout, solve_time_s: float) -> QPResult:
+    """A compiled QP's output slot as :meth:`RobustCBFCLFQP.solve` returns it.
+
+    Args:
+        out: a copy of the output slot (``_F_OUT``) of the QP's packed floats.
+        layout: the QP's layout (its groups' and margins' rows).
+        solve_time_s: the wall time to report, s.
+    """
+    n_group = sum(g.r1 - g.r0 for g in layout.groups)
+    values = out[_O_SLACKS + n_group:]
+    slacks = {g.name: out[_O_SLACKS + g.r0:_O_SLACKS + g.r1] for g in layout.groups}
+    margins = {g.name: values[g.r0:g.r1] for g in layout.groups}
+    if layout.clf is not None:
+        margins["clf"] = values[layout.clf.r0:layout.clf.r1]
+    margins["input"] = values[layout.n_margin_rows:]
+    return QPResult(
+        mu=out[_O_MU:_O_MU + NU], u=out[_O_QP_U:_O_QP_U + NU],
+        delta=float(out[_O_DELTA]), status=STATUSES[int(out[_O_STATUS])], slacks=slacks,
+        margins=margins, solve_time_s=solve_time_s, backend_time_s=math.nan,
+        iterations=int(out[_O_ITERATIONS]), backend="activeset",
+        qp_status=QP_STATUSES[int(out[_O_QP_STATUS])])
+
+
+class CompiledFilterQP:
+    """The invariant safety filter's QP on the compiled path (:func:`filter_tick`).
+
+    Packs the filter's QP core (its layout and its warm start, shared with the Python
+    path) once; :meth:`tick` runs the backup controller's tick and this QP in one call.
+    The constants its rows read (ECBF poles and radii, contact rows, torque bounds,
+    payload set) are the controller's settings, the same for every gait of a library.
+
+    Args:
+        qp: the filter's QP core: the backup's groups plus ``tube``, certified bounds,
+            ``infeasible_policy="fail"`` (the filter falls back to the backup instead).
+        ctrl: a compiled controller with the filter's settings.
+
+    Raises:
+        UnsupportedConfigError: ``qp`` relaxes, has no tube group, or ``ctrl`` is not
+            certified.
+    """
+
+    def __init__(self, qp: RobustCBFCLFQP, ctrl: CompiledHZDController) -> None:
+        layout = qp.layout(np.eye(NU), np.zeros(NU))  # the objective is written per tick
+        if layout.relaxed is not None or "tube" not in {g.name for g in layout.groups}:
+            raise UnsupportedConfigError("the compiled filter QP has the tube rows and does "
+                                         "not relax (infeasible_policy='fail')")
+        if not ctrl.certified:
+            raise UnsupportedConfigError("the compiled filter QP has the certified bounds")
+        self.layout = layout
+        self._ii, self._ff, self._out = _pack(ctrl, layout)
+        self._active = layout.warm_starts[0]
+        self._no_active = np.zeros(0, np.int8)
+
+    def tick(self, ctrl: CompiledHZDController, q: np.ndarray, qd: np.ndarray, stance: int,
+             window: tuple[float, ...], u_des: np.ndarray, W: np.ndarray,
+             tube: np.ndarray) -> tuple[int, int, float]:
+        """The backup's tick and this QP (:func:`filter_tick`).
+
+        Args:
+            ctrl: the backup controller of the step (one of the library's).
+            q: qpos, (7,), float64.
+            qd: qvel, (7,), float64.
+            stance: the stance leg's int.
+            window: :meth:`CompiledHZDController.window_tuple` of the target window.
+            u_des: desired torque, (4,), N m.
+            W: objective weights, (4,).
+            tube: ``(tube_torque, tube_level)``, (2,).
+
+        Returns:
+            ``(backup code, filter code, wall time s)`` as :func:`filter_tick`; the
+            outputs are read with :meth:`CompiledHZDController.output` and
+            :meth:`result`.
+        """
+        ip, fp = ctrl.model.packed
+        ii, ff, active, active2 = ctrl.packed
+        start = time.perf_counter()
+        code_b, code_f = filter_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2,
+                                     self._ii, self._ff, self._active, u_des, W, tube)
+        return code_b, code_f, time.perf_counter() - start
+
+    def result(self, solve_time_s: float) -> QPResult:
+        """The filter QP's last result (after a :meth:`tick` whose filter code is >= 0)."""
+        return qp_result(self._out.copy(), self.layout, solve_time_s)

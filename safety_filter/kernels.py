@@ -320,3 +320,60 @@ def inverse_apply(M, v):
             acc += inv[i, j] * v[j]
         x[i] = -acc
     return inv, x, True
+
+
+@njit(cache=True)
+def weighted_objective(W, U, u0, u_des):
+    """``(u - u_des)' diag(W) (u - u_des)`` in ``mu`` for ``u = u0 + U mu``.
+
+    Args:
+        W: weights, (n_u,), > 0.
+        U: u per unit mu, (n_u, m).
+        u0: u at mu = 0, (n_u,).
+        u_des: the desired u, (n_u,).
+
+    Returns:
+        ``H = 2 U' diag(W) U`` (m, m), exactly symmetric, and ``f = 2 U' diag(W) (u0 -
+        u_des)`` (m,): the objective is ``mu' H mu / 2 + f' mu`` plus a constant.
+    """
+    n_u, m = U.shape
+    H = np.zeros((m, m))
+    f = np.zeros(m)
+    for i in range(m):
+        acc = 0.0
+        for k in range(n_u):
+            acc += U[k, i] * W[k] * (u0[k] - u_des[k])
+        f[i] = 2.0 * acc
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(n_u):
+                acc += U[k, i] * W[k] * U[k, j]
+            H[i, j] = H[j, i] = 2.0 * acc
+    return H, f
+
+
+@njit(cache=True)
+def band_rows(U, mu_ref, r):
+    """Rows ``a + b mu >= 0`` of ``|U (mu - mu_ref)|_j <= r`` for every input j.
+
+    Args:
+        U: u per unit mu, (n_u, m).
+        mu_ref: the band's centre, (m,).
+        r: its half width, >= 0, in u's units.
+
+    Returns:
+        ``a = [r + U mu_ref, r - U mu_ref]`` (2 n_u,) and ``b = [-U, U]`` (2 n_u, m): the
+        upper sides first.
+    """
+    n_u, m = U.shape
+    a = np.empty(2 * n_u)
+    b = np.empty((2 * n_u, m))
+    for k in range(n_u):
+        acc = 0.0
+        for j in range(m):
+            acc += U[k, j] * mu_ref[j]
+            b[k, j] = -U[k, j]
+            b[n_u + k, j] = U[k, j]
+        a[k] = r + acc
+        a[n_u + k] = r - acc
+    return a, b

@@ -87,9 +87,11 @@ from typing import Any, Literal
 import gymnasium
 import numpy as np
 
+from safety_filter import fastpath, kernels
 from safety_filter.clf import RESCLF
 from safety_filter.controller import HZDConfig, HZDOutput
 from safety_filter.exceptions import InfeasibleQPError, SolverError
+from safety_filter.fastpath import CompiledFilterQP, CompiledHZDController
 from safety_filter.library import GaitLibrary, LibraryGait, RolloutPlanner, shipped_library
 from safety_filter.qp import DEFAULT_BACKEND, QPStatus
 from safety_filter.rabbit import (
@@ -189,6 +191,10 @@ class FilterConfig:
             ``u_des`` clipped to ``u_max``, or ``"raise"``. Always reported
             (``FilterResult.fallback_used``).
         planner: the backup's gait planner (invariant mode); default ``RolloutPlanner()``.
+        compiled: run the tick (the backup's and the filter's QPs, invariant mode) and the
+            planner's rollouts as compiled calls (:mod:`safety_filter.fastpath`) where the
+            configuration has them (certified bounds, the "activeset" backend, fallback
+            "backup" or "raise"): the same results as the Python path, to the bit.
         intervention_tol: ``||u - u_des||`` above which the filter counts as having
             intervened, N m; above the solvers' round-off on an inactive problem.
         active_tol: a row whose margin is below this is reported active, in the row's
@@ -219,6 +225,7 @@ class FilterConfig:
     infeasible_policy: Literal["relax", "raise"] = "relax"
     fallback: Literal["backup", "hzd", "passthrough", "raise"] = "backup"
     planner: RolloutPlanner | None = None
+    compiled: bool = True
     intervention_tol: float = 1e-3
     active_tol: float = 1e-6
 
@@ -245,7 +252,7 @@ class FilterConfig:
                               ("fallback", FALLBACKS), ("bounds", BOUNDS)):
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
-        for name in ("robust", "footstep", "contact", "torque"):
+        for name in ("robust", "footstep", "contact", "torque", "compiled"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         object.__setattr__(self, "payload_range", check_payload_range(self.payload_range))
@@ -370,7 +377,8 @@ class RabbitSafetyFilter:
                 uncertainty = RabbitUncertainty.load()
             entries = (LibraryGait(load_gait() if gait is None else gait,
                                    uncertainty if calibrated else None),)
-        self.library = GaitLibrary(entries, cfg.controller_config(), cfg.planner)
+        self.library = GaitLibrary(entries, cfg.controller_config(), cfg.planner,
+                                   compiled=cfg.compiled)
         backup = self.library.controllers[0]
         self.delta_N = backup.delta_N
         # The filter's own row builder: its phase-bin state must not be the backup's.
@@ -390,6 +398,12 @@ class RabbitSafetyFilter:
         self._u_max = np.full(robot.NU, lim)
         # Fallback torques are clipped to what the environment can apply either way.
         self._clip = min(lim, robot.U_MAX)
+        self._tube = np.array([cfg.tube_torque, cfg.tube_level])
+        self._fast: CompiledFilterQP | None = None
+        if (cfg.compiled and invariant and not calibrated and cfg.robust
+                and cfg.fallback in ("backup", "raise")
+                and all(isinstance(c, CompiledHZDController) for c in self.library.controllers)):
+            self._fast = CompiledFilterQP(self.qp, backup)
         self.stones: StoneSequence | None = None
         self._stance: int | None = None
 
@@ -437,6 +451,11 @@ class RabbitSafetyFilter:
             self._stance = int(d.stance)
             if self.stones is not None:
                 self.library.start_step(self.stones, d.q, d.qd, d.stance)
+        if self._fast is not None:
+            result = self._compiled_filter(d, u_des_nm, start)
+            if result is not None:
+                return result
+            # An error code: the Python path runs the tick again and raises its exception.
         ctrl = self.library.controller
         sd, response = ctrl.query(d.q, d.qd, d.stance)
         if cfg.mode == "invariant":
@@ -461,11 +480,7 @@ class RabbitSafetyFilter:
         if res is not None and res.ok:
             u = res.u
         elif cfg.fallback == "raise":
-            failed = res if res is not None else backup.qp
-            message = f"no usable safe action ({failed.qp_status.value})"
-            if failed.qp_status is QPStatus.INFEASIBLE:
-                raise InfeasibleQPError(message, failed)
-            raise SolverError(message)
+            _raise_unusable(res if res is not None else backup.qp)
         else:
             fallback = cfg.fallback
             if fallback == "backup":
@@ -476,6 +491,36 @@ class RabbitSafetyFilter:
                 res = res if res is not None else backup.qp
                 u = np.clip(tick.u_star if fallback == "hzd" else u_des_nm, -self._clip,
                             self._clip)
+        return self._result(res, u, u_des_nm, fallback, tick.barriers, V, start)
+
+    def _compiled_filter(self, d, u_des_nm: np.ndarray, start: float) -> FilterResult | None:
+        """:meth:`filter`'s invariant tick in one compiled call; None on an error code."""
+        cfg = self.config
+        ctrl = self.library.controller
+        q = np.array(d.q, dtype=float)
+        qd = np.array(d.qd, dtype=float)
+        code_b, code_f, elapsed = self._fast.tick(
+            ctrl, q, qd, int(d.stance), ctrl.window_tuple(d.window), u_des_nm, self._W,
+            self._tube)
+        if code_b < 0 or code_f < -1:
+            return None
+        backup = ctrl.output(q, qd, d.stance, d.window, elapsed)
+        fallback = None
+        if code_f == fastpath.OPTIMAL:
+            res = self._fast.result(elapsed)
+            u = res.u
+        elif cfg.fallback == "raise":
+            _raise_unusable(self._fast.result(elapsed) if code_f >= 0 else backup.qp)
+        else:
+            fallback = "backup"
+            res, u = backup.qp, backup.u
+        return self._result(res, u, u_des_nm, fallback, backup.barriers, backup.V, start)
+
+    def _result(self, res: QPResult, u: np.ndarray, u_des_nm: np.ndarray,
+                fallback: str | None, barriers: tuple[float, float, float, float] | None,
+                V: float, start: float) -> FilterResult:
+        """The tick's :class:`FilterResult` from the applied QP result and torque."""
+        cfg = self.config
         du = u - u_des_nm
         delta_u_norm = math.sqrt(du @ du)
         tol = cfg.active_tol
@@ -494,26 +539,31 @@ class RabbitSafetyFilter:
             status=res.status, certified=certified, slacks=res.slacks, active=active,
             margins=res.margins, solve_time_s=res.solve_time_s,
             filter_time_s=time.perf_counter() - start, iterations=res.iterations,
-            fallback_used=fallback, barriers=tick.barriers,
+            fallback_used=fallback, barriers=barriers,
             reference_gait=self.library.active, V=V,
         )
 
     def _solve(self, tick, u_des_nm: np.ndarray, backup: HZDOutput | None) -> QPResult:
         """The filter's QP on a tick's rows (with the tube row when given the backup)."""
         U = tick.U
-        WU = self._W[:, None] * U
-        H_mu = 2.0 * (U.T @ WU)
-        f_mu = 2.0 * (WU.T @ (tick.u_star - u_des_nm))
+        # The compiled filter (fastpath.filter_tick) builds its QP with the same kernels.
+        H_mu, f_mu = kernels.weighted_objective(self._W, U, tick.u_star, u_des_nm)
         rows = tick.rows
         if backup is not None:
             # |u - u_b| <= r per joint, u - u_b = U (mu - mu_b): 2 rows a joint.
             cfg = self.config
             r = cfg.tube_torque * max(0.0, 1.0 - backup.V / cfg.tube_level)
-            Umu_b = U @ backup.qp.mu
-            rows = dict(rows, tube=(np.concatenate([r + Umu_b, r - Umu_b]),
-                                    np.concatenate([-U, U]), None))
+            rows = dict(rows, tube=(*kernels.band_rows(U, backup.qp.mu, r), None))
         return self.qp.solve(H_mu, f_mu, tick.u_star, U, self._u_min, self._u_max, rows,
                              tick.clf_row if backup is None else None, tick.factors)
+
+
+def _raise_unusable(failed: QPResult) -> None:
+    """Raise what ``fallback="raise"`` says of a tick without a usable QP solution."""
+    message = f"no usable safe action ({failed.qp_status.value})"
+    if failed.qp_status is QPStatus.INFEASIBLE:
+        raise InfeasibleQPError(message, failed)
+    raise SolverError(message)
 
 
 class SafetyFilterWrapper(gymnasium.Wrapper):

@@ -182,7 +182,7 @@ def test_pointwise_fallback_when_the_qp_fails(nominal_env, fallback):
 
 def test_invariant_filter_applies_the_backup_when_its_qp_fails(nominal_env):
     """Never the raw policy action: the backup controller's torque, reported."""
-    flt = RabbitSafetyFilter()
+    flt = RabbitSafetyFilter(FilterConfig(compiled=False))  # the Python QP's backend breaks
     flt.qp._backend = _BrokenBackend()
     obs, _ = nominal_env.reset(seed=0)
     flt.reset(nominal_env.unwrapped.stones)
@@ -194,6 +194,49 @@ def test_invariant_filter_applies_the_backup_when_its_qp_fails(nominal_env):
     np.testing.assert_allclose(res.u, backup.u, atol=1e-6)
     assert res.certified is (backup.qp.status is FilterStatus.OPTIMAL)
     assert res.intervened and not np.allclose(res.u, 150.0 * u_des)
+
+
+def _filtered_results(compiled, seed, ticks):
+    """FilterResults of a bang-bang policy (holds of 50 ticks) on random hard stones."""
+    env = SafetyFilterWrapper(make_env(scenario="random", difficulty="hard"),
+                              FilterConfig(compiled=compiled))
+    assert (env.filter._fast is not None) is compiled
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    results = []
+    for k in range(ticks):
+        if k % 50 == 0:
+            a = np.sign(rng.uniform(-1.0, 1.0, 4))
+        _, _, terminated, truncated, _ = env.step(a)
+        results.append(env.last_result)
+        if terminated or truncated:
+            break
+    return results
+
+
+def test_compiled_filter_gives_the_python_paths_results_to_the_bit():
+    """fastpath.filter_tick against the Python path: every field of every tick.
+
+    The episode has ticks where the backup's QP relaxes (the backup's action applied)
+    and ticks where the filter's QP is solved.
+    """
+    compiled, python = (_filtered_results(c, seed=3, ticks=3000) for c in (True, False))
+    assert len(compiled) == len(python)
+    fallbacks = sum(r.fallback_used == "backup" for r in compiled)
+    assert 0 < fallbacks < len(compiled)
+    for k, (a, b) in enumerate(zip(compiled, python, strict=True)):
+        for name in ("action", "u", "u_des"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        assert (a.status, a.certified, a.fallback_used, a.active, a.iterations,
+                a.reference_gait, a.intervened, a.delta_u_norm) == (
+            b.status, b.certified, b.fallback_used, b.active, b.iterations,
+            b.reference_gait, b.intervened, b.delta_u_norm), k
+        assert a.V == b.V and a.barriers == b.barriers, k
+        assert a.margins.keys() == b.margins.keys() and a.slacks.keys() == b.slacks.keys()
+        for key in a.margins:
+            np.testing.assert_array_equal(a.margins[key], b.margins[key], err_msg=key)
+        for key in a.slacks:
+            np.testing.assert_array_equal(a.slacks[key], b.slacks[key], err_msg=key)
 
 
 def test_calibrated_bounds_are_never_certified(nominal_env):
