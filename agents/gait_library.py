@@ -8,17 +8,21 @@ starts, by closed-loop rollouts) in stable-baselines3's ``predict`` interface.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
+import gymnasium
 import numpy as np
 
 from safety_filter.controller import HZDConfig, HZDController, HZDOutput
 from safety_filter.fastpath import CompiledOutput
 from safety_filter.library import GaitLibrary, LibraryGait, RolloutPlanner, shipped_library
+from safety_filter.wrapper import SafetyFilterWrapper
 from stepstone_gym import robot
 from stepstone_gym.observation import DEFAULT_PREVIEW, DecodedObservation, ObservationLayout
 from stepstone_gym.stones import StoneSequence
 
-__all__ = ["GaitLibraryAgent", "LibraryGait", "RolloutPlanner", "shipped_library"]
+__all__ = ["GaitLibraryAgent", "LibraryGait", "RolloutPlanner", "share_plans",
+           "shipped_library"]
 
 
 class GaitLibraryAgent:
@@ -137,3 +141,33 @@ class GaitLibraryAgent:
         if obs.ndim != 1:
             raise ValueError("the library agent is stateful: one observation at a time")
         return (self.act(obs).u / robot.U_MAX).astype(np.float32), None
+
+
+def share_plans(agent: Any, env: gymnasium.Env) -> bool:
+    """Let an agent's gait library and the environment's safety filter share their plans.
+
+    The filter's backup (:class:`~safety_filter.library.GaitLibrary`) plans every step
+    from the same observed state as a library agent, or a residual policy's library
+    base, would: with one :class:`~safety_filter.library.PlanMemo` the second planning
+    of a step is a lookup (:meth:`GaitLibrary.share_plans`). Call it after the agent's
+    (or base's) construction for the episode.
+
+    Args:
+        agent: a :class:`GaitLibraryAgent`, or anything whose ``base`` is one (the
+            residual wrapper, a residual :class:`~agents.learned.LearnedAgent`).
+        env: the environment, possibly wrapped in a :class:`SafetyFilterWrapper`.
+
+    Returns:
+        Whether they share plans: False without a library, without a filter, or for a
+        library of another definition than the filter's backup.
+    """
+    library = getattr(agent, "library", None)
+    if not isinstance(library, GaitLibrary):
+        library = getattr(getattr(agent, "base", None), "library", None)
+    if not isinstance(library, GaitLibrary):
+        return False
+    while isinstance(env, gymnasium.Wrapper):
+        if isinstance(env, SafetyFilterWrapper):
+            return library.share_plans(env.filter.library)
+        env = env.env
+    return False

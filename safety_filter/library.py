@@ -23,6 +23,13 @@ one of its plans lands every previewed stone on both models; otherwise the best 
 first gait runs this step. Only robust landings count: a plan that works for the
 nominal robot but not for the heaviest declared one is rejected.
 
+Shared plans (:meth:`GaitLibrary.share_plans`): a residual policy's base and the safety
+filter's backup are two libraries of the same definition that plan the same step from
+the same observed state and stones; sharing one :class:`PlanMemo` makes the second
+one reuse the first one's plan instead of simulating it again (exact inputs as the
+key; the plan is that of an identical planner, its rollouts' QPs warm-started by
+another history, which can change a score only at round-off).
+
 Simpler rules that fit each gait's step length to the previewed windows (at the orbit's
 step duration, or scaled by the phase rate) were tried and do not pass the paper's
 stones at 15 kg: the switch that is needed (before stone 4, whose window is long) is
@@ -32,7 +39,8 @@ only visible through its effect two steps later.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 from importlib import resources
 
@@ -262,6 +270,37 @@ def plan_by_rollout(
     return int(np.unravel_index(np.nanargmax(score), score.shape)[0]), score
 
 
+class PlanMemo:
+    """The last few plans of the libraries that share it (:meth:`GaitLibrary.share_plans`).
+
+    Args:
+        size: plans kept (the oldest is dropped first), >= 1.
+    """
+
+    def __init__(self, size: int = 8) -> None:
+        if not (isinstance(size, int) and size >= 1):
+            raise ValueError(f"size must be an int >= 1, got {size!r}")
+        self.size = size
+        self._plans: OrderedDict[Hashable, tuple[int, np.ndarray]] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key: Hashable) -> tuple[int, np.ndarray] | None:
+        """The plan (choice, scores copy) stored under ``key``, or None (a miss)."""
+        plan = self._plans.get(key)
+        if plan is None:
+            self.misses += 1
+            return None
+        self.hits += 1
+        return plan[0], plan[1].copy()
+
+    def put(self, key: Hashable, choice: int, scores: np.ndarray) -> None:
+        """Store a plan under ``key``."""
+        self._plans[key] = (choice, scores.copy())
+        while len(self._plans) > self.size:
+            self._plans.popitem(last=False)
+
+
 class GaitLibrary:
     """The HZD controller over a gait library, switching gaits at step starts (on states).
 
@@ -306,7 +345,27 @@ class GaitLibrary:
             model = RabbitModel()
             model.set_payload(mass)
             self._sims.append(HybridSimulator(model))
+        # What a plan depends on besides the state and the stones (share_plans).
+        self.definition = (config, planner, tuple(payloads), compiled, tuple(
+            (e.gait.alpha.tobytes(), e.gait.theta_plus, e.gait.theta_minus,
+             None if e.uncertainty is None else json.dumps(e.uncertainty.to_dict()))
+            for e in self.entries))
+        self.memo: PlanMemo | None = None
         self.reset()
+
+    def share_plans(self, other: GaitLibrary) -> bool:
+        """Plan through one :class:`PlanMemo` with ``other`` (module docstring).
+
+        Returns:
+            Whether the two share plans now: only libraries of the same definition
+            (gaits, bounds, controller settings, planner, planning models) do.
+        """
+        if other.definition != self.definition:
+            return False
+        if other.memo is None:
+            other.memo = PlanMemo()
+        self.memo = other.memo
+        return True
 
     def reset(self) -> None:
         """Forget the episode: the next step is step 0, on the first entry."""
@@ -339,8 +398,19 @@ class GaitLibrary:
         """
         k = len(self.choices)
         if k < len(stones) and len(self.entries) > 1:
-            self.active, score = plan_by_rollout(self._plan_controllers, self._sims, stones,
-                                                 k, q, qd, stance, self.planner)
+            key = None
+            if self.memo is not None:
+                ahead = range(k, min(k + self.planner.horizon, len(stones)))
+                key = (self.definition, np.asarray(q, float).tobytes(),
+                       np.asarray(qd, float).tobytes(), int(stance),
+                       tuple((stones.steps[j].packed(), stones.half_widths[j]) for j in ahead))
+                plan = self.memo.get(key)
+            if key is None or plan is None:
+                plan = plan_by_rollout(self._plan_controllers, self._sims, stones, k, q, qd,
+                                       stance, self.planner)
+                if key is not None:
+                    self.memo.put(key, *plan)
+            self.active, score = plan
         else:
             self.active, score = 0, np.full((len(self.entries),) * 2, np.nan)
         self.choices.append(self.active)

@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
+from agents.gait_library import share_plans
 from stepstone_gym import robot
 from stepstone_gym.observation import ObservationLayout
 from stepstone_gym.stones import StoneSequence
@@ -128,6 +129,7 @@ def run_episode(
     layout: ObservationLayout = base.layout
     dt = base.control_dt
     obs, info = env.reset(seed=seed)
+    share_plans(agent, env)  # a library agent and the filter's backup plan each step once
     rows: dict[str, list] = {k: [] for k in ("t", "q", "qd", "u", "lam", "swing", "tau",
                                              "stance", "win", "step", "relaxed", "certified")}
     slacks: dict[str, list] = {}

@@ -26,6 +26,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from agents.gait_library import share_plans
 from agents.learned import compose_residual
 from agents.training.base import make_base
 from stepstone_gym import robot
@@ -68,6 +69,7 @@ class Residual(gymnasium.Wrapper):
         """Reset the environment, build the episode's base agent, keep the observation."""
         obs, info = self.env.reset(seed=seed, options=options)
         self.base = self.new_base()
+        share_plans(self.base, self.env)  # a library base plans each step once with the filter
         self._obs = obs
         return obs, info
 

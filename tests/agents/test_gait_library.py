@@ -121,3 +121,55 @@ def test_nominal_gait_library_fails_with_the_paper_load():
     _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=15.0))
     assert rep["violating_ticks"] > 0 or rep["failure"] is not None
     assert rep["steps_completed"] < 10
+
+
+def test_plan_memo_keeps_the_last_plans_and_copies_them():
+    from safety_filter.library import PlanMemo
+
+    memo = PlanMemo(size=2)
+    scores = np.arange(9.0).reshape(3, 3)
+    memo.put("a", 1, scores)
+    scores[0, 0] = -5.0  # the memo holds its own copy
+    choice, got = memo.get("a")
+    assert choice == 1 and got[0, 0] == 0.0
+    got[0, 0] = 7.0
+    assert memo.get("a")[1][0, 0] == 0.0
+    memo.put("b", 0, scores)
+    memo.put("c", 2, scores)  # drops the oldest
+    assert memo.get("a") is None and memo.get("c")[0] == 2
+    assert (memo.hits, memo.misses) == (3, 1)
+    with pytest.raises(ValueError, match="size"):
+        PlanMemo(size=0)
+
+
+def test_only_libraries_of_one_definition_share_plans(library):
+    from safety_filter.library import GaitLibrary
+
+    a, b = GaitLibrary(library), GaitLibrary(shipped_library())
+    assert a.share_plans(b) and a.memo is b.memo
+    assert not GaitLibrary(library[:2]).share_plans(a)
+    assert not GaitLibrary(library, planner=RolloutPlanner(horizon=2)).share_plans(a)
+
+
+def test_a_library_residual_plans_each_step_once_with_the_filter(monkeypatch):
+    """The training stack's base and the filter's backup share plans; same actions."""
+    import agents.training.wrappers as wrappers
+    from agents.training.config import TrainConfig
+    from agents.training.sb3 import make_training_env
+
+    config = TrainConfig(base="library", mode="residual", scenario="random")
+
+    def actions(share):
+        env = make_training_env(config, seed=0)
+        rng = np.random.default_rng(0)
+        out = [env.step(rng.uniform(-1.0, 1.0, 4))[4]["filter"]["action"] for _ in range(150)]
+        while not hasattr(env, "filter"):
+            env = env.env
+        return np.array(out), env.filter.library.memo
+
+    shared, memo = actions(True)
+    assert memo is not None and memo.hits >= 3 and memo.hits == memo.misses
+    monkeypatch.setattr(wrappers, "share_plans", lambda agent, env: False)
+    alone, none = actions(False)
+    assert none is None
+    np.testing.assert_array_equal(shared, alone)
