@@ -207,16 +207,22 @@ def bench_reproduce_realtime(steps: int, library: bool = True, compiled: bool = 
     return float(log.t[-1] / (time.perf_counter() - t0))
 
 
-def bench_planner(steps: int) -> dict:
+def bench_planner(steps: int, concurrent: bool = True) -> dict:
     """Wall time of the gait library's planning at each step start, ms per step.
 
     The compiled rollouts of ``stepstone reproduce`` (paper stones, 15 kg, hybrid):
     each step start rolls out the library's plans on both ends of the declared payload
     set over the previewed stones (branch and bound).
+
+    Args:
+        steps: stones walked.
+        concurrent: the two planning models' rollouts in threads (else one after the
+            other; the same plans).
     """
     settings = ReproduceSettings(payload_kg=15.0, steps=steps)
     agent = settings_agent(settings)
     library = agent.library
+    library.concurrent = concurrent and library.concurrent
     plan = library.start_step
     times: list[float] = []
 
@@ -302,6 +308,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["reproduce_python_realtime_factor"] = bench_reproduce_realtime(n, compiled=False)
     results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, False)
     results["planner_ms_per_step"] = bench_planner(n)
+    results["planner_sequential_ms_per_step"] = bench_planner(n, concurrent=False)
     results["cold_start_s"] = bench_cold_start()
     results.update(bench_env(1.0 if quick else 3.0))
     results.update(measure_filtered_speed(seconds=1.0 if quick else 3.0))

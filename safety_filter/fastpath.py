@@ -547,7 +547,7 @@ def _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, thet
     return status
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # the planning models' rollouts run in threads
 def rollout_step(q, qd, stance, t, step_start, foot_x, row, half_width, max_step_time,
                  failed, penalty, sim_config, sim_ip, sim_fp, ip, fp, ii, ff, active, active2):
     """One step of the closed loop on the hybrid simulator (``library._rollout_step``).

@@ -26,9 +26,10 @@ nominal robot but not for the heaviest declared one is rejected.
 Shared plans (:meth:`GaitLibrary.share_plans`): a residual policy's base and the safety
 filter's backup are two libraries of the same definition that plan the same step from
 the same observed state and stones; sharing one :class:`PlanMemo` makes the second
-one reuse the first one's plan instead of simulating it again (exact inputs as the
-key; the plan is that of an identical planner, its rollouts' QPs warm-started by
-another history, which can change a score only at round-off).
+one reuse the first one's plan instead of simulating it again. The key is the exact
+input (state, stones over the horizon, the library's definition) and a plan is a
+function of it alone: every rollout step starts its QP cold (:func:`_rollout_step`),
+so the plan does not depend on the rollouts a library ran before.
 
 Simpler rules that fit each gait's step length to the previewed windows (at the orbit's
 step duration, or scaled by the phase rate) were tried and do not pass the paper's
@@ -39,8 +40,10 @@ only visible through its effect two steps later.
 from __future__ import annotations
 
 import json
+import os
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
+from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib import resources
 
@@ -138,8 +141,10 @@ def _rollout_step(ctrl: HZDController, sim: HybridSimulator, stones: StoneSequen
 
     The landing margin (min distance to a window edge), less ``UNCERTIFIED_PENALTY``
     if the controller relaxed a row on some tick (with ``planner.certified``), or
-    FAILED.
+    FAILED. The controller's QP starts cold: the score is a function of the state, the
+    stones and the controller alone, whatever rollouts it ran before.
     """
+    ctrl.qp.cold_start()
     relaxed = False
     while sim.tau < planner.max_step_time:
         out = ctrl.control(sim.q, sim.qd, sim.stance, stones.window(step, sim.tau))
@@ -159,8 +164,11 @@ def _compiled_rollout_step(ctrl: CompiledHZDController, sim: HybridSimulator,
                            stones: StoneSequence, step: int, planner: RolloutPlanner) -> float:
     """:func:`_rollout_step` as one compiled call (:func:`safety_filter.fastpath.rollout_step`).
 
-    The same score and the same simulator state after the step, to the bit.
+    The same score and the same simulator state after the step, to the bit. The call
+    releases the GIL: rollouts on different simulators with different controllers run
+    concurrently in threads.
     """
+    ctrl.qp.cold_start()  # the packed warm starts are the QP's own arrays
     row, half_width = stones.packed.step(step)
     code, score, q, qd, stance, t, step_start, foot_x, landed, failure = fastpath.rollout_step(
         sim.q, sim.qd, int(sim.stance), sim.t, sim.step_start, sim.foot_x, row, half_width,
@@ -189,10 +197,28 @@ def step_rollout(controllers: Sequence[HZDController]
     return _compiled_rollout_step if compiled else _rollout_step
 
 
+_POOL: tuple[int, ThreadPoolExecutor] | None = None
+
+
+def rollout_pool() -> ThreadPoolExecutor | None:
+    """This process's threads for the planning models' concurrent rollouts (None: 1 CPU).
+
+    Made on first use in each process (a pool does not survive a fork).
+    """
+    global _POOL
+    workers = os.cpu_count() or 1
+    if workers < 2:
+        return None
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=workers,
+                                                 thread_name_prefix="rollouts"))
+    return _POOL[1]
+
+
 def plan_by_rollout(
-    controllers: Sequence[HZDController], sims: Sequence[HybridSimulator],
+    controllers: Sequence[Sequence[HZDController]], sims: Sequence[HybridSimulator],
     stones: StoneSequence, step: int, q: np.ndarray, qd: np.ndarray, stance: Leg,
-    planner: RolloutPlanner,
+    planner: RolloutPlanner, pool: Executor | None = None,
 ) -> tuple[int, np.ndarray]:
     """Gait for the step that starts, by closed-loop rollouts on the planning models.
 
@@ -205,8 +231,16 @@ def plan_by_rollout(
     falls below the best complete score so far is abandoned (it cannot win): its entry
     holds the margin it had reached, an upper bound of its score.
 
+    Every rollout step starts its controller's QP cold, so a plan's score does not
+    depend on the order in which plans and models are simulated: with ``pool`` the
+    models' rollouts of a plan run concurrently and the choice, and every complete
+    score, are those of the sequential search (an abandoned plan may hold a lower upper
+    bound, its models having run on concurrently).
+
     Args:
-        controllers: one controller per library entry (used for the rollouts only).
+        controllers: the rollouts' controllers, for each planning model one per library
+            entry, (len(sims), n); with ``pool`` each model's controllers must be its
+            own objects.
         sims: one simulator per planning model.
         stones: the stone profiles.
         step: index of the step that starts.
@@ -214,14 +248,26 @@ def plan_by_rollout(
         qd: qvel at the step start, (7,).
         stance: the stance leg.
         planner: the settings.
+        pool: runs the models' rollouts of a plan concurrently (compiled controllers,
+            whose rollouts release the GIL); None: one model after the other.
 
     Returns:
         The chosen entry and the scores of the simulated plans, (n, n) (NaN: not run;
         abandoned plans: an upper bound below the best score).
+
+    Raises:
+        ValueError: ``controllers`` is not one sequence per simulator, or shares a
+            controller between models while ``pool`` is given.
     """
-    n = len(controllers)
+    if len(controllers) != len(sims):
+        raise ValueError(f"controllers must hold one sequence per planning model "
+                         f"({len(sims)}), got {len(controllers)}")
+    if pool is not None and len({id(c) for ctrls in controllers for c in ctrls}) != sum(
+            len(ctrls) for ctrls in controllers):
+        raise ValueError("concurrent rollouts need each model's own controllers")
+    n = len(controllers[0])
     last = min(step + planner.horizon, len(stones))
-    rollout = step_rollout(controllers)
+    rollout = step_rollout([c for ctrls in controllers for c in ctrls])
     first: dict[tuple[int, int], tuple[float, tuple]] = {}  # (g, model) -> this step
 
     # The rollouts start from the observed state made consistent with the rigid model:
@@ -229,29 +275,35 @@ def plan_by_rollout(
     # the hybrid physics; MuJoCo's soft contact observes the step start mid-impact).
     starts = [sim.model.impact(q, qd, stance).qd_plus for sim in sims]
 
+    def model_score(i: int, g: int, g2: int, bound: float) -> float:
+        """Model i's part of plan (g, g2): its smallest margin (or the one reached below bound)."""
+        sim, ctrls = sims[i], controllers[i]
+        if (g, i) not in first:
+            sim.reset(q, starts[i], stance)
+            m0 = rollout(ctrls[g], sim, stones, step, planner)
+            first[g, i] = m0, (sim.q.copy(), sim.qd.copy(), sim.stance)
+        m0, start = first[g, i]
+        worst = m0
+        if worst < bound or m0 < 0.0:
+            return worst
+        sim.reset(*start)
+        for j in range(step + 1, last):
+            m = rollout(ctrls[g2], sim, stones, j, planner)
+            worst = min(worst, m)
+            if worst < bound or m < 0.0:
+                break
+            sim.reset(sim.q.copy(), sim.qd.copy(), sim.stance)
+        return worst
+
     def plan_score(g: int, g2: int, bound: float) -> float:
         """The plan's score, or once it drops below ``bound`` the margin it reached."""
+        if pool is not None:
+            return min(pool.map(lambda i: model_score(i, g, g2, bound), range(len(sims))))
         worst = np.inf
-        for i, sim in enumerate(sims):
-            if (g, i) not in first:
-                sim.reset(q, starts[i], stance)
-                m0 = rollout(controllers[g], sim, stones, step, planner)
-                first[g, i] = m0, (sim.q.copy(), sim.qd.copy(), sim.stance)
-            m0, start = first[g, i]
-            worst = min(worst, m0)
+        for i in range(len(sims)):
+            worst = min(worst, model_score(i, g, g2, bound))
             if worst < bound:
-                return worst
-            if m0 < 0.0:
-                continue
-            sim.reset(*start)
-            for j in range(step + 1, last):
-                m = rollout(controllers[g2], sim, stones, j, planner)
-                worst = min(worst, m)
-                if worst < bound:
-                    return worst
-                if m < 0.0:
-                    break
-                sim.reset(sim.q.copy(), sim.qd.copy(), sim.stance)
+                break
         return worst
 
     # Branch and bound: a plan's score only falls as it is simulated further, so one
@@ -304,8 +356,9 @@ class PlanMemo:
 class GaitLibrary:
     """The HZD controller over a gait library, switching gaits at step starts (on states).
 
-    Holds one controller per gait (the live ones, and twins for the rollouts, so that
-    planning leaves the live QPs' warm starts untouched) and the planning models. Call
+    Holds one controller per gait (the live ones, and twins for the rollouts on each
+    planning model, so that planning leaves the live QPs' warm starts untouched and the
+    models' rollouts can run concurrently) and the planning models. Call
     :meth:`start_step` when a step starts, then :attr:`controller` for that step's
     gait. It knows the stone profiles it is given and the declared payload set, never
     the payload.
@@ -317,10 +370,18 @@ class GaitLibrary:
         compiled: use the compiled controllers (:mod:`safety_filter.fastpath`, the same
             results) where the configuration has them, for the live ticks and the
             rollouts.
+        concurrent: run the planning models' rollouts in threads (:func:`rollout_pool`;
+            compiled rollouts only, the same plans).
+
+    Attributes:
+        concurrent: whether the planning models' rollouts run in threads (False where
+            the rollouts are not compiled or there is one model); may be switched off.
+        memo: the plans shared with other libraries (:meth:`share_plans`), or None.
     """
 
     def __init__(self, entries: Sequence[LibraryGait], config: HZDConfig | None = None,
-                 planner: RolloutPlanner | None = None, compiled: bool = True) -> None:
+                 planner: RolloutPlanner | None = None, compiled: bool = True,
+                 concurrent: bool = True) -> None:
         if not entries:
             raise ValueError("the library needs at least one gait")
         config = config or HZDConfig.paper()
@@ -335,7 +396,6 @@ class GaitLibrary:
                                                   compiled=compiled) for e in self.entries)
 
         self.controllers = controllers()
-        self._plan_controllers = controllers()  # rollouts leave the live QPs untouched
         payloads = planner.payloads
         if payloads is None:  # the ends of the declared payload set (nominal without one)
             declared = self.controllers[0].constraints.bounds
@@ -345,8 +405,11 @@ class GaitLibrary:
             model = RabbitModel()
             model.set_payload(mass)
             self._sims.append(HybridSimulator(model))
+        self._plan_controllers = tuple(controllers() for _ in self._sims)
+        self.concurrent = concurrent and len(self._sims) > 1 and all(
+            isinstance(c, CompiledHZDController) for c in self.controllers)
         # What a plan depends on besides the state and the stones (share_plans).
-        self.definition = (config, planner, tuple(payloads), compiled, tuple(
+        self.definition = (config, planner, tuple(payloads), tuple(
             (e.gait.alpha.tobytes(), e.gait.theta_plus, e.gait.theta_minus,
              None if e.uncertainty is None else json.dumps(e.uncertainty.to_dict()))
             for e in self.entries))
@@ -407,7 +470,8 @@ class GaitLibrary:
                 plan = self.memo.get(key)
             if key is None or plan is None:
                 plan = plan_by_rollout(self._plan_controllers, self._sims, stones, k, q, qd,
-                                       stance, self.planner)
+                                       stance, self.planner,
+                                       rollout_pool() if self.concurrent else None)
                 if key is not None:
                     self.memo.put(key, *plan)
             self.active, score = plan

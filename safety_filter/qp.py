@@ -159,6 +159,13 @@ class QPBackend(abc.ABC):
         self._u = np.empty(self.m)
         self._tmp = np.empty(self.m)
 
+    @abc.abstractmethod
+    def cold_start(self) -> None:
+        """Forget the warm start: the next solve starts as the first one did.
+
+        A solve's result then depends on its data alone, not on the solves before it.
+        """
+
     def solve(
         self,
         H: np.ndarray,
@@ -340,6 +347,10 @@ class DAQPBackend(QPBackend):
         self._is_setup = False
         self._cold_start = True
 
+    def cold_start(self) -> None:
+        """Start the next solve from an empty active set."""
+        self._cold_start = True
+
     def _solve(
         self, H: np.ndarray, f: np.ndarray, A: np.ndarray, l: np.ndarray, u: np.ndarray
     ) -> tuple[np.ndarray, QPStatus, int]:
@@ -440,6 +451,10 @@ class OSQPBackend(QPBackend):
         self._solver: osqp.OSQP | None = None
         self._reset_warm_start = False
 
+    def cold_start(self) -> None:
+        """Start the next solve from x = 0, y = 0."""
+        self._reset_warm_start = True
+
     def _solve(
         self, H: np.ndarray, f: np.ndarray, A: np.ndarray, l: np.ndarray, u: np.ndarray
     ) -> tuple[np.ndarray, QPStatus, int]:
@@ -496,6 +511,9 @@ class QuadprogBackend(QPBackend):
         if quadprog is None:
             raise SolverError("the quadprog backend needs `pip install quadprog`")
         super().__init__(n, m, feas_tol=feas_tol)
+
+    def cold_start(self) -> None:
+        """Nothing to forget: quadprog has no warm start."""
 
     def _solve(
         self, H: np.ndarray, f: np.ndarray, A: np.ndarray, l: np.ndarray, u: np.ndarray
@@ -576,6 +594,10 @@ class ActiveSetBackend(QPBackend):
         self._work, self._iwork = dense_qp.make_workspace(self.n)
         self.active = np.zeros(self.m, dtype=np.int8)
         self.y = np.zeros(self.m)
+
+    def cold_start(self) -> None:
+        """Start the next solve from an empty active set."""
+        self.active[:] = 0
 
     def _solve(
         self, H: np.ndarray, f: np.ndarray, A: np.ndarray, l: np.ndarray, u: np.ndarray

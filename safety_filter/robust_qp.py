@@ -701,6 +701,15 @@ class RobustCBFCLFQP:
                                                                     self._relaxed)),
         )
 
+    def cold_start(self) -> None:
+        """Forget the backends' warm starts (main and relaxed QP).
+
+        The next tick's result then depends on its data alone (:meth:`QPBackend.cold_start`).
+        """
+        self._backend.cold_start()
+        if self._relaxed is not None:
+            self._relaxed.cold_start()
+
     def update_uncertainty(self, channel: str, box: Uncertainty) -> None:
         """Replace one channel's bounds for the following ticks (state-dependent bounds).
 

@@ -59,16 +59,53 @@ def test_planner_keeps_the_shipped_gait_where_it_lands(library):
         sims.append(HybridSimulator(model))
     q, qd, stance, _ = start_state(library[0].gait, RabbitModel())
     stones = static_stones(3, 0.425)
-    choice, score = plan_by_rollout(ctrls, sims, stones, 0, q, qd, stance,
+    choice, score = plan_by_rollout([ctrls, ctrls], sims, stones, 0, q, qd, stance,
                                     RolloutPlanner(certified=False))
     assert choice == 0
     assert score[0, 0] > 0.0 and np.isnan(score[1:]).all() and np.isnan(score[0, 1:]).all()
     # Certified plans only: gait 0 is still kept (one of its plans lands without any
     # relaxed tick); a plan whose rollout relaxed a row scores below every clean one.
-    choice, score = plan_by_rollout(ctrls, sims, stones, 0, q, qd, stance, RolloutPlanner())
+    choice, score = plan_by_rollout([ctrls, ctrls], sims, stones, 0, q, qd, stance,
+                                    RolloutPlanner())
     assert choice == 0 and np.nanmax(score[0]) > 0.0 and np.isnan(score[1:]).all()
     ran = score[0][~np.isnan(score[0])]
     assert np.all((ran > 0.0) | (ran < 0.05 - UNCERTIFIED_PENALTY)), score
+
+
+def test_concurrent_planning_makes_the_sequential_plans(library):
+    """Threads over the planning models: the same choice and best score.
+
+    Short stones make the shipped gait miss, so the search runs the other gaits' plans
+    (and abandons some). Every rollout starts its QP cold: the plans are those of the
+    sequential search whatever ran before (the second search reuses the controllers).
+    """
+    from safety_filter.fastpath import CompiledHZDController
+    from safety_filter.library import rollout_pool
+
+    config = HZDConfig.paper()
+    sims = []
+    for mass in (0.0, 15.0):
+        model = RabbitModel()
+        model.set_payload(mass)
+        sims.append(HybridSimulator(model))
+    per_model = [[CompiledHZDController(config, gait=e.gait, uncertainty=e.uncertainty)
+                  for e in library] for _ in sims]
+    q, qd, stance, _ = start_state(library[0].gait, RabbitModel())
+    stones = static_stones(3, 0.36, 0.02)
+    planner = RolloutPlanner()
+    sequential = plan_by_rollout(per_model, sims, stones, 0, q, qd, stance, planner)
+    assert sequential[0] != 0 and np.isfinite(sequential[1][1:]).any()
+    with pytest.raises(ValueError, match="own controllers"):
+        plan_by_rollout([per_model[0], per_model[0]], sims, stones, 0, q, qd, stance, planner,
+                        rollout_pool())
+    with pytest.raises(ValueError, match="one sequence per planning model"):
+        plan_by_rollout(per_model[:1], sims, stones, 0, q, qd, stance, planner)
+    concurrent = plan_by_rollout(per_model, sims, stones, 0, q, qd, stance, planner,
+                                 rollout_pool())
+    # The chosen plan's score to the bit (abandoned plans hold bounds below it).
+    assert concurrent[0] == sequential[0]
+    assert np.nanmax(concurrent[1]) == np.nanmax(sequential[1])
+    np.testing.assert_array_equal(np.isnan(concurrent[1]), np.isnan(sequential[1]))
 
 
 def test_planner_settings_and_agent_arguments(library):

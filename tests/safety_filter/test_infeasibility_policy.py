@@ -126,6 +126,9 @@ class BrokenBackend(QPBackend):
 
     name = "broken"
 
+    def cold_start(self):
+        pass
+
     def _solve(self, H, f, A, l, u):
         raise SolverError("library crashed")
 
@@ -143,6 +146,9 @@ class MaxIterBackend(QPBackend):
     """Never converges."""
 
     name = "max_iter"
+
+    def cold_start(self):
+        pass
 
     def _solve(self, H, f, A, l, u):
         return np.zeros(self.n), QPStatus.MAX_ITER, 7
