@@ -16,10 +16,10 @@
   an impact that does not release the old stance foot.
 
 The tick itself is one compiled function, :func:`tick`: :class:`HybridSimulator`
-calls it for one robot and :func:`step_batch` for a batch of robots, each with its own
-packed model (payload), in one call (the batched environment,
-:mod:`stepstone_gym.envs.vector`); the compiled closed-loop rollouts of
-:mod:`safety_filter.fastpath` call it from numba.
+calls it for one robot; the batched environment (:mod:`stepstone_gym.envs.vector`)
+calls it from numba for each robot of a batch, each with its own packed model
+(payload), in one call per step, and so do the compiled closed-loop rollouts of
+:mod:`safety_filter.fastpath`.
 """
 
 from __future__ import annotations
@@ -266,11 +266,12 @@ def _locate_touchdown(q, qd, u, f_hi, dt, substeps, stance, foot_x, ip, fp):
 def tick(q, qd, u, stance, t, step_start, foot_x, config, ip, fp):
     """One tick of the hybrid model for one robot (the module docstring's rules).
 
-    The one compiled tick: :meth:`HybridSimulator.step`, :func:`step_batch` (the
-    batched environment) and the closed-loop rollouts of :mod:`safety_filter.fastpath`
-    all run it. The contact force at the tick's start decides lift-off and slip before
-    the flow is integrated (a failing tick costs one acceleration, not the RK4 step;
-    the flow starts from that same acceleration, so the bits do not depend on it).
+    The one compiled tick: :meth:`HybridSimulator.step`, the batched environment
+    (:mod:`stepstone_gym.envs.vector`) and the closed-loop rollouts of
+    :mod:`safety_filter.fastpath` all run it. The contact force at the tick's start
+    decides lift-off and slip before the flow is integrated (a failing tick costs one
+    acceleration, not the RK4 step; the flow starts from that same acceleration, so the
+    bits do not depend on it).
 
     Args:
         q: qpos, (7,), on the stance manifold.
@@ -346,46 +347,6 @@ def tick(q, qd, u, stance, t, step_start, foot_x, config, ip, fp):
         code = FALL
     return (code, lam, q, qd, t, step_start, stance, foot_x, touched, q_minus, qd_minus,
             qd_plus, impulse, step_length)
-
-
-@njit(cache=True)
-def step_batch(active, q, qd, u, stance, t, step_start, foot_x, config, ip, fp,
-               code, lam, touchdown, step_length, duration):
-    """:func:`tick` for each active robot of a batch, in place.
-
-    Args:
-        active: which robots to advance, (n,) bool (the others are left untouched).
-        q: qpos, (n, 7), updated.
-        qd: qvel, (n, 7), updated.
-        u: torques, (n, 4), N m.
-        stance: stance legs, (n,) int, updated.
-        t: times, (n,), s, updated.
-        step_start: step start times, (n,), s, updated.
-        foot_x: stance foot x, (n,), m, updated.
-        config: :attr:`HybridConfig.packed`, (8,), shared.
-        ip: packed integers, shared (one robot structure).
-        fp: packed floats, one row per robot (its payload), (n, len(fp)).
-        code: out, failure codes, (n,) int.
-        lam: out, contact forces (F, N) at the tick's start, (n, 2), N.
-        touchdown: out, landed without failing, (n,) bool.
-        step_length: out, landing distance, (n,), m (NaN without a touchdown).
-        duration: out, the finished step's duration at a touchdown, (n,), s (NaN
-            without one).
-    """
-    for i in range(q.shape[0]):
-        if not active[i]:
-            continue
-        start = step_start[i]
-        (c, lam_i, q_i, qd_i, t_i, start_i, stance_i, foot_x_i, touched, _, _, _, _,
-         length) = tick(q[i], qd[i], u[i], stance[i], t[i], start, foot_x[i], config, ip,
-                        fp[i])
-        q[i], qd[i] = q_i, qd_i
-        t[i], step_start[i], stance[i], foot_x[i] = t_i, start_i, stance_i, foot_x_i
-        code[i] = c
-        lam[i] = lam_i
-        touchdown[i] = touched and c == NO_FAILURE
-        step_length[i] = length
-        duration[i] = t_i - start if touched else np.nan
 
 
 @dataclass

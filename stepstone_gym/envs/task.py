@@ -45,6 +45,13 @@ _FIRST_NOISY, _N_NOISY = robot.PITCH, len(_NOISY_QPOS)
 assert _NOISY_QPOS == tuple(range(_FIRST_NOISY, _FIRST_NOISY + _N_NOISY))
 _START = int(START_STANCE)  # for the compiled settle_starts
 MAX_RESET_DRAWS = 1000
+#: The scenarios whose stones :func:`~stepstone_gym.scenarios.make_stones` draws nothing
+#: for: the same sequence every episode, built (and validated) once, not at each reset.
+DRAWLESS_SCENARIOS = ("paper", "static")
+#: The weights of the reward terms that scale a quantity (``reward_landing`` comes
+#: weighted from the landing check), in the order :func:`reward_terms` reads them.
+REWARD_WEIGHTS = ("forward_reward_weight", "alive_reward_weight", "torque_cost_weight",
+                  "constraint_cost_weight")
 # Lowest accepted start height of the swing foot, m: without noise it is on the ground
 # up to rounding.
 START_CLEARANCE = -1e-9
@@ -87,6 +94,8 @@ class StoneTask:
             observation previews the next stones' windows (with a preview).
         observation_space, action_space: one robot's spaces.
         weights: reward weight name -> value, in the order of the reward terms.
+        reward_weights: the weights :func:`reward_terms` reads, four floats in the
+            order of :data:`REWARD_WEIGHTS`.
         unbounded: the stone sequence grows without end.
     """
 
@@ -106,6 +115,7 @@ class StoneTask:
                                             dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, (robot.NU,), dtype=np.float32)
         self.weights = config.weights
+        self.reward_weights = tuple(float(self.weights[name]) for name in REWARD_WEIGHTS)
         self.unbounded = config.unbounded
         self._fixed = config.stones
         if self._fixed is not None:  # a profile too long for the preview fails here
@@ -131,9 +141,12 @@ class StoneTask:
             return self._fixed
         config = self.config
         n = config.n_stones if first and not self.unbounded else STONE_CHUNK
-        return make_stones(config.scenario, rng, n, step_length=self.gait_step_length,
-                           difficulty=config.difficulty,
-                           random_config=config.random_stone_config)
+        stones = make_stones(config.scenario, rng, n, step_length=self.gait_step_length,
+                             difficulty=config.difficulty,
+                             random_config=config.random_stone_config)
+        if not self.unbounded and config.scenario in DRAWLESS_SCENARIOS:
+            self._fixed = stones  # drawn from nothing: every episode's, built once
+        return stones
 
     def needs_more(self, stones: StoneSequence, step_index: int) -> bool:
         """Whether an unbounded sequence must grow before stone ``step_index`` is observed.
@@ -193,11 +206,7 @@ class StoneTask:
             The margin (min distance to a window edge, m, negative outside), whether
             the landing missed the window, and ``reward_landing``.
         """
-        margin = min(landing - (center - half_width), center + half_width - landing)
-        reward = self.weights["landing_reward_weight"] * (
-            1.0 - abs(landing - center) / half_width
-        )
-        return margin, margin < 0.0, reward
+        return landing_terms(landing, center, half_width, self.weights["landing_reward_weight"])
 
     def rewards(self, dx: Array, landing_reward: Array, terminated: bool | np.ndarray,
                 action_sq: Array, cost: Array) -> tuple[Array, Array, Array, Array, Array]:
@@ -215,15 +224,50 @@ class StoneTask:
             ``(reward_forward, reward_landing, reward_alive, reward_torque,
             reward_constraint)``.
         """
-        w = self.weights
-        return (
-            w["forward_reward_weight"] * dx,
-            landing_reward,
-            # w * 1 or w * 0, exactly: the one expression for a bool and a bool array.
-            w["alive_reward_weight"] * (1.0 - terminated),
-            -w["torque_cost_weight"] * action_sq,
-            -w["constraint_cost_weight"] * cost,
-        )
+        return reward_terms(self.reward_weights, dx, landing_reward, terminated, action_sq, cost)
+
+
+# The landing check and the reward terms as plain functions of numbers: the single
+# environment calls them through StoneTask, the batched one compiles them (numba), so
+# both score by the same source.
+def landing_terms(landing: float, center: float, half_width: float, weight: float
+                  ) -> tuple[float, bool, float]:
+    """:meth:`StoneTask.landing` with its weight given: ``(margin, missed, reward_landing)``.
+
+    Args:
+        landing: landing position (swing minus stance foot x at impact), m.
+        center: the window's centre at the touchdown, m.
+        half_width: its half width, m.
+        weight: ``landing_reward_weight``.
+    """
+    left, right = landing - (center - half_width), center + half_width - landing
+    margin = right if right < left else left  # min(left, right), as Python's min picks
+    reward = weight * (1.0 - abs(landing - center) / half_width)
+    return margin, margin < 0.0, reward
+
+
+def reward_terms(weights: tuple[float, float, float, float], dx: Array, landing_reward: Array,
+                 terminated: bool | np.ndarray, action_sq: Array, cost: Array
+                 ) -> tuple[Array, Array, Array, Array, Array]:
+    """:meth:`StoneTask.rewards` with the weights given, for floats or (n,) arrays.
+
+    Args:
+        weights: the weights of :data:`REWARD_WEIGHTS`, in that order
+            (:attr:`StoneTask.reward_weights`, or those four numbers as a (4,) array).
+        dx: hip x after minus before the tick, m.
+        landing_reward: ``reward_landing`` (0 without a touchdown).
+        terminated: the tick ends the episode in a failure.
+        action_sq: squared norm of the clipped action.
+        cost: the tick's constraint cost (0 or 1).
+    """
+    return (
+        weights[0] * dx,
+        landing_reward,
+        # w * 1 or w * 0, exactly: the one expression for a bool and a bool array.
+        weights[1] * (1.0 - terminated),
+        -weights[2] * action_sq,
+        -weights[3] * cost,
+    )
 
 
 def nominal_step_duration(gait: Gait) -> float:

@@ -9,19 +9,20 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-from numba import njit
+from numba import njit, prange
 
 from stepstone_gym import planar, robot
 from stepstone_gym.constraints import NAMES, violations
 from stepstone_gym.envs.backends import hybrid_config
 from stepstone_gym.envs.config import EnvConfig
-from stepstone_gym.envs.task import START_STANCE, StoneTask
+from stepstone_gym.envs.task import START_STANCE, StoneTask, landing_terms, reward_terms
 from stepstone_gym.footstep import footstep_barriers
-from stepstone_gym.hybrid import FAILURES, step_batch
+from stepstone_gym.hybrid import FAILURES, NO_FAILURE, tick
 from stepstone_gym.stones import StoneSequence, pack_profiles, window_kernel
 from stepstone_gym.validation import check_int
 
@@ -35,40 +36,67 @@ _TERMINATION_NAMES = np.array(TERMINATIONS, dtype=object)
 _ROWS_CHUNK = 16
 _MIN_WIDTH = 8
 
-# The footstep barriers of the single environment's info, compiled from the same source
-# (numba's hypot is the C library's: within an ulp of CPython's math.hypot).
+# The single environment's rules, compiled from the same source for the robots' kernel:
+# the footstep barriers of its info (numba's hypot is the C library's: within an ulp of
+# CPython's math.hypot), the violations, the landing check and the reward terms (the same
+# IEEE operations in the same order: the same bits).
 _footstep_barriers = njit(cache=True)(footstep_barriers)
+_violations = njit(cache=True)(violations)
+_landing_terms = njit(cache=True)(landing_terms)
+_reward_terms = njit(cache=True)(reward_terms)
+
+#: The names of the five reward terms, in the order of StoneTask.rewards.
+REWARD_NAMES = ("reward_forward", "reward_landing", "reward_alive", "reward_torque",
+                "reward_constraint")
+# Rows of a tick's float block (_Tick.values), written by _advance_robot.
+_LANDING, _MARGIN, _N, _F, _F_OVER_N, _COST = range(6)
+_N_VIOLATIONS, _N_REWARDS = len(NAMES), len(REWARD_NAMES)
+_BREAKDOWN_START = _COST + 1  # the rows of constraints.NAMES, 0.0 / 1.0
+_REWARDS_START = _BREAKDOWN_START + _N_VIOLATIONS
+_REWARD = _REWARDS_START + _N_REWARDS  # their sum
+_N_VALUES = _REWARD + 1
+_BREAKDOWN = slice(_BREAKDOWN_START, _REWARDS_START)
+_REWARDS = slice(_REWARDS_START, _REWARD)
+#: A robot's column of the float block at a reset: no touchdown, force, violation or
+#: reward (NaN: the entries the single environment reports as None).
+_BLANK_VALUES = np.zeros(_N_VALUES)
+_BLANK_VALUES[[_LANDING, _MARGIN, _F_OVER_N]] = np.nan
+# Rows of a tick's bool block (_Tick.flags).
+_TOUCHDOWN, _SATURATED, _SUCCESS = range(3)
 
 
 class _Tick(NamedTuple):
-    """What one batched tick did, per robot: the info's tick entries, (n,) arrays."""
+    """What one batched tick did, per robot: the info's tick entries.
 
-    touchdown: np.ndarray
-    landing: np.ndarray  # m, NaN without a touchdown
-    margin: np.ndarray  # m, NaN without a touchdown
-    F: np.ndarray  # N
-    N: np.ndarray  # N
-    saturated: np.ndarray
-    breakdown: np.ndarray  # (4, n) bool, the rows of constraints.NAMES
-    cost: np.ndarray
-    code: np.ndarray  # index into TERMINATIONS
-    success: np.ndarray
-    rewards: np.ndarray  # (5, n), the five reward terms
+    Attributes:
+        code: index into :data:`TERMINATIONS`, (n,) int.
+        values: float entries, (_N_VALUES, n): landing position and margin (m, NaN
+            without a touchdown), N, F (N), F/N (NaN unless N > 0), cost, the cost
+            breakdown (0.0 / 1.0, rows of ``constraints.NAMES``), the five reward terms
+            and the reward.
+        flags: bool entries, (3, n): touchdown, torque saturated, success.
+    """
+
+    code: np.ndarray
+    values: np.ndarray
+    flags: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int) -> _Tick:
+        """Uninitialised blocks for a tick of n robots (the kernel fills every column)."""
+        return cls(np.empty(n, np.int64), np.empty((_N_VALUES, n)), np.empty((3, n), bool))
 
     @classmethod
     def blank(cls, n: int) -> _Tick:
         """The tick entries of a reset: no touchdown, force, violation or reward."""
-        false = np.zeros(n, bool)
-        return cls(touchdown=false, landing=np.full(n, np.nan), margin=np.full(n, np.nan),
-                   F=np.zeros(n), N=np.zeros(n), saturated=false,
-                   breakdown=np.zeros((len(NAMES), n), bool), cost=np.zeros(n),
-                   code=np.zeros(n, np.int64), success=false, rewards=np.zeros((5, n)))
+        return cls(np.zeros(n, np.int64), np.repeat(_BLANK_VALUES[:, None], n, axis=1),
+                   np.zeros((3, n), bool))
 
     def blanked(self, mask: np.ndarray) -> _Tick:
-        """This tick with the robots of ``mask`` (n,) showing a reset's entries."""
-        blank = _Tick.blank(len(mask))
-        return _Tick(*(np.where(mask, reset, mine) for mine, reset in zip(self, blank,
-                                                                         strict=True)))
+        """A copy of this tick with the robots of ``mask`` (n,) showing a reset's entries."""
+        return _Tick(np.where(mask, 0, self.code),
+                     np.where(mask, _BLANK_VALUES[:, None], self.values),
+                     self.flags & ~mask)
 
 
 class RabbitStonesVectorEnv(VectorEnv):
@@ -80,14 +108,15 @@ class RabbitStonesVectorEnv(VectorEnv):
     bit for bit, the trajectory of a single environment reset with the same seed and
     stepped with the same actions (observations, rewards, flags and info; the footstep
     barriers to an ulp), including the time limit and the autoreset of Gymnasium's
-    ``SyncVectorEnv``. Each :meth:`step` advances every robot by one control tick in one
-    numba call (:func:`stepstone_gym.hybrid.step_batch`: per robot the single
-    environment's compiled tick, touchdown search, impact and failure checks, on its
-    own packed model with its payload), then scores the batch with the single
-    environment's rules (:class:`~stepstone_gym.envs.task.StoneTask`,
-    :func:`stepstone_gym.constraints.violations`) in NumPy and observes it in a second
-    compiled call. Only the rare per-robot events run in Python: resets (each robot
-    draws from its own generator, as a single environment does) and touchdowns.
+    ``SyncVectorEnv``. Each :meth:`step` advances, scores and observes every robot in
+    one numba call: per robot the single environment's compiled tick
+    (:func:`stepstone_gym.hybrid.tick`: touchdown search, impact and failure checks,
+    on its own packed model with its payload), then its rules compiled from the same
+    source (the landing check and reward terms of
+    :mod:`~stepstone_gym.envs.task`, :func:`stepstone_gym.constraints.violations`,
+    the footstep barriers). Only the rare per-robot events run in Python: resets
+    (each robot draws from its own generator, as a single environment does) and the
+    episode bookkeeping of touchdowns.
 
     MuJoCo is not batched here: its backend steps two MuJoCo physics steps per tick
     and tests touchdown, contact forces and slip in Python after each one, so a batch
@@ -150,6 +179,12 @@ class RabbitStonesVectorEnv(VectorEnv):
     * ``max_episode_steps`` (None): ticks per episode before truncation; None: no
       limit (the registered spec passes 20000 through ``make_vec``).
     * ``autoreset_mode`` (``AutoresetMode.NEXT_STEP``): see "Episode End".
+    * ``threads`` (1): the numba threads that step the robots (``numba.prange``), 1 to
+      ``numba.config.NUMBA_NUM_THREADS``; 1 steps them on the calling thread. The
+      robots are independent: the results are the same bits for any number. More
+      threads pay only on cores nothing else uses: each step waits for its slowest
+      thread, and a thread that shares its core with a busy process waits for a time
+      slice (milliseconds) every step.
     * Every keyword argument of the single environment, validated by the same
       :class:`~stepstone_gym.envs.config.EnvConfig`; ``physics`` must be ``"hybrid"``
       and ``render_mode`` None (render a single environment instead).
@@ -163,7 +198,7 @@ class RabbitStonesVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 **kwargs: Any) -> None:
+                 threads: int = 1, **kwargs: Any) -> None:
         config = EnvConfig(**kwargs)
         if config.physics != "hybrid":
             raise ValueError(
@@ -177,6 +212,8 @@ class RabbitStonesVectorEnv(VectorEnv):
         self.max_episode_steps = (None if max_episode_steps is None else
                                   check_int("max_episode_steps", max_episode_steps, minimum=1))
         self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.threads = check_int("threads", threads, minimum=1,
+                                 maximum=numba.config.NUMBA_NUM_THREADS)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.config = config
         self.task = task = StoneTask(config)
@@ -190,6 +227,8 @@ class RabbitStonesVectorEnv(VectorEnv):
         hybrid = hybrid_config(config.friction, config.control_dt, config.min_step_time)
         self._hybrid = hybrid.packed
         self._ip = task.nominal.packed[0]
+        # An array: numba's parallel loops take no tuples among their arguments.
+        self._reward_weights = np.array(task.reward_weights)
 
         # Per robot: the simulator state (HybridSimulator's fields), the packed model
         # with its payload, the episode and its stone table.
@@ -215,6 +254,9 @@ class RabbitStonesVectorEnv(VectorEnv):
         # Each robot's stone preview, constant during a step (StoneTask.preview).
         block = self.layout.preview_block
         self._preview = np.zeros((n, block.stop - block.start))
+        # The preview of an episode's first step, for the last sequence asked for: a
+        # fixed or drawless sequence (the same object every episode) is previewed once.
+        self._first_preview: tuple[StoneSequence | None, np.ndarray] = (None, self._preview[0])
 
     @property
     def dt(self) -> float:
@@ -283,7 +325,10 @@ class RabbitStonesVectorEnv(VectorEnv):
         for k, episode in zip(idx.tolist(), episodes, strict=True):
             self._set_stones(k, episode.stones)
             self._grow(k, 0)
-            self._preview[k] = task.preview(self._stones[k], 0)
+            stones = self._stones[k]
+            if stones is not self._first_preview[0]:
+                self._first_preview = (stones, task.preview(stones, 0))
+            self._preview[k] = self._first_preview[1]
         # HybridSimulator.reset pins the start again on the robot's own model: the
         # identity on these starts, pinned at x = 0 (a payload does not move the feet).
         self._q[idx], self._qd[idx] = task.noisy_starts(rngs)
@@ -364,16 +409,14 @@ class RabbitStonesVectorEnv(VectorEnv):
                              f"{np.flatnonzero(bad).tolist()}")
         if restart.any():  # NEXT_STEP: the step after an end resets, ignoring the action
             self._restart(np.flatnonzero(restart))
+        # Observes every robot after its tick (the restarted ones: their reset).
         tick = self._tick(a, active)
-        if restart.any():
-            tick = tick.blanked(restart)
-        terminated = (tick.code != 0) | tick.success
-        self._elapsed[active] += 1
+        terminated = (tick.code != 0) | tick.flags[_SUCCESS]
+        self._elapsed += active
         truncated = np.zeros(n, bool)
         if self.max_episode_steps is not None:
             truncated |= self._elapsed >= self.max_episode_steps
         ended = terminated | truncated
-        self._observe()
         if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
             last = self._observation()
             final_obs = np.full(n, None, dtype=object)
@@ -390,62 +433,53 @@ class RabbitStonesVectorEnv(VectorEnv):
             obs = self._observation()
             info = self._info(tick, np.ones(n, bool))
             self._ended = ended
-        return obs, sum(tick.rewards), terminated, truncated, info
+        return obs, tick.values[_REWARD], terminated, truncated, info
 
     def _tick(self, a: np.ndarray, active: np.ndarray) -> _Tick:
-        """Advance the active robots one tick and score it (the single env's step)."""
-        n, task = self.num_envs, self.task
-        saturated = active & ((a < -1.0) | (a > 1.0)).any(axis=1)
-        act = np.clip(a, -1.0, 1.0)
-        x_before = self._q[:, robot.ROOT_X].copy()
-        code = np.zeros(n, np.int64)
-        lam = np.zeros((n, 2))
-        touchdown = np.zeros(n, bool)
-        step_length, duration = np.full(n, np.nan), np.full(n, np.nan)
-        step_batch(active, self._q, self._qd, act * robot.U_MAX, self._stance, self._t,
-                   self._step_start, self._foot_x, self._hybrid, self._ip, self._fp, code,
-                   lam, touchdown, step_length, duration)
-        margin = np.full(n, np.nan)
-        footstep = np.zeros(n, bool)
-        landing_reward = np.zeros(n)
-        success = np.zeros(n, bool)
-        for k in np.flatnonzero(touchdown):
-            idx = int(self._step_index[k])
-            stones = self._stones[k]
-            center = stones.steps[idx].value(float(duration[k]))
-            margin[k], footstep[k], landing_reward[k] = task.landing(
-                float(step_length[k]), center, stones.half_widths[idx])
-            self._step_index[k] = idx + 1
-            if footstep[k]:
-                code[k] = _MISSED_STONE
-            elif code[k] == 0:
-                self._grow(k, idx + 1)
-                success[k] = idx + 1 >= len(self._stones[k])
-            self._preview[k] = task.preview(self._stones[k], idx + 1)
-        F, N = lam[:, 0], lam[:, 1]
-        breakdown = violations(N, F, self._true_mass, self._friction, saturated, footstep,
-                               False)
-        cost = breakdown.any.astype(np.float64)
-        # (((x0^2 + x1^2) + x2^2) + x3^2): the single env's sum, term by term.
-        action_sq = act[:, 0] * act[:, 0] + act[:, 1] * act[:, 1]
-        action_sq += act[:, 2] * act[:, 2]
-        action_sq += act[:, 3] * act[:, 3]
-        rewards = task.rewards(self._q[:, robot.ROOT_X] - x_before, landing_reward, code != 0,
-                               action_sq, cost)
-        landing = np.where(touchdown, step_length, np.nan)
-        return _Tick(touchdown=touchdown, landing=landing, margin=margin, F=F, N=N,
-                     saturated=saturated, breakdown=np.array(breakdown), cost=cost, code=code,
-                     success=success, rewards=np.array(rewards))
+        """Advance the active robots one tick, score and observe all (the single env's step).
+
+        One compiled call steps, scores and observes every robot on what it knows (its
+        stone table); the touchdowns, rare, then run the single environment's episode
+        bookkeeping here (the step count, an unbounded sequence's growth, the goal and
+        the next preview) and observe those robots again.
+        """
+        task, out = self.task, _Tick.empty(self.num_envs)
+        threads = numba.get_num_threads()
+        if threads != self.threads:  # the caller's setting, restored below
+            numba.set_num_threads(self.threads)
+        try:
+            _advance_robots(active, a, self._qd, self._foot_x, self._hybrid, self._true_mass,
+                            self._friction, task.weights["landing_reward_weight"],
+                            self._reward_weights, _BLANK_VALUES, out.code, out.values,
+                            out.flags, *self._observe_args())
+        finally:
+            if threads != self.threads:
+                numba.set_num_threads(threads)
+        touchdown = out.flags[_TOUCHDOWN]
+        if touchdown.any():
+            for k in np.flatnonzero(touchdown):
+                idx = int(self._step_index[k]) + 1
+                self._step_index[k] = idx
+                if out.code[k] == 0:
+                    self._grow(k, idx)
+                    out.flags[_SUCCESS, k] = idx >= len(self._stones[k])
+                self._preview[k] = task.preview(self._stones[k], idx)
+            self._observe(touchdown)
+        return out
 
     # ------------------------------------------------------------------ outputs
     def _observe(self, rows: np.ndarray | None = None) -> None:
         """Refresh the observation buffers of ``rows`` (bool mask; None: all) from the state."""
         rows = np.ones(self.num_envs, bool) if rows is None else rows
-        _observe_batch(rows, self._q, self._stance, self._t, self._step_start, self._ip, self._fp,
-                       self._step_index, self._n_stones, self._profiles, self._half_widths,
-                       self.task.phase_rows, self.task.theta_plus, self.task.inv_dtheta,
-                       self._hip_height, self._tau, self._phase, self._swing, self._window,
-                       self._barriers)
+        _observe_batch(rows, *self._observe_args())
+
+    def _observe_args(self) -> tuple[Any, ...]:
+        """The arguments of :func:`_observe_robot` after the robot's index."""
+        task = self.task
+        return (self._q, self._stance, self._t, self._step_start, self._ip, self._fp,
+                self._step_index, self._n_stones, self._profiles, self._half_widths,
+                task.phase_rows, task.theta_plus, task.inv_dtheta, self._hip_height,
+                self._tau, self._phase, self._swing, self._window, self._barriers)
 
     def _observation(self) -> np.ndarray:
         out = np.empty((self.num_envs, self.layout.size))
@@ -463,47 +497,164 @@ class RabbitStonesVectorEnv(VectorEnv):
         def put(into: dict[str, Any], key: str, value: Any, mask: np.ndarray = present):
             into[key], into["_" + key] = value, mask
 
+        values, flags = tick.values, tick.flags
+        touched = present & flags[_TOUCHDOWN]
         put(info, "payload_kg", self._payload_kg.copy())
         put(info, "payload_offset_m", self._payload_offset_m.copy())
         put(info, "step_index", self._step_index.copy())
         put(info, "stone_index", np.minimum(self._step_index, self._n_stones - 1))
         put(info, "window", self._window[:, :2].copy())
-        put(info, "touchdown", tick.touchdown)
-        put(info, "landing_position", tick.landing, present & tick.touchdown)
-        put(info, "landing_margin", tick.margin, present & tick.touchdown)
-        put(info, "N", tick.N)
-        put(info, "F", tick.F)
-        loaded = tick.N > 0.0
-        ratio = np.divide(tick.F, tick.N, out=np.full(self.num_envs, np.nan), where=loaded)
-        put(info, "F_over_N", ratio, present & loaded)
+        put(info, "touchdown", flags[_TOUCHDOWN])
+        put(info, "landing_position", values[_LANDING], touched)
+        put(info, "landing_margin", values[_MARGIN], touched)
+        put(info, "N", values[_N])
+        put(info, "F", values[_F])
+        put(info, "F_over_N", values[_F_OVER_N], present & (values[_N] > 0.0))
         barriers: dict[str, Any] = {}
         put(barriers, "h1", self._barriers[:, 0].copy())
         put(barriers, "h2", self._barriers[:, 1].copy())
         put(info, "barriers", barriers)
-        put(info, "torque_saturated", tick.saturated)
-        put(info, "cost", tick.cost)
+        put(info, "torque_saturated", flags[_SATURATED])
+        put(info, "cost", values[_COST])
         breakdown: dict[str, Any] = {}
-        for name, violated in zip(NAMES, tick.breakdown, strict=True):
-            put(breakdown, name, violated.astype(np.float64))
+        for name, violated in zip(NAMES, values[_BREAKDOWN], strict=True):
+            put(breakdown, name, violated)
         put(info, "cost_breakdown", breakdown)
-        terminated = tick.code != 0
-        put(info, "termination", _TERMINATION_NAMES[tick.code], present & terminated)
-        put(info, "success", tick.success)
-        for name, value in zip(("reward_forward", "reward_landing", "reward_alive",
-                                "reward_torque", "reward_constraint"), tick.rewards,
-                               strict=True):
+        put(info, "termination", _TERMINATION_NAMES[tick.code], present & (tick.code != 0))
+        put(info, "success", flags[_SUCCESS])
+        for name, value in zip(REWARD_NAMES, values[_REWARDS], strict=True):
             put(info, name, value)
         return info
+
+
+@njit(cache=True)
+def _advance_robot(i, active, a, q, qd, stance, t, step_start, foot_x, hybrid, ip, fp,
+                   true_mass, friction, step_index, profiles, half_widths, landing_weight,
+                   reward_weights, blank, code, values, flags):
+    """Robot ``i``'s tick and its score: the single environment's step, in place.
+
+    Args:
+        i: the robot.
+        active: which robots tick, (n,) bool; an inactive robot gets the ``blank``
+            entries and keeps its state.
+        a: actions, (n, 4), in units of the torque limit (clipped here to [-1, 1]).
+        q: qpos, (n, 7), updated.
+        qd: qvel, (n, 7), updated.
+        stance: stance legs, (n,) int, updated.
+        t: times, (n,), s, updated.
+        step_start: step start times, (n,), s, updated.
+        foot_x: stance foot x, (n,), m, updated.
+        hybrid: :attr:`~stepstone_gym.hybrid.HybridConfig.packed`, (8,).
+        ip: packed integers, shared (one robot structure).
+        fp: packed floats, one row per robot (its payload), (n, len(fp)).
+        true_mass: robot plus payload, (n,), kg.
+        friction: the friction coefficient of the violations.
+        step_index: touchdowns so far, (n,) (read: the stone landed on).
+        profiles: packed stone profiles, (n, rows, width).
+        half_widths: their half widths, (n, rows), m.
+        landing_weight: ``landing_reward_weight``.
+        reward_weights: :attr:`~stepstone_gym.envs.task.StoneTask.reward_weights`, (4,).
+        blank: the float column of a reset, (_N_VALUES,).
+        code: out, index into TERMINATIONS, (n,) int.
+        values: out, the tick's float entries (:class:`_Tick`), (_N_VALUES, n).
+        flags: out, touchdown, saturated and success (False: set by the caller), (3, n).
+    """
+    flags[_SUCCESS, i] = False
+    if not active[i]:
+        code[i] = 0
+        values[:, i] = blank
+        flags[_TOUCHDOWN, i] = flags[_SATURATED, i] = False
+        return
+    u = np.empty(robot.NU)
+    saturated = False
+    action_sq = 0.0  # (((x0^2 + x1^2) + x2^2) + x3^2): the single env's sum, term by term
+    for j in range(robot.NU):
+        x = a[i, j]
+        saturated = saturated or x < -1.0 or x > 1.0
+        x = min(1.0, max(-1.0, x))
+        u[j] = x * robot.U_MAX
+        action_sq += x * x
+    x_before = q[i, robot.ROOT_X]
+    start = step_start[i]
+    (c, lam, q_i, qd_i, t_i, start_i, stance_i, foot_x_i, touched, _, _, _, _,
+     length) = tick(q[i], qd[i], u, stance[i], t[i], start, foot_x[i], hybrid, ip, fp[i])
+    q[i], qd[i] = q_i, qd_i
+    t[i], step_start[i], stance[i], foot_x[i] = t_i, start_i, stance_i, foot_x_i
+    touchdown = touched and c == NO_FAILURE
+    landing = margin = np.nan
+    missed = False
+    landing_reward = 0.0
+    if touchdown:  # on the stone of this step, at the step's duration
+        idx = step_index[i]
+        center = window_kernel(profiles[i, idx], half_widths[i, idx], t_i - start)[6]
+        landing = length
+        margin, missed, landing_reward = _landing_terms(length, center, half_widths[i, idx],
+                                                        landing_weight)
+        if missed:
+            c = _MISSED_STONE
+    F, N = lam[0], lam[1]
+    violated = _violations(N, F, true_mass[i], friction, saturated, missed, False)
+    cost = 0.0
+    for k in range(_N_VIOLATIONS):
+        values[_BREAKDOWN_START + k, i] = 1.0 if violated[k] else 0.0
+        if violated[k]:
+            cost = 1.0
+    rewards = _reward_terms(reward_weights, q_i[robot.ROOT_X] - x_before, landing_reward,
+                            c != NO_FAILURE, action_sq, cost)
+    total = 0.0  # sum(rewards), as the single env's
+    for k in range(_N_REWARDS):
+        values[_REWARDS_START + k, i] = rewards[k]
+        total += rewards[k]
+    code[i] = c
+    values[_LANDING, i], values[_MARGIN, i] = landing, margin
+    values[_N, i], values[_F, i] = N, F
+    values[_F_OVER_N, i] = F / N if N > 0.0 else np.nan
+    values[_COST, i], values[_REWARD, i] = cost, total
+    flags[_TOUCHDOWN, i], flags[_SATURATED, i] = touchdown, saturated
+
+
+@njit(cache=True, parallel=True)
+def _advance_robots(active, a, qd, foot_x, hybrid, true_mass, friction, landing_weight,
+                    reward_weights, blank, code, values, flags, q, stance, t, step_start, ip,
+                    fp, step_index, n_stones, profiles, half_widths, phase_rows, theta_plus,
+                    inv_dtheta, hip_height, tau, phase, swing, window, barriers):
+    """:func:`_advance_robot`, then :func:`_observe_robot`, for every robot, in place.
+
+    Over numba's threads (as many as ``numba.get_num_threads()`` of the caller): the
+    robots share no state (each writes its own rows and columns; the tick allocates
+    its own workspace), so the bits do not depend on the threads. The arguments are
+    those of the two functions, each once; from ``q`` on, those of
+    :func:`_observe_robot` (``RabbitStonesVectorEnv._observe_args``).
+    """
+    for i in prange(q.shape[0]):
+        _advance_robot(i, active, a, q, qd, stance, t, step_start, foot_x, hybrid, ip, fp,
+                       true_mass, friction, step_index, profiles, half_widths,
+                       landing_weight, reward_weights, blank, code, values, flags)
+        _observe_robot(i, q, stance, t, step_start, ip, fp, step_index, n_stones, profiles,
+                       half_widths, phase_rows, theta_plus, inv_dtheta, hip_height, tau, phase,
+                       swing, window, barriers)
 
 
 @njit(cache=True)
 def _observe_batch(rows, q, stance, t, step_start, ip, fp, step_index, n_stones, profiles,
                    half_widths, phase_rows, theta_plus, inv_dtheta, hip_height, tau, phase,
                    swing, window, barriers):
-    """The single environment's ``_observe`` quantities for the robots of ``rows``, in place.
+    """:func:`_observe_robot` for the robots of ``rows`` ((n,) bool), in place."""
+    for i in range(q.shape[0]):
+        if rows[i]:
+            _observe_robot(i, q, stance, t, step_start, ip, fp, step_index, n_stones, profiles,
+                           half_widths, phase_rows, theta_plus, inv_dtheta, hip_height, tau,
+                           phase, swing, window, barriers)
+
+
+@njit(cache=True)
+def _observe_robot(i, q, stance, t, step_start, ip, fp, step_index, n_stones, profiles,
+                   half_widths, phase_rows, theta_plus, inv_dtheta, hip_height, tau, phase,
+                   swing, window, barriers):
+    """The single environment's ``_observe`` quantities of robot ``i``, in place.
 
     Args:
-        rows: which robots to observe, (n,) bool.
+        i: the robot.
         q: qpos, (n, 7).
         stance: stance legs, (n,).
         t: times, (n,), s.
@@ -524,25 +675,21 @@ def _observe_batch(rows, q, stance, t, step_start, ip, fp, step_index, n_stones,
         window: out, target window (l_min, l_max, rates, second derivatives), (n, 6).
         barriers: out, footstep barriers (h1, h2), (n, 2), m.
     """
-    zero_qd = np.zeros(q.shape[1])
-    for i in range(q.shape[0]):
-        if not rows[i]:
-            continue
-        pos, _ = planar.sites(q[i], zero_qd, ip, fp[i])
-        st = stance[i]
-        sw = 1 - st
-        hip_height[i] = q[i, robot.ROOT_Z] - pos[st, 1]
-        tau_i = t[i] - step_start[i]
-        tau[i] = tau_i
-        theta = 0.0  # the dot product term by term, as the single env's (BLAS) one
-        for k in range(q.shape[1]):
-            theta += phase_rows[st, k] * q[i, k]
-        phase[i] = (theta - theta_plus) * inv_dtheta
-        l_f, h_f = pos[sw, 0] - pos[st, 0], pos[sw, 1] - pos[st, 1]
-        swing[i, 0], swing[i, 1] = l_f, h_f
-        idx = min(step_index[i], n_stones[i] - 1)
-        w = window_kernel(profiles[i, idx], half_widths[i, idx], tau_i)
-        l_min, l_max = w[0], w[1]
-        window[i, 0], window[i, 1], window[i, 2] = l_min, l_max, w[2]
-        window[i, 3], window[i, 4], window[i, 5] = w[3], w[4], w[5]
-        barriers[i, 0], barriers[i, 1] = _footstep_barriers(l_f, h_f, l_min, l_max)
+    pos, _ = planar.sites(q[i], np.zeros(q.shape[1]), ip, fp[i])
+    st = stance[i]
+    sw = 1 - st
+    hip_height[i] = q[i, robot.ROOT_Z] - pos[st, 1]
+    tau_i = t[i] - step_start[i]
+    tau[i] = tau_i
+    theta = 0.0  # the dot product term by term, as the single env's (BLAS) one
+    for k in range(q.shape[1]):
+        theta += phase_rows[st, k] * q[i, k]
+    phase[i] = (theta - theta_plus) * inv_dtheta
+    l_f, h_f = pos[sw, 0] - pos[st, 0], pos[sw, 1] - pos[st, 1]
+    swing[i, 0], swing[i, 1] = l_f, h_f
+    idx = min(step_index[i], n_stones[i] - 1)
+    w = window_kernel(profiles[i, idx], half_widths[i, idx], tau_i)
+    l_min, l_max = w[0], w[1]
+    window[i, 0], window[i, 1], window[i, 2] = l_min, l_max, w[2]
+    window[i, 3], window[i, 4], window[i, 5] = w[3], w[4], w[5]
+    barriers[i, 0], barriers[i, 1] = _footstep_barriers(l_f, h_f, l_min, l_max)

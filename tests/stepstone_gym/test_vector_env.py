@@ -3,6 +3,7 @@
 import math
 
 import gymnasium
+import numba
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
@@ -184,6 +185,9 @@ def test_mujoco_is_refused_and_left_to_sync_vectorization():
     ({"max_episode_steps": 0}, "max_episode_steps"),
     ({"autoreset_mode": "Sometimes"}, "Sometimes"),
     ({"payload_range": (3.0, 1.0)}, "payload_range"),
+    ({"threads": 0}, "threads"),
+    ({"threads": numba.config.NUMBA_NUM_THREADS + 1}, "threads"),
+    ({"threads": 1.0}, "threads"),
 ])
 def test_bad_arguments_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -212,6 +216,46 @@ def test_seeds_per_env_and_list():
         assert infos["payload_kg"][k] == single.payload_kg
     again, _ = vec.reset(seed=[7, None, 9])
     np.testing.assert_array_equal(obs[[0, 2]], again[[0, 2]])
+
+
+def _assert_batched_infos_equal(a: dict, b: dict, where: str) -> None:
+    """Two batched infos hold the same keys and the same bits."""
+    assert set(a) == set(b), where
+    for key, value in a.items():
+        if isinstance(value, dict):
+            _assert_batched_infos_equal(value, b[key], f"{where}/{key}")
+        elif value.dtype == object:
+            assert all(x is None and y is None or np.array_equal(x, y)
+                       for x, y in zip(value, b[key], strict=True)), (where, key)
+        else:
+            np.testing.assert_array_equal(value, b[key], err_msg=f"{where}/{key}")
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads")
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_threads_give_the_same_bits(hzd, mode):
+    n, kwargs = 3, {"physics": "hybrid", "scenario": "random", "n_stones": 2,
+                    "random_stone_config": RandomStoneConfig(half_width=0.06),
+                    "autoreset_mode": mode, "max_episode_steps": 500}
+    one, two = (RabbitStonesVectorEnv(n, threads=k, **kwargs) for k in (1, 2))
+    assert (one.threads, two.threads) == (1, 2)
+    obs, _ = one.reset(seed=3)
+    np.testing.assert_array_equal(obs, two.reset(seed=3)[0])
+    rng = np.random.default_rng(3)
+    touchdowns = ends = 0
+    for tick in range(1200):  # walking robots (touchdowns, the goal, time limits), a random one
+        actions = np.array([_policy(hzd, one.layout, obs[k], rng, k) for k in range(n)])
+        obs, *rest, info = one.step(actions)
+        obs_two, *rest_two, info_two = two.step(actions)
+        np.testing.assert_array_equal(obs, obs_two, err_msg=f"tick {tick}")
+        for x, y in zip(rest, rest_two, strict=True):
+            np.testing.assert_array_equal(x, y, err_msg=f"tick {tick}")
+        _assert_batched_infos_equal(info, info_two, f"tick {tick}")
+        touchdowns += info["touchdown"].sum()
+        ends += (rest[1] | rest[2]).sum()
+    assert touchdowns >= 3 and ends > 4, (touchdowns, ends)
+    # The caller's thread setting is left as it was.
+    assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
 
 
 # --- autoreset modes --------------------------------------------------------------------
