@@ -1,4 +1,4 @@
-r"""One compiled per-tick path: the robust HZD controller and its closed-loop rollouts.
+r"""One compiled per-tick path: the robust HZD controller, the safety filter, the rollouts.
 
 :meth:`HZDController.control` spends about 120 us a tick, nearly all of it in the
 Python layer between a dozen compiled kernels (model query, IO linearization, rows,
@@ -26,6 +26,14 @@ path's bit for bit (the tests check it on closed-loop walks and perturbed states
 
 The warm starts are the Python QP's own (:attr:`QPLayout.warm_starts`): a controller
 has one active set per QP, whichever path solves its ticks.
+
+The invariant safety filter's tick (:func:`filter_tick`, front door
+:class:`CompiledFilterQP`, used by :class:`~safety_filter.wrapper.RabbitSafetyFilter`
+where its configuration allows): the backup controller's tick as above, then, where
+the backup's QP is OPTIMAL, the filter's QP on the same rows plus the tube rows and the
+policy's objective, built by the kernels the Python path uses
+(:func:`~safety_filter.kernels.weighted_objective`, :func:`~safety_filter.kernels.band_rows`),
+so the filter's results equal the Python path's to the bit too.
 
 Closed-loop rollouts (:func:`rollout_step`, the compiled
 ``safety_filter.library._rollout_step``): the controller tick, the hybrid simulator's
