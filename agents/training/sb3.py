@@ -7,10 +7,13 @@ A run lives in one folder (:mod:`agents.training.run`): it checkpoints every
 ``checkpoint_every`` policy steps and ``train(..., resume=True)`` continues from the
 newest checkpoint under the same configuration.
 
-The safety filter runs per environment (one :class:`SafetyFilterWrapper` per env, its
-two robust QPs a tick in Python), so filtered training vectorizes over processes
+The safety filter runs per environment (one :class:`SafetyFilterWrapper` per env: one
+compiled call a tick for its two QPs, and its backup's planning at every step start,
+which is most of a filtered tick's time), so filtered training vectorizes over processes
 (``n_envs`` > 1: ``SubprocVecEnv``), not over the batched hybrid vector env of
-:mod:`stepstone_gym.envs.vector`, which has no filter.
+:mod:`stepstone_gym.envs.vector`: its filter twin
+(:class:`~safety_filter.vector.SafetyFilterVectorWrapper`) runs one such filter per
+robot in the same process, which saves nothing on the planning.
 """
 
 from __future__ import annotations
