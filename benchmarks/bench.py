@@ -321,6 +321,10 @@ def run_benchmarks(quick: bool = False) -> dict:
         "pointwise": pointwise["filter_us_per_tick"]}
     # Training through the filter, residual on the HZD agent, one env (PPO updates in).
     results.update(measure_train_speed(rollouts=2 if quick else 3))
+    # The shipped learned gait's stack: residual on the gait library (its base shares
+    # the filter's plans).
+    results["train_library_ticks_per_s"] = measure_train_speed(
+        base="library", rollouts=2 if quick else 3)["train_ticks_per_s"]
     _print(results)
     return results
 
