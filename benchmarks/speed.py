@@ -183,11 +183,23 @@ def measure_filtered_speed(seconds: float = 5.0, physics: str = "hybrid", seed: 
     Returns:
         ``filtered_env_ticks_per_s`` (resets included), ``filter_share_of_tick`` (time in
         the filter / time in the wrapper's ``step``, which includes it),
-        ``filter_us_per_tick`` and ``filtered_step_us_per_tick`` (microseconds),
+        ``filter_us_per_tick``, ``filter_planning_us_per_tick`` (of it, the backup's
+        planning at step starts) and ``filtered_step_us_per_tick`` (microseconds),
         ``filtered_ticks``, ``filtered_episodes`` and ``filtered_physics``.
     """
     env = SafetyFilterWrapper(gymnasium.make(stepstone_gym.ENV_ID, physics=physics,
                                              disable_env_checker=True, **kwargs), config)
+    library = env.filter.library
+    plan = library.start_step
+    planning = [0.0]
+
+    def timed_plan(*args, **kw):
+        t0 = time.perf_counter()
+        out = plan(*args, **kw)
+        planning[0] += time.perf_counter() - t0
+        return out
+
+    library.start_step = timed_plan  # instance attribute: this filter only
     try:
         res = _run(env, seconds, seed)
     finally:
@@ -198,6 +210,7 @@ def measure_filtered_speed(seconds: float = 5.0, physics: str = "hybrid", seed: 
         "filtered_env_ticks_per_s": res["steps_per_s"],
         "filter_share_of_tick": env.filter_time_s / step_s,
         "filter_us_per_tick": 1e6 * env.filter_time_s / steps,
+        "filter_planning_us_per_tick": 1e6 * planning[0] / steps,
         "filtered_step_us_per_tick": 1e6 * step_s / steps,
         "filtered_ticks": steps,
         "filtered_episodes": res["episodes"],

@@ -314,10 +314,14 @@ def control_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2):
     Returns:
         OPTIMAL, RELAXED or FAILED (the output's status), or an error code < 0.
     """
-    no_filter = np.zeros(0)
-    return _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2,
-                 np.zeros(0, np.int64), no_filter, np.zeros(0, np.int8), no_filter, no_filter,
-                 no_filter)[0]
+    return _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, *_no_filter())[0]
+
+
+@njit(cache=True, inline="always")
+def _no_filter():
+    """The filter arguments of :func:`_tick` for a controller tick alone (empty arrays)."""
+    none = np.zeros(0)
+    return np.zeros(0, np.int64), none, np.zeros(0, np.int8), none, none, none
 
 
 @njit(cache=True)
@@ -393,14 +397,14 @@ def _solve_ticks(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, the
                  theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii, ff, active, active2,
                  fi, ffi, active_f, u_des, W, tube):
     """The controller's QP, then the filter's where ``fi`` is given (:func:`filter_tick`)."""
-    no_rows = np.zeros((0, NU))
+    # No tube rows and the packed objective: empty views, no allocation.
     status = _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta,
                          theta_lo, theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii, ff,
-                         active, active2, np.zeros(0), no_rows, no_rows, np.zeros(0))
+                         active, active2, u_star[:0], U[:0], U[:0], u_star[:0])
     if fi.shape[0] == 0 or status != OPTIMAL:
         return status, -1
     out = _vec(ii, ff, _F_OUT)
-    r = tube[0] * max(0.0, 1.0 - out[_O_V] / tube[1])
+    r = kernels.tube_radius(out[_O_V], tube[0], tube[1])
     a_t, b_t = kernels.band_rows(U, out[_O_MU:_O_MU + NU], r)
     H_mu, f_mu = kernels.weighted_objective(W, U, u_star, u_des)
     return status, _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta,
@@ -595,10 +599,11 @@ def rollout_step(q, qd, stance, t, step_start, foot_x, row, half_width, max_step
     """
     out = _vec(ii, ff, _F_OUT)
     u = out[_O_U:_O_U + NU]
+    no_filter = _no_filter()  # made once, not every tick
     relaxed = False
     while t - step_start < max_step_time:
         w = window_kernel(row, half_width, t - step_start)
-        status = control_tick(q, qd, stance, w[:6], ip, fp, ii, ff, active, active2)
+        status = _tick(q, qd, stance, w[:6], ip, fp, ii, ff, active, active2, *no_filter)[0]
         if status < 0:
             return status, failed, q, qd, stance, t, step_start, foot_x, False, 0
         relaxed |= status != OPTIMAL
@@ -868,7 +873,6 @@ class CompiledFilterQP:
         self.layout = layout
         self._ii, self._ff, self._out = _pack(ctrl, layout)
         self._active = layout.warm_starts[0]
-        self._no_active = np.zeros(0, np.int8)
 
     def tick(self, ctrl: CompiledHZDController, q: np.ndarray, qd: np.ndarray, stance: int,
              window: tuple[float, ...], u_des: np.ndarray, W: np.ndarray,

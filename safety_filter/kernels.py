@@ -353,6 +353,18 @@ def weighted_objective(W, U, u0, u_des):
 
 
 @njit(cache=True)
+def tube_radius(V, r_max, level):
+    """``r_max * max(0, 1 - V / level)``: a band that closes as a Lyapunov value rises.
+
+    Args:
+        V: the Lyapunov (CLF) value, >= 0.
+        r_max: the radius at ``V = 0``, in u's units.
+        level: the value of ``V`` at which the radius is zero, > 0.
+    """
+    return r_max * max(0.0, 1.0 - V / level)
+
+
+@njit(cache=True)
 def band_rows(U, mu_ref, r):
     """Rows ``a + b mu >= 0`` of ``|U (mu - mu_ref)|_j <= r`` for every input j.
 

@@ -27,8 +27,8 @@ Shared plans (:meth:`GaitLibrary.share_plans`): a residual policy's base and the
 filter's backup are two libraries of the same definition that plan the same step from
 the same observed state and stones; sharing one :class:`PlanMemo` makes the second
 one reuse the first one's plan instead of simulating it again. The key is the exact
-input (state, stones over the horizon, the library's definition) and a plan is a
-function of it alone: every rollout step starts its QP cold (:func:`_rollout_step`),
+input (state, stones over the horizon; only libraries of one definition share a memo)
+and a plan is a function of it alone: every rollout step starts its QP cold (:func:`_rollout_step`),
 so the plan does not depend on the rollouts a library ran before.
 
 Simpler rules that fit each gait's step length to the previewed windows (at the orbit's
@@ -464,8 +464,9 @@ class GaitLibrary:
             key = None
             if self.memo is not None:
                 ahead = range(k, min(k + self.planner.horizon, len(stones)))
-                key = (self.definition, np.asarray(q, float).tobytes(),
-                       np.asarray(qd, float).tobytes(), int(stance),
+                # Only libraries of one definition share a memo: it needs no place here.
+                key = (np.asarray(q, float).tobytes(), np.asarray(qd, float).tobytes(),
+                       int(stance),
                        tuple((stones.steps[j].packed(), stones.half_widths[j]) for j in ahead))
                 plan = self.memo.get(key)
             if key is None or plan is None:

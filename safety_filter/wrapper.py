@@ -552,7 +552,7 @@ class RabbitSafetyFilter:
         if backup is not None:
             # |u - u_b| <= r per joint, u - u_b = U (mu - mu_b): 2 rows a joint.
             cfg = self.config
-            r = cfg.tube_torque * max(0.0, 1.0 - backup.V / cfg.tube_level)
+            r = kernels.tube_radius(backup.V, cfg.tube_torque, cfg.tube_level)
             rows = dict(rows, tube=(*kernels.band_rows(U, backup.qp.mu, r), None))
         return self.qp.solve(H_mu, f_mu, tick.u_star, U, self._u_min, self._u_max, rows,
                              tick.clf_row if backup is None else None, tick.factors)

@@ -23,6 +23,8 @@ def test_measure_filtered_speed_keys():
     assert r["filtered_env_ticks_per_s"] > 0 and r["filtered_ticks"] > 0
     assert 0.0 < r["filter_share_of_tick"] < 1.0
     assert r["filter_us_per_tick"] < r["filtered_step_us_per_tick"]
+    # The planning is part of the filter's time, and the first step start plans.
+    assert 0.0 < r["filter_planning_us_per_tick"] < r["filter_us_per_tick"]
 
 
 @pytest.mark.parametrize("mode", ["SameStep", "NextStep"])

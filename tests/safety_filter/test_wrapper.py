@@ -196,16 +196,19 @@ def test_invariant_filter_applies_the_backup_when_its_qp_fails(nominal_env):
     assert res.intervened and not np.allclose(res.u, 150.0 * u_des)
 
 
-def _filtered_results(compiled, seed, ticks):
-    """FilterResults of a bang-bang policy (holds of 50 ticks) on random hard stones."""
-    env = SafetyFilterWrapper(make_env(scenario="random", difficulty="hard"),
+def _filtered_results(compiled, seed, ticks, difficulty, policy):
+    """FilterResults of a policy on random stones: ``"bang_bang"`` holds each +-1 action
+    50 ticks, ``"uniform"`` draws every tick in [-1, 1]."""
+    env = SafetyFilterWrapper(make_env(scenario="random", difficulty=difficulty),
                               FilterConfig(compiled=compiled))
     assert (env.filter._fast is not None) is compiled
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     results = []
     for k in range(ticks):
-        if k % 50 == 0:
+        if policy == "uniform":
+            a = rng.uniform(-1.0, 1.0, 4)
+        elif k % 50 == 0:
             a = np.sign(rng.uniform(-1.0, 1.0, 4))
         _, _, terminated, truncated, _ = env.step(a)
         results.append(env.last_result)
@@ -214,16 +217,20 @@ def _filtered_results(compiled, seed, ticks):
     return results
 
 
-def test_compiled_filter_gives_the_python_paths_results_to_the_bit():
+@pytest.mark.parametrize(("seed", "difficulty", "policy", "with_fallbacks"),
+                         [(3, "hard", "bang_bang", True), (0, "medium", "uniform", False)])
+def test_compiled_filter_gives_the_python_paths_results_to_the_bit(seed, difficulty, policy,
+                                                                   with_fallbacks):
     """fastpath.filter_tick against the Python path: every field of every tick.
 
-    The episode has ticks where the backup's QP relaxes (the backup's action applied)
-    and ticks where the filter's QP is solved.
+    The hard episode has ticks where the backup's QP relaxes (the backup's action
+    applied) and ticks where the filter's QP is solved.
     """
-    compiled, python = (_filtered_results(c, seed=3, ticks=3000) for c in (True, False))
+    compiled, python = (_filtered_results(c, seed, 3000, difficulty, policy)
+                        for c in (True, False))
     assert len(compiled) == len(python)
-    fallbacks = sum(r.fallback_used == "backup" for r in compiled)
-    assert 0 < fallbacks < len(compiled)
+    if with_fallbacks:
+        assert 0 < sum(r.fallback_used == "backup" for r in compiled) < len(compiled)
     for k, (a, b) in enumerate(zip(compiled, python, strict=True)):
         for name in ("action", "u", "u_des"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
