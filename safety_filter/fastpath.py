@@ -567,7 +567,61 @@ def rollout_step(q, qd, stance, t, step_start, foot_x, row, half_width, max_step
     The controller (:func:`control_tick`) and the simulator's tick
     (:func:`stepstone_gym.hybrid.tick`, the one :meth:`HybridSimulator.step` runs)
     alternate, from the simulator's state, until the swing foot lands, the robot fails,
-    or ``max_step_time`` has passed in the step.
+    or ``max_step_time`` has passed in the step (:func:`_closed_loop`).
+
+    The arguments are :func:`_closed_loop`'s for the controller alone, and ``failed``,
+    the score of a failure, and ``penalty``, subtracted from the margin of a landing
+    after a tick that relaxed.
+
+    Returns:
+        ``(code, score, q, qd, stance, t, step_start, foot_x, landed, failure)``: 0 or a
+        :func:`control_tick` error code; the score (the landing margin, less
+        ``penalty`` if a tick relaxed; ``failed``); the simulator's state after the step;
+        whether it landed; its failure code (:func:`stepstone_gym.hybrid.tick`).
+    """
+    (code, certified, q, qd, stance, t, step_start, foot_x, landed, failure,
+     margin) = _closed_loop(q, qd, stance, t, step_start, foot_x, row, half_width,
+                            np.iinfo(np.int64).max, max_step_time, False, sim_config, sim_ip,
+                            sim_fp, ip, fp, ii, ff, active, active2, *_no_filter())
+    if code < 0:
+        return code, failed, q, qd, stance, t, step_start, foot_x, False, 0
+    if failure != hybrid.NO_FAILURE or not landed:  # fell, failed, or did not land in time
+        return 0, failed, q, qd, stance, t, step_start, foot_x, landed, failure
+    score = margin if certified else margin - penalty
+    return 0, score, q, qd, stance, t, step_start, foot_x, True, 0
+
+
+@njit(cache=True, nogil=True)  # the planning models' verifications run in threads
+def policy_ticks(q, qd, stance, t, step_start, foot_x, row, half_width, n_ticks, deviation,
+                 sim_config, sim_ip, sim_fp, ip, fp, ii, ff, active, active2, fi, ffi,
+                 active_f, u_des, W, tube):
+    """Up to ``n_ticks`` ticks of the safety filter on a held policy, on the hybrid simulator.
+
+    Each tick is the live filter's (:func:`filter_tick`): the filter QP's solution where
+    it is OPTIMAL, else the backup's action. The policy's desired torque is held:
+    ``u_des`` itself, or with ``deviation`` the backup's torque of the tick plus
+    ``u_des`` (a residual on the backup). The ticks stop early at a touchdown or a
+    failure (:func:`_closed_loop`, whose arguments these are, without a step timeout).
+
+    Returns:
+        ``(code, certified, q, qd, stance, t, step_start, foot_x, landed, failure,
+        margin)`` (:func:`_closed_loop`).
+    """
+    return _closed_loop(q, qd, stance, t, step_start, foot_x, row, half_width, n_ticks,
+                        math.inf, deviation, sim_config, sim_ip, sim_fp, ip, fp, ii, ff,
+                        active, active2, fi, ffi, active_f, u_des, W, tube)
+
+
+@njit(cache=True)
+def _closed_loop(q, qd, stance, t, step_start, foot_x, row, half_width, n_ticks,
+                 max_step_time, deviation, sim_config, sim_ip, sim_fp, ip, fp, ii, ff, active,
+                 active2, fi, ffi, active_f, u_des, W, tube):
+    """The backup's ticks, or the filter's on a held policy, on the hybrid simulator.
+
+    Without a filter QP (``fi`` empty) each tick applies the backup's torque
+    (:func:`control_tick`); with one, the filter QP's solution where it is OPTIMAL,
+    else the backup's (:func:`filter_tick`). Stops at a touchdown, a failure, after
+    ``n_ticks`` ticks, or once ``max_step_time`` has passed in the step.
 
     Args:
         q: the simulator's qpos, (7,).
@@ -578,50 +632,76 @@ def rollout_step(q, qd, stance, t, step_start, foot_x, row, half_width, max_step
         foot_x: world x of its stance foot, m.
         row: the step's packed stone profile (:meth:`PackedStones.step`).
         half_width: its window half width, m.
-        max_step_time: a step not landed after this long fails, s.
-        failed: the score of a failure.
-        penalty: subtracted from the margin of a landing after a tick that relaxed.
+        n_ticks: the most ticks to run.
+        max_step_time: time in the step after which no tick runs, s.
+        deviation: ``u_des`` is a deviation from the backup's torque (else the torque).
         sim_config: the simulator's :attr:`HybridConfig.packed`.
         sim_ip: the simulated model's packed integers (:attr:`RabbitModel.packed`).
         sim_fp: its floats.
-        ip: the controller's nominal model's packed integers.
+        ip: the backup's nominal model's packed integers.
         fp: its floats.
-        ii: the controller's packed ints (:attr:`CompiledHZDController.packed`).
+        ii: the backup controller's packed ints (:attr:`CompiledHZDController.packed`).
         ff: its packed floats.
         active: its QP's warm start.
         active2: its relaxed QP's warm start.
+        fi: the filter QP's packed ints (:attr:`CompiledFilterQP.packed`; empty: none).
+        ffi: its packed floats.
+        active_f: its warm start.
+        u_des: the held desired torque (or deviation), (4,), N m.
+        W: the filter objective's weights, (4,).
+        tube: ``(tube_torque, tube_level)`` of the filter's tube rows.
 
     Returns:
-        ``(code, score, q, qd, stance, t, step_start, foot_x, landed, failure)``: 0 or a
-        :func:`control_tick` error code; the score (the landing margin, less
-        ``penalty`` if a tick relaxed; ``failed``); the simulator's state after the step;
-        whether it landed; its failure code (:func:`stepstone_gym.hybrid.tick`).
+        ``(code, certified, q, qd, stance, t, step_start, foot_x, landed, failure,
+        margin)``: 0 or an error code < 0; whether every applied torque satisfied the
+        rows without slack; the simulator's state after the ticks; whether the swing
+        foot landed; the failure code (:func:`stepstone_gym.hybrid.tick`); the landing's
+        window margin, m (NaN without a landing).
     """
-    out = _vec(ii, ff, _F_OUT)
-    u = out[_O_U:_O_U + NU]
+    u_b = _vec(ii, ff, _F_OUT)[_O_U:_O_U + NU]
+    filtered = fi.shape[0] > 0
+    u_f = _vec(fi, ffi, _F_OUT)[_O_U:_O_U + NU] if filtered else u_b
     no_filter = _no_filter()  # made once, not every tick
-    relaxed = False
-    while t - step_start < max_step_time:
+    u_tick = np.empty(NU)
+    certified = True
+    ticks = 0
+    while ticks < n_ticks and t - step_start < max_step_time:
+        ticks += 1
         w = window_kernel(row, half_width, t - step_start)
-        status = _tick(q, qd, stance, w[:6], ip, fp, ii, ff, active, active2, *no_filter)[0]
-        if status < 0:
-            return status, failed, q, qd, stance, t, step_start, foot_x, False, 0
-        relaxed |= status != OPTIMAL
+        if filtered:
+            if deviation:
+                code = _tick(q, qd, stance, w[:6], ip, fp, ii, ff, active, active2,
+                             *no_filter)[0]
+                if code < 0:
+                    return code, False, q, qd, stance, t, step_start, foot_x, False, 0, math.nan
+                for i in range(NU):
+                    u_tick[i] = u_b[i] + u_des[i]
+            else:
+                u_tick[:] = u_des
+            code_b, code_f = _tick(q, qd, stance, w[:6], ip, fp, ii, ff, active, active2, fi,
+                                   ffi, active_f, u_tick, W, tube)
+        else:
+            code_b, code_f = _tick(q, qd, stance, w[:6], ip, fp, ii, ff, active, active2,
+                                   *no_filter)
+        if code_b < 0 or code_f < -1:
+            return (min(code_b, code_f), False, q, qd, stance, t, step_start, foot_x, False, 0,
+                    math.nan)
+        u = u_f if code_f == OPTIMAL else u_b
+        certified &= code_f == OPTIMAL or code_b == OPTIMAL
         for i in range(NU):
             if not math.isfinite(u[i]):
-                return BAD_TORQUE, failed, q, qd, stance, t, step_start, foot_x, False, 0
+                return BAD_TORQUE, False, q, qd, stance, t, step_start, foot_x, False, 0, math.nan
         start = step_start
         (code, _, q, qd, t, step_start, stance, foot_x, landed, _, _, _, _,
          step_length) = hybrid.tick(q, qd, u, stance, t, step_start, foot_x, sim_config,
                                     sim_ip, sim_fp)
         if code != hybrid.NO_FAILURE:  # fell (after the impact when landed), or failed
-            return 0, failed, q, qd, stance, t, step_start, foot_x, landed, code
+            return 0, certified, q, qd, stance, t, step_start, foot_x, landed, code, math.nan
         if landed:
             w = window_kernel(row, half_width, t - start)
             margin = min(step_length - w[0], w[1] - step_length)
-            score = margin - penalty if relaxed else margin
-            return 0, score, q, qd, stance, t, step_start, foot_x, True, 0
-    return 0, failed, q, qd, stance, t, step_start, foot_x, False, 0
+            return 0, certified, q, qd, stance, t, step_start, foot_x, True, 0, margin
+    return 0, certified, q, qd, stance, t, step_start, foot_x, False, 0, math.nan
 
 
 # ----------------------------------------------------------------------------- front door
@@ -871,8 +951,18 @@ class CompiledFilterQP:
         if not ctrl.certified:
             raise UnsupportedConfigError("the compiled filter QP has the certified bounds")
         self.layout = layout
+        self._qp = qp
         self._ii, self._ff, self._out = _pack(ctrl, layout)
         self._active = layout.warm_starts[0]
+
+    @property
+    def packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(fi, ffi, active_f)``, the filter QP's arguments of the kernels."""
+        return self._ii, self._ff, self._active
+
+    def cold_start(self) -> None:
+        """Forget the QP's warm start (:meth:`RobustCBFCLFQP.cold_start`)."""
+        self._qp.cold_start()
 
     def tick(self, ctrl: CompiledHZDController, q: np.ndarray, qd: np.ndarray, stance: int,
              window: tuple[float, ...], u_des: np.ndarray, W: np.ndarray,

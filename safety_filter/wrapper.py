@@ -92,7 +92,14 @@ from safety_filter.clf import RESCLF
 from safety_filter.controller import HZDConfig, HZDOutput
 from safety_filter.exceptions import InfeasibleQPError, SolverError
 from safety_filter.fastpath import CompiledFilterQP, CompiledHZDController
-from safety_filter.library import GaitLibrary, LibraryGait, RolloutPlanner, shipped_library
+from safety_filter.library import (
+    GaitLibrary,
+    LibraryGait,
+    RolloutPlanner,
+    rollout_pool,
+    shipped_library,
+)
+from safety_filter.predictive import OPEN_TUBE, PolicyVerifier
 from safety_filter.qp import DEFAULT_BACKEND, QPStatus
 from safety_filter.rabbit import (
     BOUNDS,
@@ -103,7 +110,7 @@ from safety_filter.rabbit import (
     assemble_tick,
     rabbit_qp,
 )
-from safety_filter.robust_qp import FilterStatus, QPResult
+from safety_filter.robust_qp import FilterStatus, QPResult, RobustCBFCLFQP
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.observation import ObservationLayout
@@ -123,6 +130,7 @@ ROW_NAMES: Mapping[str, tuple[str, ...]] = {
     "input": ("torque_left_hip", "torque_left_knee", "torque_right_hip", "torque_right_knee"),
 }
 MODES = ("invariant", "pointwise")
+AUTHORITIES = ("tube", "predictive")
 FALLBACKS = ("backup", "hzd", "passthrough", "raise")
 #: The rows whose holding makes a tick certified (the tube and the CLF are devices).
 SAFETY_GROUPS = ("footstep", "contact")
@@ -191,6 +199,19 @@ class FilterConfig:
             ``u_des`` clipped to ``u_max``, or ``"raise"``. Always reported
             (``FilterResult.fallback_used``).
         planner: the backup's gait planner (invariant mode); default ``RolloutPlanner()``.
+        authority: how the policy gets authority in invariant mode: ``"tube"`` (the tube
+            rows on the backup's V, the module docstring) or ``"predictive"`` (blocks of
+            the policy verified on the backup's planning models,
+            :mod:`safety_filter.predictive`; needs the compiled path).
+        verify_ticks: predictive: a block's ticks (the policy's action held), and the
+            fewest ticks between two checks, >= 1.
+        verify_stones: predictive: stones whose landings a check verifies, the current
+            one included, >= 1.
+        hold: predictive: what the policy holds over a block, its desired torque
+            (``"action"``) or its deviation from the backup's torque (``"deviation"``,
+            a residual policy on the backup's library).
+        hold_tol: predictive: the held quantity may drift this far within a block
+            (max over joints), N m; a larger change ends the block.
         compiled: run the tick (the backup's and the filter's QPs, invariant mode) and the
             planner's rollouts as compiled calls (:mod:`safety_filter.fastpath`) where the
             configuration has them (certified bounds, the "activeset" backend, fallback
@@ -226,6 +247,11 @@ class FilterConfig:
     fallback: Literal["backup", "hzd", "passthrough", "raise"] = "backup"
     planner: RolloutPlanner | None = None
     compiled: bool = True
+    authority: Literal["tube", "predictive"] = "tube"
+    verify_ticks: int = 10
+    verify_stones: int = 2
+    hold: Literal["action", "deviation"] = "action"
+    hold_tol: float = 1e-3
     intervention_tol: float = 1e-3
     active_tol: float = 1e-6
 
@@ -236,7 +262,8 @@ class FilterConfig:
                              f"got {self.weights!r}")
         object.__setattr__(self, "weights", weights)
         for name in ("epsilon", "clf_penalty", "u_max", "gamma1", "gamma", "R1", "R2", "k_f",
-                     "intervention_tol", "active_tol", "tube_level", "tube_torque"):
+                     "intervention_tol", "active_tol", "tube_level", "tube_torque",
+                     "hold_tol"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (
                 isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0
@@ -249,9 +276,14 @@ class FilterConfig:
             raise ValueError(f"delta_N_ratio must be in [0, 1), got {self.delta_N_ratio!r}")
         for name, choices in (("mode", MODES), ("stability", ("off", "soft")),
                               ("infeasible_policy", ("relax", "raise")),
-                              ("fallback", FALLBACKS), ("bounds", BOUNDS)):
+                              ("fallback", FALLBACKS), ("bounds", BOUNDS),
+                              ("authority", AUTHORITIES), ("hold", ("action", "deviation"))):
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
+        for name in ("verify_ticks", "verify_stones"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
         for name in ("robust", "footstep", "contact", "torque", "compiled"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
@@ -262,6 +294,14 @@ class FilterConfig:
                                  "mode's tube pulls toward the backup)")
             if not self.footstep:
                 raise ValueError("the invariant mode's backup plans on the footstep rows")
+        elif self.authority != "tube":
+            raise ValueError("authority='predictive' is an invariant-mode option")
+        if self.authority == "predictive" and not (
+                self.compiled and self.robust and self.bounds == "certified"
+                and self.backend == "activeset" and self.fallback in ("backup", "raise")):
+            raise ValueError("authority='predictive' runs on the compiled path: compiled=True, "
+                             "robust certified bounds, backend='activeset', fallback "
+                             "'backup' or 'raise'")
         if self.planner is not None and not isinstance(self.planner, RolloutPlanner):
             raise ValueError(f"planner must be a RolloutPlanner, got {self.planner!r}")
 
@@ -306,6 +346,10 @@ class FilterResult:
             nominal model, or None without the footstep group.
         reference_gait: the library index of the gait the rows and the backup follow.
         V: the backup's RES-CLF value on the outputs of that gait.
+        verified: predictive authority: whether the tick is in an accepted block (the
+            policy's torque through the rows; else the backup's); None otherwise.
+        verify_score: predictive authority: the score of the last check, m (its
+            smallest landing margin on the models; FAILED = -1), NaN otherwise.
     """
 
     action: np.ndarray
@@ -325,6 +369,8 @@ class FilterResult:
     barriers: tuple[float, float, float, float] | None
     reference_gait: int = 0
     V: float = math.nan
+    verified: bool | None = None
+    verify_score: float = math.nan
 
     def __post_init__(self) -> None:
         if self.action.shape != (robot.NU,) or self.u.shape != (robot.NU,):
@@ -387,11 +433,15 @@ class RabbitSafetyFilter:
         self._calibrated = calibrated
         self._clf = RESCLF(robot.NU, cfg.epsilon)
         invariant = cfg.mode == "invariant"
-        self.qp = rabbit_qp(
-            backup.constraints.bounds, footstep=cfg.footstep, contact=cfg.contact,
-            use_clf=cfg.stability == "soft", clf_penalty=cfg.clf_penalty,
-            backend=cfg.backend, tube=invariant,
-            infeasible_policy="fail" if invariant else cfg.infeasible_policy)
+
+        def new_qp() -> RobustCBFCLFQP:
+            return rabbit_qp(
+                backup.constraints.bounds, footstep=cfg.footstep, contact=cfg.contact,
+                use_clf=cfg.stability == "soft", clf_penalty=cfg.clf_penalty,
+                backend=cfg.backend, tube=invariant,
+                infeasible_policy="fail" if invariant else cfg.infeasible_policy)
+
+        self.qp = new_qp()
         self._W = np.array(cfg.weights)
         lim = cfg.u_max if cfg.torque else math.inf
         self._u_min = np.full(robot.NU, -lim)
@@ -404,8 +454,23 @@ class RabbitSafetyFilter:
                 and cfg.fallback in ("backup", "raise")
                 and all(isinstance(c, CompiledHZDController) for c in self.library.controllers)):
             self._fast = CompiledFilterQP(self.qp, backup)
+        self._verifier: PolicyVerifier | None = None
+        if cfg.authority == "predictive":
+            if self._fast is None:
+                raise ValueError("authority='predictive' needs the compiled controllers "
+                                 "(a library of compiled gaits)")
+            self._verifier = PolicyVerifier(self.library, new_qp, cfg.verify_stones)
         self.stones: StoneSequence | None = None
         self._stance: int | None = None
+        self._reset_blocks()
+
+    def _reset_blocks(self) -> None:
+        """Predictive authority: no block, a check due at the next tick."""
+        self._block_step = -1  # the step of the blocks (a new step ends them)
+        self._held = np.full(robot.NU, np.nan)  # the verified block's held quantity, N m
+        self._left = 0  # ticks left in the verified block (0: none)
+        self._since = math.inf  # ticks since the last check
+        self._score = math.nan  # the last check's score
 
     @property
     def gait(self) -> Gait:
@@ -417,6 +482,7 @@ class RabbitSafetyFilter:
         self.library.reset()
         self.stones = stones
         self._stance = None
+        self._reset_blocks()
 
     def filter(self, obs: np.ndarray, u_des: np.ndarray) -> FilterResult:
         """The safe action for one observation and a desired action.
@@ -451,7 +517,11 @@ class RabbitSafetyFilter:
             self._stance = int(d.stance)
             if self.stones is not None:
                 self.library.start_step(self.stones, d.q, d.qd, d.stance)
-        if self._fast is not None:
+        if self._verifier is not None:
+            result = self._predictive_filter(d, u_des_nm, start)
+            if result is not None:
+                return result
+        elif self._fast is not None:
             result = self._compiled_filter(d, u_des_nm, start)
             if result is not None:
                 return result
@@ -493,15 +563,63 @@ class RabbitSafetyFilter:
                             self._clip)
         return self._result(res, u, u_des_nm, fallback, tick.barriers, V, start)
 
-    def _compiled_filter(self, d, u_des_nm: np.ndarray, start: float) -> FilterResult | None:
-        """:meth:`filter`'s invariant tick in one compiled call; None on an error code."""
+    def _predictive_filter(self, d, u_des_nm: np.ndarray, start: float) -> FilterResult | None:
+        """:meth:`filter`'s tick with predictive authority (:mod:`safety_filter.predictive`).
+
+        A verified block runs to its end (or to the touchdown): a policy that changes
+        what it holds within one is checked again if a check is due, and otherwise, or
+        if the new block is rejected, the verified block goes on (so the robot is at a
+        block's end, where recovery was verified, whenever the backup takes over).
+        None on an error code (the Python path raises its exception).
+        """
+        cfg = self.config
+        lib = self.library
+        ctrl = lib.controller
+        step = len(lib.choices)
+        if step != self._block_step:  # a touchdown ends the block (its check verified it)
+            self._block_step, self._left = step, 0
+        deviation = cfg.hold == "deviation"
+        backup = ctrl.control(d.q, d.qd, d.stance, d.window) if deviation else None
+        held = u_des_nm - backup.u if deviation else u_des_nm
+        changed = np.max(np.abs(held - self._held)) > cfg.hold_tol
+        if ((self._left == 0 or changed) and self._since >= cfg.verify_ticks
+                and self.stones is not None and step - 1 < len(self.stones)):
+            score = self._verifier.score(
+                d.q, d.qd, d.stance, d.tau, self.stones, held, deviation, cfg.verify_ticks,
+                self._W, rollout_pool() if lib.concurrent else None)
+            self._since, self._score = 0, score
+            if score >= 0.0:  # accepted: a new block
+                self._held, self._left = np.array(held, dtype=float), cfg.verify_ticks
+        self._since += 1
+        if self._left > 0:  # the verified block, whatever the policy holds now
+            self._left -= 1
+            u_block = backup.u + self._held if deviation else self._held
+            return self._compiled_filter(d, u_des_nm, start, OPEN_TUBE, True, self._score,
+                                         u_block)
+        if backup is None:
+            backup = ctrl.control(d.q, d.qd, d.stance, d.window)
+        if cfg.fallback == "raise":
+            _raise_unusable(backup.qp)
+        return self._result(backup.qp, backup.u, u_des_nm, "backup", backup.barriers, backup.V,
+                            start, False, self._score)
+
+    def _compiled_filter(self, d, u_des_nm: np.ndarray, start: float,
+                         tube: np.ndarray | None = None, verified: bool | None = None,
+                         verify_score: float = math.nan,
+                         u_obj: np.ndarray | None = None) -> FilterResult | None:
+        """:meth:`filter`'s invariant tick in one compiled call; None on an error code.
+
+        Predictive authority: ``tube`` replaces the configured tube, the QP's objective
+        pulls toward ``u_obj`` (the verified block's torque) instead of ``u_des_nm`` (still
+        the reported desired torque), ``verified`` and ``verify_score`` are reported.
+        """
         cfg = self.config
         ctrl = self.library.controller
         q = np.array(d.q, dtype=float)
         qd = np.array(d.qd, dtype=float)
         code_b, code_f, elapsed = self._fast.tick(
-            ctrl, q, qd, int(d.stance), ctrl.window_tuple(d.window), u_des_nm, self._W,
-            self._tube)
+            ctrl, q, qd, int(d.stance), ctrl.window_tuple(d.window),
+            u_des_nm if u_obj is None else u_obj, self._W, self._tube if tube is None else tube)
         if code_b < 0 or code_f < -1:
             return None
         backup = ctrl.output(q, qd, d.stance, d.window, elapsed)
@@ -514,11 +632,13 @@ class RabbitSafetyFilter:
         else:
             fallback = "backup"
             res, u = backup.qp, backup.u
-        return self._result(res, u, u_des_nm, fallback, backup.barriers, backup.V, start)
+        return self._result(res, u, u_des_nm, fallback, backup.barriers, backup.V, start,
+                            verified, verify_score)
 
     def _result(self, res: QPResult, u: np.ndarray, u_des_nm: np.ndarray,
                 fallback: str | None, barriers: tuple[float, float, float, float] | None,
-                V: float, start: float) -> FilterResult:
+                V: float, start: float, verified: bool | None = None,
+                verify_score: float = math.nan) -> FilterResult:
         """The tick's :class:`FilterResult` from the applied QP result and torque."""
         cfg = self.config
         du = u - u_des_nm
@@ -540,7 +660,8 @@ class RabbitSafetyFilter:
             margins=res.margins, solve_time_s=res.solve_time_s,
             filter_time_s=time.perf_counter() - start, iterations=res.iterations,
             fallback_used=fallback, barriers=barriers,
-            reference_gait=self.library.active, V=V,
+            reference_gait=self.library.active, V=V, verified=verified,
+            verify_score=verify_score,
         )
 
     def _solve(self, tick, u_des_nm: np.ndarray, backup: HZDOutput | None) -> QPResult:
@@ -648,6 +769,8 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
             "fallback_used": result.fallback_used,
             "reference_gait": result.reference_gait,
             "V": result.V,
+            "verified": result.verified,
+            "verify_score": result.verify_score,
             "intervention_rate": self._interventions / self._steps,
         }
         return obs, reward, terminated, truncated, info

@@ -19,6 +19,7 @@ from agents.cli.common import (
     payload_range,
     write_json,
 )
+from agents.experiments.evaluation import FILTER_MODES
 from agents.experiments.tables import format_table
 from safety_filter.controller import CONTROLLERS
 from safety_filter.qp import DEFAULT_BACKEND, available_backends
@@ -306,8 +307,10 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--report", choices=("compact", "full"), default="compact",
                    help="compact: one row per configuration; full: every figure per "
                         "configuration and payload band (the JSON/CSV always have all)")
-    e.add_argument("--filter", type=choice_list(("on", "off")), default=("on", "off"),
-                   metavar="on,off", help="with and/or without the safety filter")
+    e.add_argument("--filter", type=choice_list(FILTER_MODES), default=("on", "off"),
+                   metavar="on,off,predictive",
+                   help="with the safety filter (on: tube authority; predictive: blocks "
+                        "verified on the backup's planning models) and/or without")
     e.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
                    metavar="LO:HI", help="payload range, kg (sampled per episode)")
     e.add_argument("--episodes", type=integer(1), default=10, help="episodes per agent")

@@ -14,6 +14,7 @@ from agents.cli.common import (
 )
 from agents.training.config import ALGOS, BASES, MODES, TrainConfig
 from agents.training.sweep import BACKENDS
+from safety_filter.wrapper import AUTHORITIES
 from stepstone_gym.envs.config import PHYSICS
 
 
@@ -32,7 +33,8 @@ def _seeds(text: str) -> list[int]:
 def _config(args: argparse.Namespace, seed: int) -> TrainConfig:
     """The :class:`TrainConfig` of the shared training options."""
     return TrainConfig(
-        algo=args.algo, mode=args.mode, filter_on=args.filter, steps=args.steps,
+        algo=args.algo, mode=args.mode, filter_on=args.filter, authority=args.authority,
+        steps=args.steps,
         n_envs=args.envs, seed=seed, repeat=args.repeat, residual_scale=args.residual_scale,
         base=args.base, hzd=args.hzd, physics=args.physics, scenario=args.scenario,
         difficulty=args.difficulty,
@@ -89,6 +91,9 @@ def _training_options(p: argparse.ArgumentParser) -> None:
                    help="the base agent's QP")
     p.add_argument("--filter", type=on_off, default=d.filter_on, metavar="on|off",
                    help="train through the safety filter")
+    p.add_argument("--authority", choices=AUTHORITIES, default=d.authority,
+                   help="the filter's policy authority: the tube on the backup's CLF, or "
+                        "predictive (blocks verified on the backup's planning models)")
     p.add_argument("--steps", type=integer(1), default=d.steps, help="policy steps in total")
     p.add_argument("--envs", type=integer(1), default=d.n_envs,
                    help="parallel environments (one process each above 1)")

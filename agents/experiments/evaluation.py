@@ -62,7 +62,7 @@ import math
 import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -80,13 +80,17 @@ from agents.experiments.stats import (
 )
 from agents.experiments.tables import format_table
 from agents.factory import check_agent_spec, is_learned, learned_spec, make_agent
+from agents.training.config import TrainConfig
 from agents.training.loading import PolicyFiles, read_policy
+from safety_filter.wrapper import AUTHORITIES, FilterConfig
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.observation import JOINT_SLICE
 from stepstone_gym.validation import check_payload_range
 
-FILTER_MODES = ("on", "off")
+#: "on": the safety filter with the tube authority (its default); "predictive": with
+#: predictive authority (:mod:`safety_filter.predictive`); "off": no filter.
+FILTER_MODES = ("on", "off", "predictive")
 REPORTS = ("compact", "full")
 COT_FORMULA = ("sum_k sum_j |u_jk * qd_jk| * dt / (m_true * g * hip_displacement); "
                "u applied torque, qd joint rates from the observation at the tick's start")
@@ -141,6 +145,8 @@ class EpisodeTask:
             passed only when given).
         feasibility: None, "tag" (``info["feasible"]`` from the gait library's planner)
             or "reject" (redraw infeasible stones); :func:`agents.envs.make_env`.
+        authority: the filter's policy authority, "tube" or "predictive"
+            (:func:`filter_config`).
     """
 
     agent: str
@@ -155,9 +161,12 @@ class EpisodeTask:
     policy: PolicyFiles | None = None
     difficulty: str | None = None
     feasibility: str | None = None
+    authority: str = "tube"
 
     def __post_init__(self) -> None:
         check_agent_spec(self.agent)
+        if self.authority not in AUTHORITIES:
+            raise ValueError(f"authority must be one of {AUTHORITIES}, got {self.authority!r}")
         if self.scenario not in SCENARIOS or self.physics not in PHYSICS:
             raise ValueError(f"unknown scenario {self.scenario!r} or physics {self.physics!r}")
         object.__setattr__(self, "payload_range", check_payload_range(self.payload_range))
@@ -170,12 +179,37 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(episodes)]
 
 
+def filter_config(task: EpisodeTask) -> FilterConfig:
+    """The safety filter's settings of an episode.
+
+    The tube authority: the filter's defaults. Predictive authority: a learned policy
+    is verified as it was trained (:meth:`TrainConfig.filter_config`: a residual on the
+    gait library holds its deviation from the base, which is the filter's backup, over
+    its policy step); the robust gait library agent is the backup itself (it holds a
+    zero deviation); any other agent holds its torque for the filter's default block.
+    """
+    if task.authority == "tube":
+        return FilterConfig()
+    if task.policy is not None:
+        trained = TrainConfig.from_dict(json.loads(task.policy.sidecar))
+        return replace(trained, authority=task.authority).filter_config()
+    hold = "deviation" if task.agent == "hzd-library" else "action"
+    return FilterConfig(authority=task.authority, hold=hold)
+
+
+def filter_label(filter_on: bool, authority: str) -> str:
+    """The ``filter`` column of a configuration: "off", "on" (tube) or "predictive"."""
+    return "off" if not filter_on else ("on" if authority == "tube" else authority)
+
+
 def run_task(task: EpisodeTask) -> dict[str, Any]:
     """Run one episode and return its record (see the module docstring)."""
     env_kwargs = {} if task.difficulty is None else {"difficulty": task.difficulty}
     env = make_env(task.physics, scenario=task.scenario, payload_range=task.payload_range,
                    n_stones=task.n_stones, max_seconds=task.max_seconds,
-                   filter_on=task.filter_on, feasibility=task.feasibility, **env_kwargs)
+                   filter_on=task.filter_on, feasibility=task.feasibility,
+                   filter_config=filter_config(task) if task.filter_on else None,
+                   **env_kwargs)
     base = env.unwrapped
     agent = make_agent(task.agent, seed=task.seed, policy=task.policy,
                        preview=base.layout.preview)
@@ -212,7 +246,7 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         errors.append(float(0.5 * (l_max - l_min) - td.margin))
     filtered = task.filter_on and ticks > 0
     return {
-        "agent": task.agent, "filter": "on" if task.filter_on else "off",
+        "agent": task.agent, "filter": filter_label(task.filter_on, task.authority),
         "physics": task.physics, "scenario": task.scenario,
         "difficulty": getattr(base.config, "difficulty", None),
         "feasible": None if first["feasible"] is None else bool(first["feasible"]),
@@ -638,7 +672,8 @@ def evaluate(
             "hzd-nominal", "hzd-library", "hzd-library-nominal", "random", "bang-bang",
             "ppo" (the shipped policy), "ppo:PATH", "sac:PATH", "ppo-residual-library"
             [":PATH"] (the residual on the gait library).
-        filter_modes: "on" and/or "off".
+        filter_modes: any of "on" (the filter, tube authority), "off" and
+            "predictive" (the filter with predictive authority).
         payloads: payload mass range, kg, sampled per episode.
         episodes: episodes per configuration.
         scenario: "paper", "paper-jitter", "random" or "static".
@@ -685,11 +720,12 @@ def evaluate(
     seeds = episode_seeds(seed, episodes)
     physics = (physics,) if isinstance(physics, str) else tuple(physics)
     configs = [(a, m, ph) for ph in physics for a in agents for m in filter_modes]
-    tasks = [EpisodeTask(agent=a, filter_on=m == "on", episode=i, seed=s, scenario=scenario,
+    tasks = [EpisodeTask(agent=a, filter_on=m != "off", episode=i, seed=s, scenario=scenario,
                          physics=ph, payload_range=(float(payloads[0]), float(payloads[1])),
                          n_stones=n_stones, max_seconds=float(max_seconds),
                          policy=policies.get(a), difficulty=difficulty,
-                         feasibility=feasibility)
+                         feasibility=feasibility,
+                         authority="predictive" if m == "predictive" else "tube")
              for i, s in enumerate(seeds) for a, m, ph in configs]
     start = time.perf_counter()
     results = parallel_map(run_task, tasks, workers, backend, address)

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from agents.hzd import CONTROLLERS
+from safety_filter.wrapper import AUTHORITIES, FilterConfig
 from stepstone_gym.observation import DEFAULT_PREVIEW
 from stepstone_gym.scenarios import DIFFICULTIES, SCENARIOS
 from stepstone_gym.validation import check_choice, check_int, check_number, check_payload_range
@@ -27,6 +28,8 @@ class TrainConfig:
         mode: "residual" (correction of the base agent's torque) or "direct" (the
             policy alone).
         filter_on: train through the safety filter.
+        authority: the filter's policy authority, "tube" or "predictive"
+            (:class:`~safety_filter.wrapper.FilterConfig`; :meth:`filter_config`).
         steps: policy steps in total (each ``repeat`` ticks), all envs together.
         n_envs: parallel environments (> 1: one subprocess each).
         seed: seeds the model and the environments (env i: seed + i).
@@ -55,6 +58,7 @@ class TrainConfig:
     algo: str = "ppo"
     mode: str = "residual"
     filter_on: bool = True
+    authority: str = "tube"
     steps: int = 100_000
     n_envs: int = 2
     seed: int = 0
@@ -80,7 +84,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name, choices in (("algo", ALGOS), ("mode", MODES), ("base", BASES),
                               ("hzd", CONTROLLERS), ("scenario", SCENARIOS),
-                              ("difficulty", DIFFICULTIES)):
+                              ("difficulty", DIFFICULTIES), ("authority", AUTHORITIES)):
             check_choice(name, getattr(self, name), choices)
         for name in ("steps", "n_envs", "repeat", "n_steps", "checkpoint_every",
                      "eval_episodes"):
@@ -123,6 +127,19 @@ class TrainConfig:
         """
         return [f.name for f in fields(self) if f.name not in RESUMABLE_CHANGES
                 and getattr(self, f.name) != getattr(other, f.name)]
+
+    def filter_config(self) -> FilterConfig:
+        """The safety filter's settings of this run's environments.
+
+        With predictive authority, a residual on the gait library holds its correction
+        of the base's torque over a policy step (the base is the filter's backup: the
+        same library, plans shared), so the filter verifies that deviation; any other
+        policy holds its torque (:attr:`FilterConfig.hold`).
+        """
+        residual_on_backup = self.mode == "residual" and self.base == "library"
+        return FilterConfig(authority=self.authority,
+                            hold="deviation" if residual_on_backup else "action",
+                            verify_ticks=self.repeat)
 
     def policy_kwargs(self) -> dict[str, Any]:
         """The SB3 policy's architecture (training and loading build the same network)."""

@@ -42,7 +42,8 @@ def make_training_env(config: TrainConfig, filter_on: bool | None = None,
         filter_on: put the safety filter right around the environment (None: the
             configuration's ``filter_on``).
         seed: if given, the first reset uses it (later resets continue its stream).
-        filter_config: the filter's ``FilterConfig`` (None: its defaults).
+        filter_config: the filter's ``FilterConfig`` (None: the configuration's,
+            :meth:`TrainConfig.filter_config`).
     """
     from stable_baselines3.common.monitor import Monitor
 
@@ -50,7 +51,8 @@ def make_training_env(config: TrainConfig, filter_on: bool | None = None,
                    payload_range=config.payload_range, n_stones=config.n_stones,
                    max_seconds=config.max_seconds,
                    filter_on=config.filter_on if filter_on is None else filter_on,
-                   filter_config=filter_config, preview=config.preview)
+                   filter_config=filter_config or config.filter_config(),
+                   preview=config.preview)
     if config.mode == "residual":
         env = Residual(env, config.residual_scale,
                        partial(make_base, config.base, config.hzd, config.preview))

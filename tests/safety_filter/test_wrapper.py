@@ -23,6 +23,7 @@ from stepstone_gym.stones import static_stones
 
 INFO_KEYS = {"action", "intervened", "delta_u_norm", "status", "certified", "slacks",
              "active", "margins", "solve_time_s", "fallback_used", "reference_gait", "V",
+             "verified", "verify_score",
              "intervention_rate"}
 
 

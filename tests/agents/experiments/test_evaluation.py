@@ -11,9 +11,12 @@ from agents.experiments.evaluation import (
     ALL_BANDS,
     LANDING_COLUMNS,
     METRICS,
+    EpisodeTask,
     Evaluation,
     episode_seeds,
     evaluate,
+    filter_config,
+    filter_label,
     payload_band,
     short_name,
     summarize,
@@ -23,7 +26,7 @@ from agents.experiments.stats import iqm, t_interval, wilson_interval
 from agents.factory import learned_spec, make_agent
 from agents.gait_library import GaitLibraryAgent
 from agents.hzd import HZDAgent
-from agents.training.loading import SHIPPED_POLICY
+from agents.training.loading import SHIPPED_POLICY, read_policy
 
 EPISODE_KEYS = ("seed", "payload_kg", "start_window_m")
 ROW_KEYS = ("episodes", "successes", "success_rate", "success_ci95", "terminations",
@@ -199,6 +202,28 @@ def test_agent_specs_of_the_library_and_the_learned_residuals(library_policy):
     with pytest.raises(ValueError, match="names a residual on the library, but the policy "
                                          "is residual on the hzd"):
         make_agent(f"ppo-residual-library:{SHIPPED_POLICY}")
+
+
+def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
+    """A residual on the library holds its deviation from the backup over its policy
+    step, the library agent a zero one, other agents their torque."""
+    def task(agent, policy=None, authority="predictive"):
+        return EpisodeTask(agent=agent, filter_on=True, episode=0, seed=0, scenario="random",
+                           physics="hybrid", payload_range=(0.0, 15.0), n_stones=2,
+                           max_seconds=1.0, policy=policy, authority=authority)
+
+    residual = filter_config(task(f"ppo:{library_policy}", read_policy(f"ppo:{library_policy}")))
+    assert (residual.authority, residual.hold, residual.verify_ticks) == ("predictive",
+                                                                         "deviation", 10)
+    assert filter_config(task("ppo", read_policy("ppo"))).hold == "action"  # on one gait
+    assert filter_config(task("hzd-library")).hold == "deviation"
+    assert filter_config(task("random")).hold == "action"
+    assert filter_config(task("hzd-library", authority="tube")).authority == "tube"
+    assert [filter_label(on, a) for on, a in ((False, "predictive"), (True, "tube"),
+                                              (True, "predictive"))] == ["off", "on",
+                                                                         "predictive"]
+    with pytest.raises(ValueError, match="authority"):
+        task("hzd", authority="always")
 
 
 def test_rejects_unknown_agents_modes_and_groups():

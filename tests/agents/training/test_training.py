@@ -222,3 +222,19 @@ def test_sidecar_without_a_preview_is_a_v0_policy():
 def test_action_repeat_divides_the_render_rate():
     env = ActionRepeat(make_env(), repeat=20)
     assert env.metadata["render_fps"] == env.unwrapped.metadata["render_fps"] / 20 == 50
+
+
+def test_the_runs_filter_verifies_what_its_policy_holds():
+    """Predictive authority: a residual on the library holds its deviation from the base
+    (the filter's backup) for a policy step; a direct policy or a residual on one gait
+    holds its torque."""
+    residual = TrainConfig(mode="residual", base="library", authority="predictive", repeat=5)
+    cfg = residual.filter_config()
+    assert (cfg.authority, cfg.hold, cfg.verify_ticks) == ("predictive", "deviation", 5)
+    for other in (TrainConfig(mode="direct", authority="predictive"),
+                  TrainConfig(mode="residual", base="hzd", authority="predictive")):
+        assert other.filter_config().hold == "action"
+    assert TrainConfig().filter_config().authority == "tube"
+    assert TrainConfig.from_dict({"algo": "ppo"}).authority == "tube"  # older sidecars
+    with pytest.raises(ValueError, match="authority"):
+        TrainConfig(authority="sometimes")

@@ -1,0 +1,150 @@
+"""Predictive authority (safety_filter.predictive): the verifier and the filter's blocks."""
+
+import numpy as np
+import pytest
+
+from agents.envs import make_env
+from agents.factory import make_agent
+from safety_filter import FilterConfig, RabbitSafetyFilter
+from safety_filter.library import step_rollout
+
+
+def predictive_env(payload_kg=None, difficulty="hard", hold="action", verify_ticks=10,
+                   **kwargs):
+    """A filtered hybrid env with predictive authority (payload fixed when given)."""
+    extra = {"payload_range": (0.0, 15.0)} if payload_kg is None else {"payload_kg": payload_kg}
+    config = FilterConfig(authority="predictive", hold=hold, verify_ticks=verify_ticks)
+    return make_env("hybrid", scenario="random", difficulty=difficulty, filter_on=True,
+                    filter_config=config, **extra, **kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"authority": "predictive", "mode": "pointwise"},
+    {"authority": "predictive", "compiled": False},
+    {"authority": "predictive", "bounds": "calibrated"},
+    {"authority": "predictive", "fallback": "hzd"},
+    {"authority": "sometimes"},
+    {"verify_ticks": 0},
+    {"verify_stones": 1.5},
+    {"hold": "torque"},
+    {"hold_tol": 0.0},
+])
+def test_config_rejects_what_predictive_authority_cannot_run(kwargs):
+    with pytest.raises(ValueError):
+        FilterConfig(**kwargs)
+
+
+def test_a_zero_deviation_block_scores_the_backups_own_closed_loop():
+    """A block holding the backup's torque is the backup: the verifier's score is the
+    planner's rollouts of the step's gait and the plan's next gait (to round-off: the
+    filter's QP returns the backup's torque to its tolerance)."""
+    env = predictive_env(hold="deviation", n_stones=6)
+    obs, _ = env.reset(seed=4)
+    flt = env.filter
+    flt.filter(obs, np.zeros(4))  # the first tick plans step 0
+    lib, d = flt.library, flt.layout.decode(obs)
+    verifier = flt._verifier
+    W = np.ones(4)
+    score = verifier.score(d.q, d.qd, d.stance, d.tau, flt.stones, np.zeros(4), True, 10, W)
+    gait, gait2 = lib.active, verifier.next_gait()
+    rollout = step_rollout(lib._plan_controllers[0])
+    expected = np.inf
+    for sim, ctrls in zip(lib._sims, lib._plan_controllers, strict=True):
+        sim.reset(d.q, d.qd, d.stance)
+        sim.t = d.tau
+        expected = min(expected, rollout(ctrls[gait], sim, flt.stones, 0, lib.planner),
+                       rollout(ctrls[gait2], sim, flt.stones, 1, lib.planner))
+    assert score == pytest.approx(expected, abs=1e-6)
+    assert score >= 0.0  # a step the backup lands: the policy gets its block
+
+
+def test_a_harmful_block_is_rejected_and_the_backup_applied():
+    """Full torque on every joint for 0.1 s cannot be followed by a landing."""
+    env = predictive_env(n_stones=6, verify_ticks=100)
+    obs, _ = env.reset(seed=4)
+    res = env.filter.filter(obs, np.ones(4))
+    assert res.verified is False and res.fallback_used == "backup"
+    assert res.verify_score < 0.0
+    backup = env.filter.library.controller
+    assert res.intervened and np.all(np.abs(res.u) <= backup.config.u_max + 1e-9)
+
+
+def test_blocks_are_committed_and_checks_bounded():
+    """One check per verify_ticks ticks at most; a verified block runs its ticks with
+    the verified deviation even where the policy changes its own."""
+    flt = RabbitSafetyFilter(FilterConfig(authority="predictive", verify_ticks=5,
+                                          hold="deviation"))
+    env = make_env("hybrid", scenario="static", payload_kg=0.0, n_stones=4)
+    obs, _ = env.reset(seed=0)
+    flt.reset(env.unwrapped.stones)
+    base = make_agent("hzd-library", preview=env.unwrapped.layout.preview)  # the backup's torque
+    base.reset()
+    calls = []
+    score = flt._verifier.score
+    flt._verifier.score = lambda *a, **k: calls.append(len(calls)) or score(*a, **k)
+    results = []
+    for k in range(15):
+        u_base, _ = base.predict(obs)
+        deviation = 0.05 if k == 2 else 0.0  # the policy changes what it holds at tick 2
+        results.append(flt.filter(obs, np.asarray(u_base, float) + deviation))
+        obs, *_ = env.step(results[-1].action)
+    assert len(calls) == 3  # ticks 0, 5 and 10
+    assert all(r.verified for r in results)
+    assert [r.intervened for r in results[:4]] == [False, False, True, False]
+    np.testing.assert_allclose(results[2].u, results[2].u_des - 0.05 * 150.0, atol=1e-3)
+
+
+def test_the_library_through_predictive_authority_walks_as_through_the_tube():
+    """The library agent is the backup: its zero deviation is verified or backed up, and
+    either way the torque applied is its own (the baseline is the same under both)."""
+    torques = []
+    for config in (FilterConfig(), FilterConfig(authority="predictive", hold="deviation")):
+        env = make_env("hybrid", scenario="random", difficulty="medium", n_stones=3,
+                       filter_on=True, filter_config=config)
+        agent = make_agent("hzd-library", preview=env.unwrapped.layout.preview)
+        obs, _ = env.reset(seed=2)
+        agent.reset()
+        applied = []
+        for _ in range(700):  # two steps
+            action, _ = agent.predict(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            applied.append(info["filter"]["action"])
+            assert not (terminated or truncated)
+        torques.append(np.array(applied))
+    np.testing.assert_allclose(torques[0], torques[1], atol=1e-6)
+
+
+@pytest.mark.slow
+def test_steps_with_a_certified_plan_land_whatever_the_policy_falsification():
+    """The recursion of the module docstring on the model itself (payload at an end of
+    the declared set, hybrid physics): a step whose backup plan was certified at its
+    start lands in its window under random held torques through the filter. A verifier
+    that accepted unverified blocks would let these torques through and fail here."""
+    env = predictive_env(payload_kg=15.0, n_stones=6, max_seconds=5.0, reset_noise_scale=0.05)
+    rng = np.random.default_rng(0)
+    certified_steps = verified = ticks = 0
+    for episode in range(3):
+        obs, _ = env.reset(seed=100 + episode)
+        lib = env.filter.library
+        step_certified = None
+        k = 0
+        while True:
+            if k % 10 == 0:
+                a = rng.uniform(-1.0, 1.0, 4)
+            steps = len(lib.choices)
+            obs, _, terminated, truncated, info = env.step(a)
+            k += 1
+            verified += bool(info["filter"]["verified"])
+            if len(lib.choices) != steps:
+                plan = lib.scores[-1]
+                step_certified = bool(np.any(plan >= 0.0))  # NaN: not simulated
+            if info["touchdown"] or terminated:
+                if step_certified:
+                    certified_steps += 1
+                    assert info["termination"] in (None, "success"), (episode, info["step_index"])
+                    assert info["landing_margin"] is None or info["landing_margin"] >= 0.0
+            if terminated or truncated:
+                break
+        ticks += k
+    assert certified_steps >= 10
+    assert 0.2 * ticks < verified < ticks  # the policy had authority, and not always
