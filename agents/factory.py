@@ -16,7 +16,10 @@ Specs (``stepstone evaluate --agents``, :func:`make_agent`):
   policy, which must be a residual trained on the gait library (a check of the name,
   not a different composition: a residual runs only on its own base);
 * ``"random"``: uniformly random torques; ``"bang-bang"``: each joint at +-1, switching
-  at random every 20-100 ms (:class:`RandomPolicy`; the safety filter's stress tests).
+  at random every 20-100 ms (:class:`RandomPolicy`; the safety filter's stress tests);
+* ``"random-residual-library"``: a uniformly random residual on the gait library, held
+  for 10 ticks, at the training runs' residual scale (:data:`RANDOM_RESIDUAL`: an
+  untrained residual policy, the control of what a learned residual adds).
 
 :func:`hzd_agent` builds the paper's controllers with their options (uncertainty
 file, QP backend, gait, or a gait library planning on the observation's stone preview).
@@ -25,6 +28,7 @@ file, QP backend, gait, or a gait library planning on the observation's stone pr
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -32,7 +36,7 @@ from agents.gait_library import GaitLibraryAgent, LibraryGait
 from agents.hzd import HZDAgent, HZDConfig
 from agents.learned import LearnedAgent
 from agents.training.base import make_base
-from agents.training.config import ALGOS
+from agents.training.config import ALGOS, TrainConfig
 from agents.training.loading import SHIPPED_LIBRARY_POLICY, PolicyFiles, load_agent
 from safety_filter.rabbit import RabbitUncertainty
 from stepstone_gym import robot
@@ -47,6 +51,9 @@ HZD_SPECS = {"hzd": ("robust", "hzd"), "hzd-nominal": ("nominal", "hzd"),
 LIBRARY_SUFFIX = "-residual-library"
 #: Spec -> the kind of :class:`RandomPolicy` it names.
 RANDOM_SPECS = {"random": "uniform", "bang-bang": "bang_bang"}
+#: The random residual's spec and its composition (a training run's defaults on the library).
+RANDOM_RESIDUAL = "random-residual-library"
+RANDOM_RESIDUAL_CONFIG = TrainConfig(mode="residual", base="library")
 
 
 class RandomPolicy:
@@ -149,7 +156,8 @@ def is_learned(spec: str) -> bool:
 
 def check_agent_spec(spec: str) -> None:
     """Raise ValueError unless ``spec`` names an agent (see the module docstring)."""
-    if spec not in HZD_SPECS and spec not in RANDOM_SPECS and not is_learned(spec):
+    if (spec not in HZD_SPECS and spec not in RANDOM_SPECS and spec != RANDOM_RESIDUAL
+            and not is_learned(spec)):
         raise ValueError(f"unknown agent {spec!r}: expected one of "
                          f"{sorted(HZD_SPECS) + sorted(RANDOM_SPECS)}, 'ppo', 'ppo:PATH', "
                          f"'sac:PATH' or 'ppo{LIBRARY_SUFFIX}[:PATH]'")
@@ -178,6 +186,9 @@ def make_agent(spec: str, seed: int | None = None, policy: PolicyFiles | None = 
         return make_base(base, controller, preview)
     if spec in RANDOM_SPECS:
         return RandomPolicy(RANDOM_SPECS[spec], seed)
+    if spec == RANDOM_RESIDUAL:
+        return LearnedAgent(RandomPolicy("uniform", seed),
+                            replace(RANDOM_RESIDUAL_CONFIG, preview=preview))
     files, base = learned_spec(spec)
     agent = load_agent(policy if policy is not None else files)
     cfg = agent.config

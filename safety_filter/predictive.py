@@ -24,24 +24,32 @@ backup's planner uses) and from the observed state:
 score the landings as the planner does (the smallest window margin; a step whose
 backup relaxed a row is penalized by ``UNCERTIFIED_PENALTY``; a fall, slip, scuff or a
 step not landed in time: ``FAILED``). The block is *accepted* iff the score is >= 0 on
-every model: the policy's torques are then applied through the rows alone for the
-block's ticks, while the held quantity stays within ``hold_tol``; otherwise, and after
-a block breaks, the backup's torque is applied (``fallback_used="backup"``,
-``verified=False``) until the next check, at most one check per ``verify_ticks`` ticks
-(a policy that changes its torque every tick is verified on one tick in each block
-and backed up on the others: the cost is bounded).
+every model, and then runs to its end (or to the touchdown) with the verified held
+quantity through the rows alone, whatever the policy asks meanwhile. A check runs when
+no block runs, or when the policy changes what it holds (by more than ``hold_tol``) in
+a running block, and at most once per ``verify_ticks`` ticks; a rejected check leaves
+the running block running, and with none the backup's torque is applied
+(``fallback_used="backup"``, ``verified=False``). A policy that holds its action for
+``verify_ticks`` ticks (an action repeat) is checked once per action, at the action's
+first tick; one that changes its torque every tick is checked once per block and sees
+its torque at the block's first tick applied for the block: the cost is bounded, and
+the robot is at a block's end (where recovery was verified) whenever the backup takes
+over.
 
 Why this is safe on the models (the argument, and its limits):
 
 * Recursion. Suppose the backup alone recovers from the state ``x_t`` on every model
   (lands the verified stones, certified). An accepted block ends in a state from which
-  it recovers (that is what was checked), and a rejected or broken block applies the
-  backup itself, whose closed loop from ``x_t`` is the recovering one: its controller
-  is a function of the state (the exact active-set QP has a unique solution; the
-  rollouts start it cold). So the robot is, on the models, always in a state from which
-  the backup lands the verified stones; the policy can never take it out of that set.
-  A policy's block can also be accepted where the backup alone would not recover: a
-  verified block is applied whatever the backup would have done.
+  it recovers (that is what was checked) and is never cut short (a block is
+  committed), and where no block runs the backup itself is applied, whose closed loop
+  from ``x_t`` is the recovering one: its controller is a function of the state (the
+  exact active-set QP has a unique solution; the rollouts start it cold). So the robot
+  is, on the models, always in a state from which the backup lands the verified
+  stones; the policy cannot take it out of that set. A touchdown ends a block: the
+  check verified the backup on the next stones from there, and the backup's planner
+  plans the new step over its own horizon (the guarantee carries on where that plan
+  scores >= 0). A policy's block can also be accepted where the backup alone would not
+  recover: a verified block is applied whatever the backup would have done.
 * The rows hold on every tick, as in the tube mode: the applied torque is the filter
   QP's solution or the backup's, both checked for the footstep and contact rows with
   the certified bounds (``certified``).

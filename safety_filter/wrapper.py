@@ -72,6 +72,12 @@ Why this keeps the robot safe, and its limits:
   scuffing behind the stance foot are not rows. MuJoCo's soft contacts are outside the
   rigid model the rows are computed on.
 
+Predictive authority (``authority="predictive"``): instead of the tube, the policy's
+torque passes through the rows alone on blocks of ticks that were verified, on the
+backup's planning models, to leave a state from which the backup lands the next stones;
+elsewhere the backup's torque is applied. The argument, the rule and their limits are
+in :mod:`safety_filter.predictive`.
+
 Pointwise mode (``mode="pointwise"``): the rows alone on one gait, relaxed in priority
 order when infeasible (the earlier filter).
 """

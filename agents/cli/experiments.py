@@ -298,7 +298,8 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated: hzd, hzd-nominal (one gait), hzd-library, "
                         "hzd-library-nominal (the gait library), random, bang-bang, ppo "
                         "(the shipped policy), ppo:PATH, sac:PATH, ppo-residual-library"
-                        "[:PATH] (the residual composed on the gait library)")
+                        "[:PATH] (the residual composed on the gait library), "
+                        "random-residual-library (an untrained, random residual on it)")
     e.add_argument("--policy-group", type=policy_group, action="append", default=None,
                    metavar="LABEL=SPEC,SPEC,...",
                    help="one learned agent trained with several seeds (repeatable): each "

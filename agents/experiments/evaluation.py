@@ -79,7 +79,14 @@ from agents.experiments.stats import (
     wilson_interval,
 )
 from agents.experiments.tables import format_table
-from agents.factory import check_agent_spec, is_learned, learned_spec, make_agent
+from agents.factory import (
+    RANDOM_RESIDUAL,
+    RANDOM_RESIDUAL_CONFIG,
+    check_agent_spec,
+    is_learned,
+    learned_spec,
+    make_agent,
+)
 from agents.training.config import TrainConfig
 from agents.training.loading import PolicyFiles, read_policy
 from safety_filter.wrapper import AUTHORITIES, FilterConfig
@@ -190,8 +197,10 @@ def filter_config(task: EpisodeTask) -> FilterConfig:
     """
     if task.authority == "tube":
         return FilterConfig()
-    if task.policy is not None:
-        trained = TrainConfig.from_dict(json.loads(task.policy.sidecar))
+    trained = (TrainConfig.from_dict(json.loads(task.policy.sidecar))
+               if task.policy is not None else
+               RANDOM_RESIDUAL_CONFIG if task.agent == RANDOM_RESIDUAL else None)
+    if trained is not None:
         return replace(trained, authority=task.authority).filter_config()
     hold = "deviation" if task.agent == "hzd-library" else "action"
     return FilterConfig(authority=task.authority, hold=hold)

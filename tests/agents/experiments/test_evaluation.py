@@ -191,6 +191,9 @@ def test_json_csv_plots_and_the_report_read_back(result, tmp_path):
 def test_agent_specs_of_the_library_and_the_learned_residuals(library_policy):
     assert isinstance(make_agent("hzd-library"), GaitLibraryAgent)
     assert isinstance(make_agent("hzd"), HZDAgent)
+    random_residual = make_agent("random-residual-library", seed=1)
+    assert isinstance(random_residual.base, GaitLibraryAgent)
+    assert random_residual.config.residual_scale == 0.1
     assert learned_spec("ppo-residual-library:x/p.zip") == ("ppo:x/p.zip", "library")
     assert learned_spec("sac:p.zip") == ("sac:p.zip", None)
     assert isinstance(make_agent("ppo").base, HZDAgent)
@@ -218,6 +221,7 @@ def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
     assert filter_config(task("ppo", read_policy("ppo"))).hold == "action"  # on one gait
     assert filter_config(task("hzd-library")).hold == "deviation"
     assert filter_config(task("random")).hold == "action"
+    assert filter_config(task("random-residual-library")).hold == "deviation"
     assert filter_config(task("hzd-library", authority="tube")).authority == "tube"
     assert [filter_label(on, a) for on, a in ((False, "predictive"), (True, "tube"),
                                               (True, "predictive"))] == ["off", "on",
