@@ -316,9 +316,15 @@ def run_benchmarks(quick: bool = False) -> dict:
     # starts) against the pointwise filter of the rows alone, same process.
     pointwise = measure_filtered_speed(seconds=1.0 if quick else 3.0,
                                        config=FilterConfig(mode="pointwise"))
+    # Predictive authority: one verification (the remaining step and the next on both
+    # planning models) per 10-tick block of these per-tick random actions.
+    predictive = measure_filtered_speed(seconds=2.0 if quick else 6.0,
+                                        config=FilterConfig(authority="predictive"))
     results["filter_us_per_tick_by_mode"] = {
         "invariant": results["filter_us_per_tick"],
-        "pointwise": pointwise["filter_us_per_tick"]}
+        "pointwise": pointwise["filter_us_per_tick"],
+        "predictive": predictive["filter_us_per_tick"]}
+    results["predictive_filtered_env_ticks_per_s"] = predictive["filtered_env_ticks_per_s"]
     # Training through the filter, residual on the HZD agent, one env (PPO updates in).
     results.update(measure_train_speed(rollouts=2 if quick else 3))
     # The shipped learned gait's stack: residual on the gait library (its base shares
