@@ -18,14 +18,20 @@ backup's planner uses) and from the observed state:
    no tube, for the block (:func:`safety_filter.fastpath.policy_ticks`), every tick
    certified (rows without slack);
 2. then the backup alone (the step's gait) until the step's touchdown, and the backup
-   on the next ``verify_stones - 1`` stones with the second gait of its step's plan
+   on the next ``verify_stones - 1`` stones (default: the planner's horizon, 3 stones
+   in all) with the second gait of its step's plan
    (:func:`safety_filter.library.plan_by_rollout`);
 
 score the landings as the planner does (the smallest window margin; a step whose
 backup relaxed a row is penalized by ``UNCERTIFIED_PENALTY``; a fall, slip, scuff or a
-step not landed in time: ``FAILED``). The block is *accepted* iff the score is >= 0 on
-every model, and then runs to its end (or to the touchdown) with the verified held
-quantity through the rows alone, whatever the policy asks meanwhile. A check runs when
+step not landed in time: ``FAILED``). The block is *accepted* (``accept="ratchet"``,
+the default) iff its score is not FAILED and at least the score of the last block
+accepted in this step, the first block's at least the backup's own score from its
+state (the same check without policy ticks): on the models, the verified worst landing
+margin never falls within a step, whatever the policy; ``accept="lands"`` accepts any
+score >= 0 (every verified stone lands). An accepted block then runs to its end (or to
+the touchdown) with the verified held quantity through the rows alone, whatever the
+policy asks meanwhile. A check runs when
 no block runs, or when the policy changes what it holds (by more than ``hold_tol``) in
 a running block, and at most once per ``verify_ticks`` ticks; a rejected check leaves
 the running block running, and with none the backup's torque is applied
@@ -53,6 +59,14 @@ Why this is safe on the models (the argument, and its limits):
 * The rows hold on every tick, as in the tube mode: the applied torque is the filter
   QP's solution or the backup's, both checked for the footstep and contact rows with
   the certified bounds (``certified``).
+* Why these rules, measured (``stepstone evaluate --agents random,bang-bang --filter
+  predictive --difficulty hard --episodes 50 --seed 1``): with ``accept="lands"`` over
+  two stones, random and bang-bang torques through the filter reached the last stone
+  in 0.52 of the episodes where the tube gave 0.68, as did the library alone: verified
+  blocks drove the models' landing margins to zero, which the true payload (between
+  the models) and the stones beyond two did not forgive. Over the planner's three
+  stones 6 of the 13 random episodes the library passed and this rule failed were
+  passed; with the ratchet, 12 of 13.
 * Not guaranteed: the true robot is neither model. Its payload lies between the two
   ends and the closed loop is not monotone in the payload, so "recovers at 0 and
   15 kg" is evidence, not proof, for the payloads in between (the planner's own
@@ -81,6 +95,10 @@ from safety_filter.robust_qp import RobustCBFCLFQP
 from stepstone_gym import robot
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneSequence
+
+#: A block scoring this far below the backup's own score still counts as no worse (the
+#: round-off between the filter QP's solution and the backup's torque it reproduces), m.
+FLOOR_TOL = 1e-6
 
 #: The filter's tube argument with the policy's full authority: a radius above any
 #: difference of two admissible torques (2 u_max), at every V.
@@ -137,7 +155,7 @@ class PolicyVerifier:
             stones: the stone profiles.
             u_held: the held desired torque (or deviation from the backup's), (4,), N m.
             deviation: ``u_held`` is a deviation from the backup's torque.
-            n_ticks: the block's ticks.
+            n_ticks: the block's ticks (0: the backup alone from here).
             W: the filter's objective weights, (4,).
             pool: runs the models' checks in threads; None: one after the other.
         """

@@ -99,13 +99,14 @@ from safety_filter.controller import HZDConfig, HZDOutput
 from safety_filter.exceptions import InfeasibleQPError, SolverError
 from safety_filter.fastpath import CompiledFilterQP, CompiledHZDController
 from safety_filter.library import (
+    FAILED,
     GaitLibrary,
     LibraryGait,
     RolloutPlanner,
     rollout_pool,
     shipped_library,
 )
-from safety_filter.predictive import OPEN_TUBE, PolicyVerifier
+from safety_filter.predictive import FLOOR_TOL, OPEN_TUBE, PolicyVerifier
 from safety_filter.qp import DEFAULT_BACKEND, QPStatus
 from safety_filter.rabbit import (
     BOUNDS,
@@ -212,7 +213,13 @@ class FilterConfig:
         verify_ticks: predictive: a block's ticks (the policy's action held), and the
             fewest ticks between two checks, >= 1.
         verify_stones: predictive: stones whose landings a check verifies, the current
-            one included, >= 1.
+            one included, >= 1; None: the backup planner's horizon (the stones its plans
+            are made over).
+        accept: predictive: a block is accepted if its score (smallest landing margin on
+            the models) is at least the last accepted block's of the step, the first
+            block's at least the backup's own score from its state (``"ratchet"``: the
+            verified margin never falls within a step), or if it is at least 0
+            (``"lands"``: every verified stone lands).
         hold: predictive: what the policy holds over a block, its desired torque
             (``"action"``) or its deviation from the backup's torque (``"deviation"``,
             a residual policy on the backup's library).
@@ -255,7 +262,8 @@ class FilterConfig:
     compiled: bool = True
     authority: Literal["tube", "predictive"] = "tube"
     verify_ticks: int = 10
-    verify_stones: int = 2
+    verify_stones: int | None = None
+    accept: Literal["ratchet", "lands"] = "ratchet"
     hold: Literal["action", "deviation"] = "action"
     hold_tol: float = 1e-3
     intervention_tol: float = 1e-3
@@ -283,11 +291,14 @@ class FilterConfig:
         for name, choices in (("mode", MODES), ("stability", ("off", "soft")),
                               ("infeasible_policy", ("relax", "raise")),
                               ("fallback", FALLBACKS), ("bounds", BOUNDS),
-                              ("authority", AUTHORITIES), ("hold", ("action", "deviation"))):
+                              ("authority", AUTHORITIES), ("hold", ("action", "deviation")),
+                              ("accept", ("ratchet", "lands"))):
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         for name in ("verify_ticks", "verify_stones"):
             value = getattr(self, name)
+            if name == "verify_stones" and value is None:
+                continue
             if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
         for name in ("robust", "footstep", "contact", "torque", "compiled"):
@@ -465,7 +476,8 @@ class RabbitSafetyFilter:
             if self._fast is None:
                 raise ValueError("authority='predictive' needs the compiled controllers "
                                  "(a library of compiled gaits)")
-            self._verifier = PolicyVerifier(self.library, new_qp, cfg.verify_stones)
+            self._verifier = PolicyVerifier(self.library, new_qp,
+                                            cfg.verify_stones or self.library.planner.horizon)
         self.stones: StoneSequence | None = None
         self._stance: int | None = None
         self._reset_blocks()
@@ -477,6 +489,7 @@ class RabbitSafetyFilter:
         self._left = 0  # ticks left in the verified block (0: none)
         self._since = math.inf  # ticks since the last check
         self._score = math.nan  # the last check's score
+        self._floor = math.nan  # the step's last accepted score (NaN: none checked yet)
 
     @property
     def gait(self) -> Gait:
@@ -583,19 +596,24 @@ class RabbitSafetyFilter:
         ctrl = lib.controller
         step = len(lib.choices)
         if step != self._block_step:  # a touchdown ends the block (its check verified it)
-            self._block_step, self._left = step, 0
+            self._block_step, self._left, self._floor = step, 0, math.nan
         deviation = cfg.hold == "deviation"
         backup = ctrl.control(d.q, d.qd, d.stance, d.window) if deviation else None
         held = u_des_nm - backup.u if deviation else u_des_nm
         changed = np.max(np.abs(held - self._held)) > cfg.hold_tol
         if ((self._left == 0 or changed) and self._since >= cfg.verify_ticks
                 and self.stones is not None and step - 1 < len(self.stones)):
-            score = self._verifier.score(
-                d.q, d.qd, d.stance, d.tau, self.stones, held, deviation, cfg.verify_ticks,
-                self._W, rollout_pool() if lib.concurrent else None)
+            pool = rollout_pool() if lib.concurrent else None
+            if cfg.accept == "ratchet" and math.isnan(self._floor):  # the backup alone
+                self._floor = self._verifier.score(d.q, d.qd, d.stance, d.tau, self.stones,
+                                                   held, deviation, 0, self._W, pool)
+            score = self._verifier.score(d.q, d.qd, d.stance, d.tau, self.stones, held,
+                                         deviation, cfg.verify_ticks, self._W, pool)
             self._since, self._score = 0, score
-            if score >= 0.0:  # accepted: a new block
+            floor = self._floor - FLOOR_TOL if cfg.accept == "ratchet" else 0.0
+            if score >= floor and score > FAILED:  # a new block, whose tail is the backup's
                 self._held, self._left = np.array(held, dtype=float), cfg.verify_ticks
+                self._floor = score
         self._since += 1
         if self._left > 0:  # the verified block, whatever the policy holds now
             self._left -= 1

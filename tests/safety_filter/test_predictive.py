@@ -48,14 +48,19 @@ def test_a_zero_deviation_block_scores_the_backups_own_closed_loop():
     score = verifier.score(d.q, d.qd, d.stance, d.tau, flt.stones, np.zeros(4), True, 10, W)
     gait, gait2 = lib.active, verifier.next_gait()
     rollout = step_rollout(lib._plan_controllers[0])
+    assert verifier.verify_stones == lib.planner.horizon  # the default
     expected = np.inf
     for sim, ctrls in zip(lib._sims, lib._plan_controllers, strict=True):
         sim.reset(d.q, d.qd, d.stance)
         sim.t = d.tau
-        expected = min(expected, rollout(ctrls[gait], sim, flt.stones, 0, lib.planner),
-                       rollout(ctrls[gait2], sim, flt.stones, 1, lib.planner))
+        for j in range(verifier.verify_stones):
+            expected = min(expected, rollout(ctrls[gait if j == 0 else gait2], sim, flt.stones,
+                                             j, lib.planner))
     assert score == pytest.approx(expected, abs=1e-6)
     assert score >= 0.0  # a step the backup lands: the policy gets its block
+    # the backup alone (no policy tick) scores the same
+    alone = verifier.score(d.q, d.qd, d.stance, d.tau, flt.stones, np.zeros(4), True, 0, W)
+    assert alone == pytest.approx(expected, abs=1e-6)
 
 
 def test_a_harmful_block_is_rejected_and_the_backup_applied():
@@ -73,15 +78,16 @@ def test_blocks_are_committed_and_checks_bounded():
     """One check per verify_ticks ticks at most; a verified block runs its ticks with
     the verified deviation even where the policy changes its own."""
     flt = RabbitSafetyFilter(FilterConfig(authority="predictive", verify_ticks=5,
-                                          hold="deviation"))
+                                          hold="deviation", accept="lands"))
     env = make_env("hybrid", scenario="static", payload_kg=0.0, n_stones=4)
     obs, _ = env.reset(seed=0)
     flt.reset(env.unwrapped.stones)
     base = make_agent("hzd-library", preview=env.unwrapped.layout.preview)  # the backup's torque
     base.reset()
-    calls = []
+    calls = []  # the blocks' checks (not the backup's own score, n_ticks = 0)
     score = flt._verifier.score
-    flt._verifier.score = lambda *a, **k: calls.append(len(calls)) or score(*a, **k)
+    flt._verifier.score = lambda *a, **k: (a[7] > 0 and calls.append(len(calls))) or score(
+        *a, **k)
     results = []
     for k in range(15):
         u_base, _ = base.predict(obs)
@@ -123,6 +129,7 @@ def test_steps_with_a_certified_plan_land_whatever_the_policy_falsification():
     env = predictive_env(payload_kg=15.0, n_stones=6, max_seconds=5.0, reset_noise_scale=0.05)
     rng = np.random.default_rng(0)
     certified_steps = verified = ticks = 0
+    scores = []  # the accepted blocks' scores in the step
     for episode in range(3):
         obs, _ = env.reset(seed=100 + episode)
         lib = env.filter.library
@@ -135,7 +142,12 @@ def test_steps_with_a_certified_plan_land_whatever_the_policy_falsification():
             obs, _, terminated, truncated, info = env.step(a)
             k += 1
             verified += bool(info["filter"]["verified"])
+            if info["filter"]["verified"]:
+                scores.append(info["filter"]["verify_score"])
             if len(lib.choices) != steps:
+                # "ratchet": no accepted block lowered the verified margin in a step
+                assert all(b >= a - 1e-6 for a, b in zip(scores, scores[1:], strict=False))
+                scores = []
                 plan = lib.scores[-1]
                 step_certified = bool(np.any(plan >= 0.0))  # NaN: not simulated
             if info["touchdown"] or terminated:
