@@ -138,6 +138,7 @@ ROW_NAMES: Mapping[str, tuple[str, ...]] = {
 }
 MODES = ("invariant", "pointwise")
 AUTHORITIES = ("tube", "predictive")
+ACCEPT_RULES = ("ratchet", "lands")
 FALLBACKS = ("backup", "hzd", "passthrough", "raise")
 #: The rows whose holding makes a tick certified (the tube and the CLF are devices).
 SAFETY_GROUPS = ("footstep", "contact")
@@ -292,7 +293,7 @@ class FilterConfig:
                               ("infeasible_policy", ("relax", "raise")),
                               ("fallback", FALLBACKS), ("bounds", BOUNDS),
                               ("authority", AUTHORITIES), ("hold", ("action", "deviation")),
-                              ("accept", ("ratchet", "lands"))):
+                              ("accept", ACCEPT_RULES)):
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         for name in ("verify_ticks", "verify_stones"):

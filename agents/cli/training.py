@@ -14,7 +14,7 @@ from agents.cli.common import (
 )
 from agents.training.config import ALGOS, BASES, MODES, TrainConfig
 from agents.training.sweep import BACKENDS
-from safety_filter.wrapper import AUTHORITIES
+from safety_filter.wrapper import ACCEPT_RULES, AUTHORITIES
 from stepstone_gym.envs.config import PHYSICS
 
 
@@ -34,6 +34,7 @@ def _config(args: argparse.Namespace, seed: int) -> TrainConfig:
     """The :class:`TrainConfig` of the shared training options."""
     return TrainConfig(
         algo=args.algo, mode=args.mode, filter_on=args.filter, authority=args.authority,
+        verify_stones=args.verify_stones, accept=args.accept,
         steps=args.steps,
         n_envs=args.envs, seed=seed, repeat=args.repeat, residual_scale=args.residual_scale,
         base=args.base, hzd=args.hzd, physics=args.physics, scenario=args.scenario,
@@ -94,6 +95,11 @@ def _training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--authority", choices=AUTHORITIES, default=d.authority,
                    help="the filter's policy authority: the tube on the backup's CLF, or "
                         "predictive (blocks verified on the backup's planning models)")
+    p.add_argument("--verify-stones", type=integer(1), default=d.verify_stones,
+                   help="predictive: stones a check verifies (default: the planner's horizon)")
+    p.add_argument("--accept", choices=ACCEPT_RULES, default=d.accept,
+                   help="predictive: accept a block whose verified margin is no lower than "
+                        "the step's last accepted one (ratchet), or any that lands")
     p.add_argument("--steps", type=integer(1), default=d.steps, help="policy steps in total")
     p.add_argument("--envs", type=integer(1), default=d.n_envs,
                    help="parallel environments (one process each above 1)")

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from agents.hzd import CONTROLLERS
-from safety_filter.wrapper import AUTHORITIES, FilterConfig
+from safety_filter.wrapper import ACCEPT_RULES, AUTHORITIES, FilterConfig
 from stepstone_gym.observation import DEFAULT_PREVIEW
 from stepstone_gym.scenarios import DIFFICULTIES, SCENARIOS
 from stepstone_gym.validation import check_choice, check_int, check_number, check_payload_range
@@ -30,6 +30,8 @@ class TrainConfig:
         filter_on: train through the safety filter.
         authority: the filter's policy authority, "tube" or "predictive"
             (:class:`~safety_filter.wrapper.FilterConfig`; :meth:`filter_config`).
+        verify_stones, accept: predictive authority's verification horizon (None: the
+            backup planner's) and acceptance rule ("ratchet" or "lands").
         steps: policy steps in total (each ``repeat`` ticks), all envs together.
         n_envs: parallel environments (> 1: one subprocess each).
         seed: seeds the model and the environments (env i: seed + i).
@@ -59,6 +61,8 @@ class TrainConfig:
     mode: str = "residual"
     filter_on: bool = True
     authority: str = "tube"
+    verify_stones: int | None = None
+    accept: str = "ratchet"
     steps: int = 100_000
     n_envs: int = 2
     seed: int = 0
@@ -84,7 +88,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name, choices in (("algo", ALGOS), ("mode", MODES), ("base", BASES),
                               ("hzd", CONTROLLERS), ("scenario", SCENARIOS),
-                              ("difficulty", DIFFICULTIES), ("authority", AUTHORITIES)):
+                              ("difficulty", DIFFICULTIES), ("authority", AUTHORITIES),
+                              ("accept", ACCEPT_RULES)):
             check_choice(name, getattr(self, name), choices)
         for name in ("steps", "n_envs", "repeat", "n_steps", "checkpoint_every",
                      "eval_episodes"):
@@ -92,6 +97,9 @@ class TrainConfig:
         object.__setattr__(self, "eval_every", check_int("eval_every", self.eval_every,
                                                          minimum=0))
         object.__setattr__(self, "seed", check_int("seed", self.seed))
+        if self.verify_stones is not None:
+            object.__setattr__(self, "verify_stones", check_int(
+                "verify_stones", self.verify_stones, minimum=1))
         if self.n_stones is not None:
             object.__setattr__(self, "n_stones", check_int("n_stones", self.n_stones,
                                                            minimum=1))
@@ -139,7 +147,8 @@ class TrainConfig:
         residual_on_backup = self.mode == "residual" and self.base == "library"
         return FilterConfig(authority=self.authority,
                             hold="deviation" if residual_on_backup else "action",
-                            verify_ticks=self.repeat)
+                            verify_ticks=self.repeat, verify_stones=self.verify_stones,
+                            accept=self.accept)
 
     def policy_kwargs(self) -> dict[str, Any]:
         """The SB3 policy's architecture (training and loading build the same network)."""

@@ -234,6 +234,9 @@ def test_the_runs_filter_verifies_what_its_policy_holds():
     for other in (TrainConfig(mode="direct", authority="predictive"),
                   TrainConfig(mode="residual", base="hzd", authority="predictive")):
         assert other.filter_config().hold == "action"
+    assert (cfg.verify_stones, cfg.accept) == (None, "ratchet")
+    earlier = TrainConfig(authority="predictive", verify_stones=2, accept="lands")
+    assert (earlier.filter_config().verify_stones, earlier.filter_config().accept) == (2, "lands")
     assert TrainConfig().filter_config().authority == "tube"
     assert TrainConfig.from_dict({"algo": "ppo"}).authority == "tube"  # older sidecars
     with pytest.raises(ValueError, match="authority"):
