@@ -366,8 +366,9 @@ class FilterResult:
         V: the backup's RES-CLF value on the outputs of that gait.
         verified: predictive authority: whether the tick is in an accepted block (the
             policy's torque through the rows; else the backup's); None otherwise.
-        verify_score: predictive authority: the score of the last check, m (its
-            smallest landing margin on the models; FAILED = -1), NaN otherwise.
+        verify_score: predictive authority: the score, m (the smallest landing margin
+            on the models; FAILED = -1), of the running block where ``verified``, else
+            of the last check; NaN otherwise.
     """
 
     action: np.ndarray
@@ -491,6 +492,7 @@ class RabbitSafetyFilter:
         self._since = math.inf  # ticks since the last check
         self._score = math.nan  # the last check's score
         self._floor = math.nan  # the step's last accepted score (NaN: none checked yet)
+        # (with accept="lands" only the running block's score)
 
     @property
     def gait(self) -> Gait:
@@ -619,7 +621,7 @@ class RabbitSafetyFilter:
         if self._left > 0:  # the verified block, whatever the policy holds now
             self._left -= 1
             u_block = backup.u + self._held if deviation else self._held
-            return self._compiled_filter(d, u_des_nm, start, OPEN_TUBE, True, self._score,
+            return self._compiled_filter(d, u_des_nm, start, OPEN_TUBE, True, self._floor,
                                          u_block)
         if backup is None:
             backup = ctrl.control(d.q, d.qd, d.stance, d.window)
