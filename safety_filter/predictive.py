@@ -64,9 +64,8 @@ Why this is safe on the models (the argument, and its limits):
   two stones, random and bang-bang torques through the filter reached the last stone
   in 0.52 of the episodes where the tube gave 0.68, as did the library alone: verified
   blocks drove the models' landing margins to zero, which the true payload (between
-  the models) and the stones beyond two did not forgive. Over the planner's three
-  stones 6 of the 13 random episodes the library passed and this rule failed were
-  passed; with the ratchet, 12 of 13.
+  the models) and the stones beyond two did not forgive. The default rule (the
+  ratchet over the planner's three stones) on the same episodes: 0.72.
 * Not guaranteed: the true robot is neither model. Its payload lies between the two
   ends and the closed loop is not monotone in the payload, so "recovers at 0 and
   15 kg" is evidence, not proof, for the payloads in between (the planner's own
