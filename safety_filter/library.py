@@ -442,6 +442,11 @@ class GaitLibrary:
         return tuple(self._sims)
 
     @property
+    def plan_controllers(self) -> tuple[tuple[HZDController, ...], ...]:
+        """The rollouts' controllers: for each planning model one per library entry."""
+        return self._plan_controllers
+
+    @property
     def controller(self) -> HZDController:
         """The active gait's controller."""
         return self.controllers[self.active]

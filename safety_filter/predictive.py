@@ -123,15 +123,15 @@ class PolicyVerifier:
     def __init__(self, library: GaitLibrary, new_qp: Callable[[], RobustCBFCLFQP],
                  verify_stones: int) -> None:
         if not all(isinstance(c, CompiledHZDController)
-                   for ctrls in library._plan_controllers for c in ctrls):
+                   for ctrls in library.plan_controllers for c in ctrls):
             raise ValueError("predictive authority needs the compiled controllers")
         if verify_stones < 1:
             raise ValueError(f"verify_stones must be >= 1, got {verify_stones!r}")
         self.library = library
         self.verify_stones = verify_stones
         self._fqps = [CompiledFilterQP(new_qp(), ctrls[0])
-                      for ctrls in library._plan_controllers]
-        self._rollout = step_rollout(library._plan_controllers[0])
+                      for ctrls in library.plan_controllers]
+        self._rollout = step_rollout(library.plan_controllers[0])
 
     def next_gait(self) -> int:
         """The gait of the step after this one in the backup's plan of this step."""
@@ -165,7 +165,7 @@ class PolicyVerifier:
         u_held = np.asarray(u_held, dtype=float)
 
         def model_score(i: int) -> float:
-            sim, ctrls, fq = lib._sims[i], lib._plan_controllers[i], self._fqps[i]
+            sim, ctrls, fq = lib.simulators[i], lib.plan_controllers[i], self._fqps[i]
             sim.reset(q, qd, stance)
             sim.t = float(tau)
             ctrl = ctrls[gait]
@@ -189,7 +189,7 @@ class PolicyVerifier:
                 worst = min(worst, self._rollout(ctrls[gait2], sim, stones, j, lib.planner))
             return worst
 
-        n = len(lib._sims)
+        n = len(lib.simulators)
         if pool is not None:
             return min(pool.map(model_score, range(n)))
         worst = np.inf

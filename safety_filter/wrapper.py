@@ -625,7 +625,9 @@ class RabbitSafetyFilter:
                                          u_block)
         if backup is None:
             backup = ctrl.control(d.q, d.qd, d.stance, d.window)
-        if cfg.fallback == "raise":
+        # A rejected block is the design, not a failure: raise only where the backup's
+        # own QP has no usable solution (as the tube mode does).
+        if cfg.fallback == "raise" and backup.qp.status is not FilterStatus.OPTIMAL:
             _raise_unusable(backup.qp)
         return self._result(backup.qp, backup.u, u_des_nm, "backup", backup.barriers, backup.V,
                             start, False, self._score)

@@ -47,10 +47,10 @@ def test_a_zero_deviation_block_scores_the_backups_own_closed_loop():
     W = np.ones(4)
     score = verifier.score(d.q, d.qd, d.stance, d.tau, flt.stones, np.zeros(4), True, 10, W)
     gait, gait2 = lib.active, verifier.next_gait()
-    rollout = step_rollout(lib._plan_controllers[0])
+    rollout = step_rollout(lib.plan_controllers[0])
     assert verifier.verify_stones == lib.planner.horizon  # the default
     expected = np.inf
-    for sim, ctrls in zip(lib._sims, lib._plan_controllers, strict=True):
+    for sim, ctrls in zip(lib.simulators, lib.plan_controllers, strict=True):
         sim.reset(d.q, d.qd, d.stance)
         sim.t = d.tau
         for j in range(verifier.verify_stones):
@@ -72,6 +72,18 @@ def test_a_harmful_block_is_rejected_and_the_backup_applied():
     assert res.verify_score < 0.0
     backup = env.filter.library.controller
     assert res.intervened and np.all(np.abs(res.u) <= backup.config.u_max + 1e-9)
+
+
+def test_a_rejected_block_is_not_an_error_with_fallback_raise():
+    """fallback="raise" raises where no safe action is usable, not where the backup's
+    own (optimal) torque replaces a rejected block."""
+    env = predictive_env(n_stones=6, verify_ticks=100)
+    obs, _ = env.reset(seed=4)
+    flt = RabbitSafetyFilter(FilterConfig(authority="predictive", verify_ticks=100,
+                                          fallback="raise"))
+    flt.reset(env.unwrapped.stones)
+    res = flt.filter(obs, np.ones(4))
+    assert res.verified is False and res.certified and res.fallback_used == "backup"
 
 
 def test_blocks_are_committed_and_checks_bounded():
