@@ -1,4 +1,4 @@
-"""Experiment subcommands: ``walk``, ``reproduce``, ``sweep``, ``evaluate``, ``render``."""
+"""Experiment subcommands: walk, reproduce, sweep, evaluate, report, render."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from agents.cli.common import (
     payload_range,
     write_json,
 )
-from agents.experiments.evaluation import FILTER_MODES
+from agents.experiments.evaluation import DEFAULT_REFERENCE, FILTER_MODES
 from agents.experiments.tables import format_table
 from safety_filter.controller import CONTROLLERS
 from safety_filter.qp import DEFAULT_BACKEND, available_backends
@@ -171,6 +171,15 @@ def policy_group(text: str) -> tuple[str, tuple[str, ...]]:
     return label.strip(), members
 
 
+def add_reference_arguments(parser: argparse.ArgumentParser) -> None:
+    """The reference configuration of the paired comparisons (evaluate, report)."""
+    parser.add_argument("--reference", default=DEFAULT_REFERENCE[0],
+                        help="the agent every other configuration is compared with, "
+                             "episode by episode (skipped when it did not run)")
+    parser.add_argument("--reference-filter", choices=FILTER_MODES,
+                        default=DEFAULT_REFERENCE[1], help="the reference's filter mode")
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Evaluate agents on the same seeded episodes; print and write the report."""
     from agents.experiments.evaluation import evaluate
@@ -184,7 +193,27 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                       episodes=args.episodes, seed=args.seed, **env_options(args),
                       physics=args.physics, workers=args.workers, backend=args.backend,
                       address=args.address, max_seconds=args.max_seconds,
-                      n_stones=args.n_stones, progress=not args.quiet, groups=groups)
+                      n_stones=args.n_stones, progress=not args.quiet, groups=groups,
+                      reference=(args.reference, args.reference_filter))
+    return _write_report(result, args)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """Join evaluations' JSON files into one report; print and write it."""
+    from agents.experiments.evaluation import Evaluation
+
+    evaluations = []
+    for path in args.files:
+        try:
+            evaluations.append(Evaluation.read_json(path))
+        except (OSError, ValueError, KeyError) as exc:
+            raise ValueError(f"{path}: not an evaluation's JSON ({exc})") from exc
+    result = Evaluation.merge(evaluations, reference=(args.reference, args.reference_filter))
+    return _write_report(result, args)
+
+
+def _write_report(result, args: argparse.Namespace) -> int:
+    """Print an evaluation's tables and write the files ``args`` names (evaluate, report)."""
     print(result.format_table(report=args.report))
     print("(stones: touchdowns per episode; success: 95 % Wilson score interval; "
           "+- : 95 % Student-t half widths over episodes; KG columns: successes / "
@@ -193,11 +222,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print()
         print(result.format_groups())
         print("(IQM over seeds x payload bands, 95 % stratified bootstrap interval)")
+    if result.paired:
+        print()
+        print(result.format_paired())
+        print("(paired by episode seed; 'better': more episodes only the agent succeeds in, "
+              "exact McNemar p < 0.05)")
     if args.markdown:
         md = Path(args.markdown)
         md.parent.mkdir(parents=True, exist_ok=True)
         tables = [result.format_table(markdown=True, report=args.report)]
         tables += [result.format_groups(markdown=True)] if result.groups else []
+        tables += [result.format_paired(markdown=True)] if result.paired else []
         md.write_text("\n\n".join(tables) + "\n")
         print(f"wrote {md}")
     for path in ([result.write_json(args.json)] if args.json else []) + (
@@ -332,7 +367,24 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                    help="write the report's table (and the groups') as markdown here")
     e.add_argument("--plots", default=None, help="write the figures into this folder")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_reference_arguments(e)
     e.set_defaults(func=cmd_evaluate)
+
+    r = sub.add_parser("report", help="one report over evaluations' JSON files",
+                       formatter_class=Formatter,
+                       description="Joins the episode records of `evaluate --json` files "
+                                   "(run separately, e.g. one agent at a time, on the same "
+                                   "seeds) and recomputes the tables, the seed groups and "
+                                   "the paired comparisons.")
+    r.add_argument("files", nargs="+", help="evaluations' JSON files")
+    r.add_argument("--report", choices=("compact", "full"), default="compact",
+                   help="compact: one row per configuration; full: per payload band too")
+    r.add_argument("--json", default=None, help="write the joined evaluation here")
+    r.add_argument("--csv", default=None, help="write the table here")
+    r.add_argument("--markdown", default=None, help="write the tables as markdown here")
+    r.add_argument("--plots", default=None, help="write the figures into this folder")
+    add_reference_arguments(r)
+    r.set_defaults(func=cmd_report)
 
     v = sub.add_parser("render", help="render an episode to a video file",
                        formatter_class=Formatter,

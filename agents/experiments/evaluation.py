@@ -51,6 +51,22 @@ landing margins. For a learned agent trained with several seeds
 (:func:`evaluate`'s ``groups``), :func:`summarize_groups` aggregates the per-seed
 success rates by their interquartile mean with a stratified bootstrap interval
 (Agarwal et al. 2021: runs = the policies, tasks = the payload bands).
+
+**Comparisons** (:func:`summarize_paired`): every configuration against a reference
+one (by default the gait library through the filter), episode by episode. Two records
+are a pair when they have the same reset seed in the same physics, scenario and
+difficulty, hence the same stones and payload (checked). Per comparison: the pairs,
+the four counts (both succeed, only the agent, only the reference, neither), the
+paired difference of the success rates with its 95 % percentile bootstrap interval
+over the pairs, and the exact McNemar p-value of the discordant pairs
+(:func:`~agents.experiments.stats.mcnemar_exact`). This is the one definition of
+"beats" in this project: an agent **beats** the reference (verdict ``"better"``) when
+it succeeds alone on more pairs than the reference does and the exact McNemar test
+rejects equal success at :data:`PAIRED_ALPHA` (two-sided); ``"worse"`` the other way
+round, ``"no difference"`` otherwise. Pairing removes the episodes' own difficulty
+from the comparison (a hard draw is hard for both), which unpaired intervals on
+the two success rates do not: two overlapping Wilson intervals can still be a
+significant paired difference, and the other way round.
 """
 
 from __future__ import annotations
@@ -73,7 +89,9 @@ from agents.envs import make_env
 from agents.experiments.parallel import BACKENDS, parallel_map
 from agents.experiments.runner import run_episode
 from agents.experiments.stats import (
+    bootstrap_interval,
     iqm,
+    mcnemar_exact,
     stratified_bootstrap_interval,
     t_interval,
     wilson_interval,
@@ -125,6 +143,12 @@ METRICS = (
 #: The compact table's metrics (the full table and the JSON/CSV have all).
 COMPACT_METRICS = ("steps_completed", "violation_ticks", "intervention_rate",
                    "relaxed_ticks", "cost_of_transport")
+#: The level of the paired test behind a comparison's verdict (:func:`summarize_paired`).
+PAIRED_ALPHA = 0.05
+#: The reference configuration of the CLI's comparisons: (agent spec, filter label).
+DEFAULT_REFERENCE = ("hzd-library", "on")
+#: The record fields that must agree for two episodes to be a pair (with the seed).
+PAIR_CONTEXT = ("physics", "scenario", "difficulty")
 #: (key, header, format) of the landing and barrier columns (no interval).
 LANDING_COLUMNS = (
     ("landing_error_mean_m", "land err mean m", ".4f"),
@@ -206,19 +230,33 @@ def filter_config(task: EpisodeTask) -> FilterConfig:
     return FilterConfig(authority=task.authority, hold=hold)
 
 
-def filter_label(filter_on: bool, authority: str) -> str:
-    """The ``filter`` column of a configuration: "off", "on" (tube) or "predictive"."""
-    return "off" if not filter_on else ("on" if authority == "tube" else authority)
+def filter_label(config: FilterConfig | None) -> str:
+    """The ``filter`` column of a configuration (None: no filter).
+
+    "off", "on" (tube authority) or "predictive" (its default acceptance and horizon);
+    another predictive rule is named, e.g. "predictive (lands, 2 stones)", so that
+    episodes verified under different rules are different configurations.
+    """
+    if config is None:
+        return "off"
+    if config.authority == "tube":
+        return "on"
+    default = FilterConfig(authority=config.authority)
+    if (config.accept, config.verify_stones) == (default.accept, default.verify_stones):
+        return config.authority
+    stones = "planner's horizon" if config.verify_stones is None else \
+        f"{config.verify_stones} stones"
+    return f"{config.authority} ({config.accept}, {stones})"
 
 
 def run_task(task: EpisodeTask) -> dict[str, Any]:
     """Run one episode and return its record (see the module docstring)."""
     env_kwargs = {} if task.difficulty is None else {"difficulty": task.difficulty}
+    config = filter_config(task) if task.filter_on else None
     env = make_env(task.physics, scenario=task.scenario, payload_range=task.payload_range,
                    n_stones=task.n_stones, max_seconds=task.max_seconds,
                    filter_on=task.filter_on, feasibility=task.feasibility,
-                   filter_config=filter_config(task) if task.filter_on else None,
-                   **env_kwargs)
+                   filter_config=config, **env_kwargs)
     base = env.unwrapped
     agent = make_agent(task.agent, seed=task.seed, policy=task.policy,
                        preview=base.layout.preview)
@@ -255,7 +293,7 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         errors.append(float(0.5 * (l_max - l_min) - td.margin))
     filtered = task.filter_on and ticks > 0
     return {
-        "agent": task.agent, "filter": filter_label(task.filter_on, task.authority),
+        "agent": task.agent, "filter": filter_label(config),
         "physics": task.physics, "scenario": task.scenario,
         "difficulty": getattr(base.config, "difficulty", None),
         "feasible": None if first["feasible"] is None else bool(first["feasible"]),
@@ -423,6 +461,64 @@ def summarize_groups(records: Sequence[dict[str, Any]], groups: Mapping[str, Seq
     return rows
 
 
+def summarize_paired(records: Sequence[dict[str, Any]], reference: Sequence[str],
+                     seed: int = 0) -> list[dict[str, Any]]:
+    """Every configuration against a reference one, on the episodes they share.
+
+    See the module docstring (**Comparisons**) for the pairing, the figures and the
+    verdict.
+
+    Args:
+        records: episode records (:func:`run_task`).
+        reference: (agent spec, filter label), e.g. ``("hzd-library", "on")``.
+        seed: seeds the bootstrap.
+
+    Returns:
+        One row per other configuration with a pair (agent, filter and
+        :data:`PAIR_CONTEXT`; none when the reference is not in the records): ``pairs``,
+        ``both``, ``only_agent``, ``only_reference``, ``neither``, ``success_diff``
+        (agent minus reference), ``success_diff_ci95``, ``p_value``, ``verdict``.
+
+    Raises:
+        ValueError: when two episodes of one seed and context differ in payload or
+            first stone (records of evaluations that did not run the same episodes).
+    """
+    ref_agent, ref_filter = reference
+    keys = ("agent", "filter", *PAIR_CONTEXT)
+    ref = {(_config(r, PAIR_CONTEXT), r["seed"]): r for r in records
+           if r["agent"] == ref_agent and r["filter"] == ref_filter}
+    rows = []
+    for config in dict.fromkeys(_config(r, keys) for r in records):
+        if config[:2] == (ref_agent, ref_filter):
+            continue
+        pairs = []
+        for r in records:
+            other = ref.get((config[2:], r["seed"])) if _config(r, keys) == config else None
+            if other is None:
+                continue
+            if (other["payload_kg"] != r["payload_kg"]
+                    or other.get("start_window_m") != r.get("start_window_m")):
+                raise ValueError(f"seed {r['seed']} of {r['agent']} and of the reference "
+                                 "have different payloads or stones: not the same episode")
+            pairs.append((bool(r["success"]), bool(other["success"])))
+        if not pairs:
+            continue
+        counts = Counter(pairs)
+        only_agent, only_ref = counts[True, False], counts[False, True]
+        p = mcnemar_exact(only_agent, only_ref)
+        verdict = ("no difference" if p >= PAIRED_ALPHA
+                   else "better" if only_agent > only_ref else "worse")
+        diff = [float(a) - float(b) for a, b in pairs]
+        rows.append({**dict(zip(keys, config, strict=True)),
+                     "reference": f"{ref_agent} ({ref_filter})", "pairs": len(pairs),
+                     "both": counts[True, True], "only_agent": only_agent,
+                     "only_reference": only_ref, "neither": counts[False, False],
+                     "success_diff": float(np.mean(diff)),
+                     "success_diff_ci95": list(bootstrap_interval(diff, seed=seed)),
+                     "p_value": p, "verdict": verdict})
+    return rows
+
+
 def _interval(lo_hi: Sequence[float], fmt: str = ".2f") -> str:
     return f"[{lo_hi[0]:{fmt}}, {lo_hi[1]:{fmt}}]"
 
@@ -453,12 +549,61 @@ class Evaluation:
             then episode order.
         table: one row per configuration and payload band (:func:`summarize`).
         groups: one row per seed group and configuration (:func:`summarize_groups`).
+        paired: one row per configuration against the reference
+            (:func:`summarize_paired`; ``settings["reference"]``).
     """
 
     settings: dict[str, Any]
     records: tuple[dict[str, Any], ...]
     table: tuple[dict[str, Any], ...]
     groups: tuple[dict[str, Any], ...] = field(default=())
+    paired: tuple[dict[str, Any], ...] = field(default=())
+
+    @classmethod
+    def from_records(cls, settings: dict[str, Any], records: Sequence[dict[str, Any]]
+                     ) -> Evaluation:
+        """The report of these records under ``settings``.
+
+        ``settings`` gives the bootstrap's ``seed``, and the ``groups`` and the
+        comparisons' ``reference`` when it has them.
+        """
+        records = tuple(records)
+        seed = settings.get("seed", 0)
+        reference = settings.get("reference")
+        return cls(settings=settings, records=records, table=tuple(summarize(records)),
+                   groups=tuple(summarize_groups(records, settings.get("groups") or {},
+                                                 seed=seed)),
+                   paired=tuple(summarize_paired(records, reference, seed=seed)
+                                if reference else ()))
+
+    @classmethod
+    def merge(cls, evaluations: Sequence[Evaluation],
+              reference: Sequence[str] | None = DEFAULT_REFERENCE) -> Evaluation:
+        """One report over the records of several evaluations (e.g. run separately).
+
+        Args:
+            evaluations: evaluations whose records are joined (their seed groups too).
+            reference: (agent spec, filter label) of the comparisons, or None.
+
+        Raises:
+            ValueError: for no evaluation, or an episode (configuration and seed) in
+                two of them.
+        """
+        if not evaluations:
+            raise ValueError("give at least one evaluation to merge")
+        records = [r for ev in evaluations for r in ev.records]
+        keys = (*CONFIG_KEYS[:2], *PAIR_CONTEXT, "seed")
+        twice = [k for k, n in Counter(_config(r, keys) for r in records).items() if n > 1]
+        if twice:
+            raise ValueError(f"{len(twice)} episodes are in two evaluations, e.g. {twice[0]}")
+        groups: dict[str, list[str]] = {}
+        for ev in evaluations:
+            for label, members in (ev.settings.get("groups") or {}).items():
+                groups.setdefault(label, list(members))
+        settings = {"merged": [ev.settings for ev in evaluations],
+                    "seed": evaluations[0].settings.get("seed", 0), "groups": groups,
+                    "reference": list(reference) if reference else None}
+        return cls.from_records(settings, records)
 
     def _config_columns(self) -> list[tuple[str, str, str]]:
         keys = config_keys(self.records)
@@ -533,6 +678,24 @@ class Evaluation:
                    ("mean", "mean", ".2f"), ("iqm", "IQM [95% strat. bootstrap]", "s")]
         return format_table(rows, columns, markdown)
 
+    def format_paired(self, markdown: bool = False) -> str:
+        """The comparisons' table: pairs, the four counts, the difference, p, verdict."""
+        context = [k for k in PAIR_CONTEXT if any(r.get(k) is not None for r in self.paired)]
+        rows = [{"agent": short_name(r["agent"]), "filter": r["filter"],
+                 **{k: str(r[k]) for k in context}, "reference": r["reference"],
+                 "pairs": r["pairs"],
+                 "counts": f"{r['both']} / {r['only_agent']} / {r['only_reference']} / "
+                           f"{r['neither']}",
+                 "diff": f"{r['success_diff']:+.2f} " + _interval(r["success_diff_ci95"]),
+                 "p": r["p_value"], "verdict": r["verdict"]} for r in self.paired]
+        columns = [("agent", "agent", "s"), ("filter", "filter", "s"),
+                   *((k, k, "s") for k in context), ("reference", "reference", "s"),
+                   ("pairs", "pairs", "d"),
+                   ("counts", "both / only agent / only ref / neither", "s"),
+                   ("diff", "success diff [95% bootstrap]", "s"),
+                   ("p", "McNemar exact p", ".3f"), ("verdict", "verdict", "s")]
+        return format_table(rows, columns, markdown)
+
     def write_json(self, path: str | Path) -> Path:
         """Write settings, table, groups and records as JSON; return the path."""
         p = Path(path)
@@ -544,16 +707,11 @@ class Evaluation:
     def read_json(cls, path: str | Path) -> Evaluation:
         """An evaluation written by :meth:`write_json`, its report recomputed.
 
-        The table and groups are recomputed from the records with this version's
-        :func:`summarize` (the records are what was measured).
+        The table, groups and comparisons are recomputed from the records with this
+        version's :func:`summarize` & co (the records are what was measured).
         """
         data = json.loads(Path(path).read_text())
-        records = tuple(data["records"])
-        groups = data["settings"].get("groups") or {}
-        return cls(settings=data["settings"], records=records,
-                   table=tuple(summarize(records)),
-                   groups=tuple(summarize_groups(records, groups,
-                                                 seed=data["settings"]["seed"])))
+        return cls.from_records(data["settings"], data["records"])
 
     def write_csv(self, path: str | Path) -> Path:
         """Write the table as CSV (one row per configuration and band); return the path.
@@ -673,6 +831,7 @@ def evaluate(
     groups: Mapping[str, Sequence[str]] | None = None,
     difficulty: str | None = None,
     feasibility: str | None = None,
+    reference: Sequence[str] | None = None,
 ) -> Evaluation:
     """Run every agent with every filter mode on the same seeded episodes.
 
@@ -701,9 +860,12 @@ def evaluate(
         difficulty: the environment's scenario difficulty (None: the env's default).
         feasibility: None, "tag" or "reject" (:func:`agents.envs.make_env`): tag every
             episode with the gait library's feasibility, or redraw infeasible stones.
+        reference: (agent spec, filter label) every other configuration is compared
+            with, episode by episode (:func:`summarize_paired`); None: no comparison.
 
     Returns:
-        The settings, the per-episode records, the table and the groups.
+        The settings, the per-episode records, the table, the groups and the
+        comparisons.
     """
     groups = {label: list(members) for label, members in (groups or {}).items()}
     for label, members in groups.items():
@@ -751,11 +913,11 @@ def evaluate(
         "difficulty": difficulty, "feasibility": feasibility, "seed": seed, "episode_seeds": seeds,
         "physics": list(physics), "n_stones": n_stones, "max_seconds": max_seconds,
         "workers": workers, "backend": backend, "groups": groups,
+        "reference": list(reference) if reference else None,
         "cost_of_transport": COT_FORMULA,
         "intervals": "success: Wilson score; means: Student-t; group IQM: stratified "
-                     "bootstrap over seeds within payload bands (percentile)",
+                     "bootstrap over seeds within payload bands (percentile); paired "
+                     "difference: percentile bootstrap over pairs, exact McNemar p",
         "wall_s": time.perf_counter() - start,
     }
-    return Evaluation(settings=settings, records=tuple(records),
-                      table=tuple(summarize(records)),
-                      groups=tuple(summarize_groups(records, groups, seed=seed)))
+    return Evaluation.from_records(settings, records)

@@ -7,6 +7,11 @@
   interval, which stays inside [0, 1] and is not degenerate at 0/n or n/n (where the
   normal approximation gives a zero width).
 * Any statistic of a sample: :func:`bootstrap_interval`, the percentile bootstrap.
+* Two agents on the same episodes (paired successes): :func:`mcnemar_exact`, the exact
+  McNemar test, a two-sided binomial test on the discordant pairs (the episodes only
+  one of the two succeeds in): under the null of equal success rates each discordant
+  pair falls either way with probability 1/2, whatever the episodes' difficulty. It
+  is exact for any n (the chi-square form needs about 10 or more discordant pairs).
 * Agents trained with several seeds (Agarwal et al. 2021, "Deep RL at the edge of the
   statistical precipice", the method of ``rliable``): :func:`iqm`, the interquartile
   mean of a (runs, tasks) score matrix (the mean of the middle 50 % of all scores), and
@@ -98,6 +103,25 @@ def bootstrap_interval(values: Sequence[float], statistic: Callable[[np.ndarray]
         raise ValueError(f"values must be a non-empty 1-D sample, got shape {x.shape}")
     return stratified_bootstrap_interval(x[:, None], lambda m: statistic(m[:, 0]), n_boot,
                                          confidence, seed)
+
+
+def mcnemar_exact(only_a: int, only_b: int) -> float:
+    """Two-sided p-value of the exact McNemar test on paired successes.
+
+    ``p = min(1, 2 P(X <= min(b, c)))`` with ``X ~ Binomial(b + c, 1/2)``.
+
+    Args:
+        only_a: discordant pairs where only the first agent succeeds (b), >= 0.
+        only_b: discordant pairs where only the second succeeds (c), >= 0.
+
+    Returns:
+        The p-value in (0, 1]; 1.0 without a discordant pair.
+    """
+    b = check_int("only_a", only_a, minimum=0)
+    c = check_int("only_b", only_b, minimum=0)
+    if b + c == 0:
+        return 1.0
+    return float(min(1.0, 2.0 * stats.binom.cdf(min(b, c), b + c, 0.5)))
 
 
 def iqm(scores: np.ndarray | Sequence[float]) -> float:

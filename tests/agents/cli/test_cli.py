@@ -9,7 +9,7 @@ import pytest
 from agents.cli import build_parser, main
 
 SUBCOMMANDS = ["walk", "reproduce", "sweep", "evaluate", "render", "gait optimize",
-               "gait verify", "calibrate", "check-bounds", "train"]
+               "gait verify", "calibrate", "check-bounds", "train", "report"]
 
 
 @pytest.mark.parametrize("argv, option", [

@@ -21,12 +21,14 @@ from agents.experiments.evaluation import (
     short_name,
     summarize,
     summarize_groups,
+    summarize_paired,
 )
-from agents.experiments.stats import iqm, t_interval, wilson_interval
+from agents.experiments.stats import iqm, mcnemar_exact, t_interval, wilson_interval
 from agents.factory import learned_spec, make_agent
 from agents.gait_library import GaitLibraryAgent
 from agents.hzd import HZDAgent
 from agents.training.loading import SHIPPED_POLICY, read_policy
+from safety_filter.wrapper import FilterConfig
 
 EPISODE_KEYS = ("seed", "payload_kg", "start_window_m")
 ROW_KEYS = ("episodes", "successes", "success_rate", "success_ci95", "terminations",
@@ -174,6 +176,73 @@ def test_seed_groups_aggregate_by_iqm_over_seeds_and_bands():
     assert summarize_groups(records, {"ppo x3": members}, n_boot=500, seed=1) == [row]
 
 
+def _paired_records(agent, wins, filter_="on", seeds=None):
+    seeds = range(len(wins)) if seeds is None else seeds
+    return [_record(agent=agent, filter=filter_, seed=s, payload_kg=float(s % 15),
+                    start_window_m=[0.4, 0.5], success=bool(w))
+            for s, w in zip(seeds, wins, strict=True)]
+
+
+def test_paired_comparison_counts_tests_and_decides_one_way():
+    ref = _paired_records("hzd-library", [1] * 10 + [0] * 10)
+    better = _paired_records("ppo:a.zip", [1] * 20, "predictive")      # 10 only it
+    tied = _paired_records("ppo:b.zip", [0, 1] * 10)                   # 5 / 5
+    worse = _paired_records("random", [0] * 20, "off")                 # 10 only the ref
+    rows = {r["agent"]: r for r in summarize_paired(ref + better + tied + worse,
+                                                    ("hzd-library", "on"))}
+    assert set(rows) == {"ppo:a.zip", "ppo:b.zip", "random"}   # not the reference itself
+    a, b, w = rows["ppo:a.zip"], rows["ppo:b.zip"], rows["random"]
+    assert (a["pairs"], a["both"], a["only_agent"], a["only_reference"], a["neither"]) == (
+        20, 10, 10, 0, 0)
+    assert a["p_value"] == pytest.approx(2 * 0.5 ** 10) and a["verdict"] == "better"
+    assert a["success_diff"] == 0.5 and a["success_diff_ci95"][0] > 0.0
+    assert (b["only_agent"], b["only_reference"], b["verdict"]) == (5, 5, "no difference")
+    assert b["p_value"] == 1.0 and b["success_diff"] == 0.0
+    assert w["verdict"] == "worse" and w["success_diff"] == -0.5
+    # Only shared seeds pair; 5 discordant of 5 is not significant at 0.05 (p = 1/16).
+    few = _paired_records("ppo:c.zip", [1] * 5, seeds=range(10, 15))
+    (row,) = summarize_paired(ref + few, ("hzd-library", "on"))
+    assert row["pairs"] == 5 and row["only_agent"] == 5 and row["verdict"] == "no difference"
+    assert summarize_paired(better, ("hzd-library", "on")) == []   # no reference: no rows
+    other = [dict(r, payload_kg=r["payload_kg"] + 1.0) for r in better]
+    with pytest.raises(ValueError, match="not the same episode"):
+        summarize_paired(ref + other, ("hzd-library", "on"))
+
+
+def test_mcnemar_exact_against_the_binomial_test():
+    from scipy.stats import binomtest
+
+    for b, c in ((0, 0), (3, 0), (7, 2), (2, 9), (15, 15), (40, 25)):
+        expected = 1.0 if b + c == 0 else binomtest(b, b + c, 0.5).pvalue
+        assert mcnemar_exact(b, c) == pytest.approx(expected, rel=1e-9)
+    with pytest.raises(ValueError, match="only_a"):
+        mcnemar_exact(-1, 2)
+
+
+def test_merged_evaluations_report_and_refuse_an_episode_twice(tmp_path, capsys):
+    ref = _paired_records("hzd-library", [1, 0, 1, 0, 0, 0])
+    learned = _paired_records("ppo:a.zip", [1, 1, 1, 1, 1, 0], "predictive")
+    first = Evaluation.from_records({"seed": 0}, ref)
+    second = Evaluation.from_records({"seed": 0, "groups": {}}, learned)
+    merged = Evaluation.merge([first, second])
+    assert len(merged.records) == 12 and merged.settings["reference"] == ["hzd-library", "on"]
+    (row,) = merged.paired
+    assert (row["only_agent"], row["only_reference"]) == (3, 0)
+    assert "3 / 0" in merged.format_paired() and "no difference" in merged.format_paired()
+    with pytest.raises(ValueError, match="two evaluations"):
+        Evaluation.merge([first, first])
+    paths = [ev.write_json(tmp_path / f"{i}.json") for i, ev in enumerate((first, second))]
+    assert main(["report", *map(str, paths), "--markdown", str(tmp_path / "r.md"),
+                 "--json", str(tmp_path / "r.json")]) == 0
+    out = capsys.readouterr().out
+    assert "McNemar" in out and "hzd-library (on)" in out
+    assert Evaluation.read_json(tmp_path / "r.json").paired == merged.paired
+    assert "both / only agent" in (tmp_path / "r.md").read_text()
+    with pytest.raises(SystemExit) as exc:
+        main(["report", str(paths[0]), str(paths[0])])
+    assert exc.value.code == 2
+
+
 def test_json_csv_plots_and_the_report_read_back(result, tmp_path):
     data = json.loads(result.write_json(tmp_path / "eval.json").read_text())
     assert data["settings"]["episode_seeds"] == episode_seeds(7, 2)
@@ -223,9 +292,11 @@ def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
     assert filter_config(task("random")).hold == "action"
     assert filter_config(task("random-residual-library")).hold == "deviation"
     assert filter_config(task("hzd-library", authority="tube")).authority == "tube"
-    assert [filter_label(on, a) for on, a in ((False, "predictive"), (True, "tube"),
-                                              (True, "predictive"))] == ["off", "on",
-                                                                         "predictive"]
+    assert [filter_label(c) for c in (None, FilterConfig(), residual)] == [
+        "off", "on", "predictive"]
+    # Another acceptance rule or horizon is another configuration, by name.
+    assert filter_label(FilterConfig(authority="predictive", accept="lands",
+                                     verify_stones=2)) == "predictive (lands, 2 stones)"
     with pytest.raises(ValueError, match="authority"):
         task("hzd", authority="always")
 
