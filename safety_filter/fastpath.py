@@ -314,7 +314,9 @@ def control_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2):
     Returns:
         OPTIMAL, RELAXED or FAILED (the output's status), or an error code < 0.
     """
-    return _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, *_no_filter())[0]
+    fi, ffi, active_f, u_des, W, tube = _no_filter()
+    return _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, active_f,
+                 u_des, False, W, tube)[0]
 
 
 @njit(cache=True, inline="always")
@@ -326,14 +328,16 @@ def _no_filter():
 
 @njit(cache=True)
 def filter_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, active_f,
-                u_des, W, tube):
+                u_des, deviation, W, tube):
     """One tick of the invariant safety filter (:meth:`RabbitSafetyFilter.filter`), compiled.
 
     The backup controller's tick (:func:`control_tick`) and, where its QP is OPTIMAL,
     the filter's QP on the same rows: the backup's footstep and contact rows, the
     torque bounds, the tube ``|u - u_b|_j <= tube[0] max(0, 1 - V / tube[1])``
     (:func:`~safety_filter.kernels.band_rows`) and the objective ``(u - u_des)' diag(W)
-    (u - u_des)`` (:func:`~safety_filter.kernels.weighted_objective`).
+    (u - u_des)`` (:func:`~safety_filter.kernels.weighted_objective`), or with
+    ``deviation`` toward the backup's torque of the tick plus ``u_des`` (a residual on
+    the backup, without a second backup QP to learn its torque first).
 
     Args:
         q: qpos, (7,).
@@ -349,7 +353,9 @@ def filter_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi,
         fi: the filter QP's packed ints (:func:`_pack` on its layout, without relaxation).
         ffi: its packed floats; its output lands in slot ``_F_OUT``.
         active_f: its warm start, (m_f,) int8.
-        u_des: the desired torque, (4,), N m.
+        u_des: the desired torque, (4,), N m (with ``deviation``: its deviation from
+            the backup's torque).
+        deviation: ``u_des`` is a deviation from the backup's torque.
         W: the objective's weights, (4,).
         tube: ``(tube_torque, tube_level)``, N m and the CLF's unit.
 
@@ -359,12 +365,12 @@ def filter_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi,
         (the backup's QP was not OPTIMAL, or an error) or an error code < 0.
     """
     return _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, active_f,
-                 u_des, W, tube)
+                 u_des, deviation, W, tube)
 
 
 @njit(cache=True)
 def _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, active_f, u_des,
-          W, tube):
+          deviation, W, tube):
     """The model query and IO map of a tick, then :func:`_solve_ticks`."""
     certified = _ivec(ii, _I_LAYOUT)[_L_CERTIFIED] == 1
     swing = 1 - stance
@@ -380,7 +386,8 @@ def _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, activ
             _mat(ii, ff, _F_W_CONTACT), sc[_S_M_LO], sc[_S_M_HI])
         return _solve_ticks(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta,
                             theta_lo, theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii,
-                            ff, active, active2, fi, ffi, active_f, u_des, W, tube)
+                            ff, active, active2, fi, ffi, active_f, u_des, deviation, W,
+                            tube)
     _, _, a, b, c, d, p_sw, v_sw, e, E = planar.stance_dynamics(q, qd, stance, swing, ip, fp)
     y, y_dot, u_star, U, _, theta, ok = _io(q, qd, stance, a, b, ii, ff)
     if not ok:
@@ -389,13 +396,13 @@ def _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, activ
     return _solve_ticks(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, none,
                         none, none, np.zeros((0, NU)), np.zeros((NU, 0)), np.zeros((2, 0)),
                         np.zeros((3, 0)), ii, ff, active, active2, fi, ffi, active_f, u_des,
-                        W, tube)
+                        deviation, W, tube)
 
 
 @njit(cache=True)
 def _solve_ticks(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, theta_lo,
                  theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii, ff, active, active2,
-                 fi, ffi, active_f, u_des, W, tube):
+                 fi, ffi, active_f, u_des, deviation, W, tube):
     """The controller's QP, then the filter's where ``fi`` is given (:func:`filter_tick`)."""
     # No tube rows and the packed objective: empty views, no allocation.
     status = _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta,
@@ -406,7 +413,8 @@ def _solve_ticks(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, the
     out = _vec(ii, ff, _F_OUT)
     r = kernels.tube_radius(out[_O_V], tube[0], tube[1])
     a_t, b_t = kernels.band_rows(U, out[_O_MU:_O_MU + NU], r)
-    H_mu, f_mu = kernels.weighted_objective(W, U, u_star, u_des)
+    u_obj = out[_O_U:_O_U + NU] + u_des if deviation else u_des
+    H_mu, f_mu = kernels.weighted_objective(W, U, u_star, u_obj)
     return status, _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta,
                                theta_lo, theta_hi, zeta0, Zeta, C_output, C_swing, C_contact,
                                fi, ffi, active_f, np.zeros(0, np.int8), a_t, b_t, H_mu, f_mu)
@@ -661,28 +669,18 @@ def _closed_loop(q, qd, stance, t, step_start, foot_x, row, half_width, n_ticks,
     u_b = _vec(ii, ff, _F_OUT)[_O_U:_O_U + NU]
     filtered = fi.shape[0] > 0
     u_f = _vec(fi, ffi, _F_OUT)[_O_U:_O_U + NU] if filtered else u_b
-    no_filter = _no_filter()  # made once, not every tick
-    u_tick = np.empty(NU)
+    no_fi, no_ffi, no_active_f, no_u, no_W, no_tube = _no_filter()  # once, not every tick
     certified = True
     ticks = 0
     while ticks < n_ticks and t - step_start < max_step_time:
         ticks += 1
         w = window_kernel(row, half_width, t - step_start)
         if filtered:
-            if deviation:
-                code = _tick(q, qd, stance, w[:6], ip, fp, ii, ff, active, active2,
-                             *no_filter)[0]
-                if code < 0:
-                    return code, False, q, qd, stance, t, step_start, foot_x, False, 0, math.nan
-                for i in range(NU):
-                    u_tick[i] = u_b[i] + u_des[i]
-            else:
-                u_tick[:] = u_des
             code_b, code_f = _tick(q, qd, stance, w[:6], ip, fp, ii, ff, active, active2, fi,
-                                   ffi, active_f, u_tick, W, tube)
+                                   ffi, active_f, u_des, deviation, W, tube)
         else:
             code_b, code_f = _tick(q, qd, stance, w[:6], ip, fp, ii, ff, active, active2,
-                                   *no_filter)
+                                   no_fi, no_ffi, no_active_f, no_u, False, no_W, no_tube)
         if code_b < 0 or code_f < -1:
             return (min(code_b, code_f), False, q, qd, stance, t, step_start, foot_x, False, 0,
                     math.nan)
@@ -966,7 +964,7 @@ class CompiledFilterQP:
 
     def tick(self, ctrl: CompiledHZDController, q: np.ndarray, qd: np.ndarray, stance: int,
              window: tuple[float, ...], u_des: np.ndarray, W: np.ndarray,
-             tube: np.ndarray) -> tuple[int, int, float]:
+             tube: np.ndarray, deviation: bool = False) -> tuple[int, int, float]:
         """The backup's tick and this QP (:func:`filter_tick`).
 
         Args:
@@ -975,9 +973,10 @@ class CompiledFilterQP:
             qd: qvel, (7,), float64.
             stance: the stance leg's int.
             window: :meth:`CompiledHZDController.window_tuple` of the target window.
-            u_des: desired torque, (4,), N m.
+            u_des: desired torque, (4,), N m (with ``deviation``: from the backup's).
             W: objective weights, (4,).
             tube: ``(tube_torque, tube_level)``, (2,).
+            deviation: ``u_des`` is a deviation from the backup's torque of the tick.
 
         Returns:
             ``(backup code, filter code, wall time s)`` as :func:`filter_tick`; the
@@ -988,7 +987,8 @@ class CompiledFilterQP:
         ii, ff, active, active2 = ctrl.packed
         start = time.perf_counter()
         code_b, code_f = filter_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2,
-                                     self._ii, self._ff, self._active, u_des, W, tube)
+                                     self._ii, self._ff, self._active, u_des, deviation, W,
+                                     tube)
         return code_b, code_f, time.perf_counter() - start
 
     def result(self, solve_time_s: float) -> QPResult:

@@ -601,11 +601,14 @@ class RabbitSafetyFilter:
         if step != self._block_step:  # a touchdown ends the block (its check verified it)
             self._block_step, self._left, self._floor = step, 0, math.nan
         deviation = cfg.hold == "deviation"
-        backup = ctrl.control(d.q, d.qd, d.stance, d.window) if deviation else None
-        held = u_des_nm - backup.u if deviation else u_des_nm
-        changed = np.max(np.abs(held - self._held)) > cfg.hold_tol
-        if ((self._left == 0 or changed) and self._since >= cfg.verify_ticks
-                and self.stones is not None and step - 1 < len(self.stones)):
+        backup = None  # its Python tick only where a check needs its torque, or it applies
+        due = (self._since >= cfg.verify_ticks and self.stones is not None
+               and step - 1 < len(self.stones))
+        if due:
+            backup = ctrl.control(d.q, d.qd, d.stance, d.window) if deviation else None
+            held = u_des_nm - backup.u if deviation else u_des_nm
+            changed = np.max(np.abs(held - self._held)) > cfg.hold_tol
+        if due and (self._left == 0 or changed):
             pool = rollout_pool() if lib.concurrent else None
             if cfg.accept == "ratchet" and math.isnan(self._floor):  # the backup alone
                 self._floor = self._verifier.score(d.q, d.qd, d.stance, d.tau, self.stones,
@@ -620,9 +623,8 @@ class RabbitSafetyFilter:
         self._since += 1
         if self._left > 0:  # the verified block, whatever the policy holds now
             self._left -= 1
-            u_block = backup.u + self._held if deviation else self._held
             return self._compiled_filter(d, u_des_nm, start, OPEN_TUBE, True, self._floor,
-                                         u_block)
+                                         self._held, deviation)
         if backup is None:
             backup = ctrl.control(d.q, d.qd, d.stance, d.window)
         # A rejected block is the design, not a failure: raise only where the backup's
@@ -635,12 +637,14 @@ class RabbitSafetyFilter:
     def _compiled_filter(self, d, u_des_nm: np.ndarray, start: float,
                          tube: np.ndarray | None = None, verified: bool | None = None,
                          verify_score: float = math.nan,
-                         u_obj: np.ndarray | None = None) -> FilterResult | None:
+                         u_obj: np.ndarray | None = None,
+                         deviation: bool = False) -> FilterResult | None:
         """:meth:`filter`'s invariant tick in one compiled call; None on an error code.
 
         Predictive authority: ``tube`` replaces the configured tube, the QP's objective
-        pulls toward ``u_obj`` (the verified block's torque) instead of ``u_des_nm`` (still
-        the reported desired torque), ``verified`` and ``verify_score`` are reported.
+        pulls toward ``u_obj`` (the verified block's torque; with ``deviation``, the
+        backup's torque of the tick plus ``u_obj``) instead of ``u_des_nm`` (still the
+        reported desired torque), ``verified`` and ``verify_score`` are reported.
         """
         cfg = self.config
         ctrl = self.library.controller
@@ -648,7 +652,8 @@ class RabbitSafetyFilter:
         qd = np.array(d.qd, dtype=float)
         code_b, code_f, elapsed = self._fast.tick(
             ctrl, q, qd, int(d.stance), ctrl.window_tuple(d.window),
-            u_des_nm if u_obj is None else u_obj, self._W, self._tube if tube is None else tube)
+            u_des_nm if u_obj is None else u_obj, self._W, self._tube if tube is None else tube,
+            deviation)
         if code_b < 0 or code_f < -1:
             return None
         backup = ctrl.output(q, qd, d.stance, d.window, elapsed)
