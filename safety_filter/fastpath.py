@@ -321,7 +321,10 @@ def control_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2):
 
 @njit(cache=True, inline="always")
 def _no_filter():
-    """The filter arguments of :func:`_tick` for a controller tick alone (empty arrays)."""
+    """``(fi, ffi, active_f, u_des, W, tube)`` of :func:`_tick` for a controller tick alone.
+
+    Empty arrays; the ``deviation`` flag between ``u_des`` and ``W`` is the caller's.
+    """
     none = np.zeros(0)
     return np.zeros(0, np.int64), none, np.zeros(0, np.int8), none, none, none
 

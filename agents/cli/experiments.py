@@ -19,7 +19,7 @@ from agents.cli.common import (
     payload_range,
     write_json,
 )
-from agents.experiments.evaluation import DEFAULT_REFERENCE, FILTER_MODES
+from agents.experiments.evaluation import DEFAULT_REFERENCE, FILTER_MODES, PAIRED_ALPHA
 from agents.experiments.tables import format_table
 from safety_filter.controller import CONTROLLERS
 from safety_filter.qp import DEFAULT_BACKEND, available_backends
@@ -226,7 +226,7 @@ def _write_report(result, args: argparse.Namespace) -> int:
         print()
         print(result.format_paired())
         print("(paired by episode seed; 'better': more episodes only the agent succeeds in, "
-              "exact McNemar p < 0.05)")
+              f"exact McNemar p < {PAIRED_ALPHA})")
     if args.markdown:
         md = Path(args.markdown)
         md.parent.mkdir(parents=True, exist_ok=True)

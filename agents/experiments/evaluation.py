@@ -487,13 +487,16 @@ def summarize_paired(records: Sequence[dict[str, Any]], reference: Sequence[str]
     keys = ("agent", "filter", *PAIR_CONTEXT)
     ref = {(_config(r, PAIR_CONTEXT), r["seed"]): r for r in records
            if r["agent"] == ref_agent and r["filter"] == ref_filter}
+    by_config: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for r in records:
+        by_config.setdefault(_config(r, keys), []).append(r)
     rows = []
-    for config in dict.fromkeys(_config(r, keys) for r in records):
+    for config, eps in by_config.items():
         if config[:2] == (ref_agent, ref_filter):
             continue
         pairs = []
-        for r in records:
-            other = ref.get((config[2:], r["seed"])) if _config(r, keys) == config else None
+        for r in eps:
+            other = ref.get((config[2:], r["seed"]))
             if other is None:
                 continue
             if (other["payload_kg"] != r["payload_kg"]

@@ -5,8 +5,9 @@ import pytest
 
 from agents.envs import make_env
 from agents.factory import make_agent
-from safety_filter import FilterConfig, RabbitSafetyFilter
+from safety_filter import FilterConfig, RabbitSafetyFilter, fastpath
 from safety_filter.library import step_rollout
+from safety_filter.predictive import OPEN_TUBE
 
 
 def predictive_env(payload_kg=None, difficulty="hard", hold="action", verify_ticks=10,
@@ -32,6 +33,30 @@ def predictive_env(payload_kg=None, difficulty="hard", hold="action", verify_tic
 def test_config_rejects_what_predictive_authority_cannot_run(kwargs):
     with pytest.raises(ValueError):
         FilterConfig(**kwargs)
+
+
+def test_the_compiled_tick_adds_the_backups_torque_to_a_held_deviation():
+    """deviation=True: the filter QP pulls toward the backup's torque of the tick plus the
+    deviation, the same solution as the torque itself passed without the flag."""
+    env = predictive_env(hold="deviation", n_stones=3)
+    obs, _ = env.reset(seed=2)
+    flt = env.filter
+    flt.filter(obs, np.zeros(4))
+    d = flt.layout.decode(obs)
+    ctrl, fast = flt.library.controller, flt._fast
+    q, qd, stance = np.array(d.q, dtype=float), np.array(d.qd, dtype=float), int(d.stance)
+    window, W = ctrl.window_tuple(d.window), np.ones(4)
+    delta = np.array([8.0, -5.0, 3.0, -2.0])
+    u_b = ctrl.control(d.q, d.qd, d.stance, d.window).u
+
+    def solve(u, deviation):
+        code_b, code_f, _ = fast.tick(ctrl, q, qd, stance, window, u, W, OPEN_TUBE, deviation)
+        assert (code_b, code_f) == (fastpath.OPTIMAL, fastpath.OPTIMAL)
+        return fast.result(0.0).u
+
+    as_torque = solve(u_b + delta, False)
+    np.testing.assert_allclose(solve(delta, True), as_torque, atol=1e-7)
+    assert np.max(np.abs(solve(delta, False) - as_torque)) > 1.0   # the flag matters
 
 
 def test_a_zero_deviation_block_scores_the_backups_own_closed_loop():
