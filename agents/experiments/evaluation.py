@@ -66,7 +66,13 @@ rejects equal success at :data:`PAIRED_ALPHA` (two-sided); ``"worse"`` the other
 round, ``"no difference"`` otherwise. Pairing removes the episodes' own difficulty
 from the comparison (a hard draw is hard for both), which unpaired intervals on
 the two success rates do not: two overlapping Wilson intervals can still be a
-significant paired difference, and the other way round.
+significant paired difference, and the other way round. Beside success, each
+comparison gives the paired mean difference (agent minus reference) of a few
+per-episode values (:data:`PAIRED_METRICS`) with its 95 % percentile bootstrap
+interval over the pairs: stones crossed over every pair, and the cost of transport,
+the mean foot-placement error and the smallest landing margin over the pairs both
+succeed in. They describe how two gaits differ where success ties (on medium stones
+every agent succeeds on every episode); they do not enter the verdict.
 """
 
 from __future__ import annotations
@@ -149,6 +155,16 @@ PAIRED_ALPHA = 0.05
 DEFAULT_REFERENCE = ("hzd-library", "on")
 #: The record fields that must agree for two episodes to be a pair (with the seed).
 PAIR_CONTEXT = ("physics", "scenario", "difficulty")
+#: (key, header, format, pairs): the per-episode values whose paired difference
+#: (agent minus reference) a comparison reports beside success; over every pair
+#: ("all"), or only the pairs both succeed in ("both"), where the gaits' quality is
+#: compared on the same completed walk (a fall's energy and landings are not).
+PAIRED_METRICS = (
+    ("steps_completed", "stones diff", "+.2f", "all"),
+    ("cost_of_transport", "CoT diff, both succeed", "+.4f", "both"),
+    ("landing_error_mean_m", "land err diff m, both", "+.4f", "both"),
+    ("min_landing_margin_m", "min land margin diff m, both", "+.4f", "both"),
+)
 #: (key, header, format) of the landing and barrier columns (no interval).
 LANDING_COLUMNS = (
     ("landing_error_mean_m", "land err mean m", ".4f"),
@@ -477,7 +493,9 @@ def summarize_paired(records: Sequence[dict[str, Any]], reference: Sequence[str]
         One row per other configuration with a pair (agent, filter and
         :data:`PAIR_CONTEXT`; none when the reference is not in the records): ``pairs``,
         ``both``, ``only_agent``, ``only_reference``, ``neither``, ``success_diff``
-        (agent minus reference), ``success_diff_ci95``, ``p_value``, ``verdict``.
+        (agent minus reference), ``success_diff_ci95``, ``p_value``, ``verdict``,
+        and for each key of ``success`` and :data:`PAIRED_METRICS`: ``{key}_diff``,
+        ``{key}_diff_ci95`` and ``{key}_diff_pairs`` (the pairs it is over).
 
     Raises:
         ValueError: when two episodes of one seed and context differ in payload or
@@ -503,23 +521,42 @@ def summarize_paired(records: Sequence[dict[str, Any]], reference: Sequence[str]
                     or other.get("start_window_m") != r.get("start_window_m")):
                 raise ValueError(f"seed {r['seed']} of {r['agent']} and of the reference "
                                  "have different payloads or stones: not the same episode")
-            pairs.append((bool(r["success"]), bool(other["success"])))
+            pairs.append((r, other))
         if not pairs:
             continue
-        counts = Counter(pairs)
+        counts = Counter((bool(a["success"]), bool(b["success"])) for a, b in pairs)
         only_agent, only_ref = counts[True, False], counts[False, True]
         p = mcnemar_exact(only_agent, only_ref)
         verdict = ("no difference" if p >= PAIRED_ALPHA
                    else "better" if only_agent > only_ref else "worse")
-        diff = [float(a) - float(b) for a, b in pairs]
-        rows.append({**dict(zip(keys, config, strict=True)),
-                     "reference": f"{ref_agent} ({ref_filter})", "pairs": len(pairs),
-                     "both": counts[True, True], "only_agent": only_agent,
-                     "only_reference": only_ref, "neither": counts[False, False],
-                     "success_diff": float(np.mean(diff)),
-                     "success_diff_ci95": list(bootstrap_interval(diff, seed=seed)),
-                     "p_value": p, "verdict": verdict})
+        row = {**dict(zip(keys, config, strict=True)),
+               "reference": f"{ref_agent} ({ref_filter})", "pairs": len(pairs),
+               "both": counts[True, True], "only_agent": only_agent,
+               "only_reference": only_ref, "neither": counts[False, False],
+               **_paired_difference(pairs, "success", seed),
+               "p_value": p, "verdict": verdict}
+        for key, _, _, over in PAIRED_METRICS:
+            sel = pairs if over == "all" else [(a, b) for a, b in pairs
+                                               if a["success"] and b["success"]]
+            row.update(_paired_difference(sel, key, seed))
+        rows.append(row)
     return rows
+
+
+def _paired_difference(pairs: Sequence[tuple[dict[str, Any], dict[str, Any]]], key: str,
+                       seed: int) -> dict[str, Any]:
+    """The paired difference of one per-episode value, agent minus reference.
+
+    Returns:
+        ``{key}_diff``: its mean over the pairs where both records have the value,
+        ``{key}_diff_ci95``: its percentile bootstrap interval (both None without
+        such a pair), ``{key}_diff_pairs``: how many pairs.
+    """
+    diff = [float(a[key]) - float(b[key]) for a, b in pairs
+            if a.get(key) is not None and b.get(key) is not None]
+    return {f"{key}_diff": float(np.mean(diff)) if diff else None,
+            f"{key}_diff_ci95": list(bootstrap_interval(diff, seed=seed)) if diff else None,
+            f"{key}_diff_pairs": len(diff)}
 
 
 def _interval(lo_hi: Sequence[float], fmt: str = ".2f") -> str:
@@ -533,6 +570,14 @@ def _metric_cells(row: dict[str, Any], metrics: Sequence[tuple[str, str, str]]
     for key, _, fmt in LANDING_COLUMNS:
         cells[key] = None if row[key] is None else format(row[key], fmt)
     return cells
+
+
+def _diff_cell(row: dict[str, Any], key: str, fmt: str) -> str | None:
+    """A comparison's paired difference with its interval (None without a pair)."""
+    diff, ci = row.get(f"{key}_diff"), row.get(f"{key}_diff_ci95")
+    if diff is None:
+        return None
+    return f"{diff:{fmt}} " + _interval(ci, fmt.lstrip("+"))
 
 
 def _mean_cell(row: dict[str, Any], key: str, fmt: str) -> str | None:
@@ -689,14 +734,17 @@ class Evaluation:
                  "pairs": r["pairs"],
                  "counts": f"{r['both']} / {r['only_agent']} / {r['only_reference']} / "
                            f"{r['neither']}",
-                 "diff": f"{r['success_diff']:+.2f} " + _interval(r["success_diff_ci95"]),
-                 "p": r["p_value"], "verdict": r["verdict"]} for r in self.paired]
+                 "diff": _diff_cell(r, "success", "+.2f"),
+                 "p": r["p_value"], "verdict": r["verdict"],
+                 **{k: _diff_cell(r, k, fmt) for k, _, fmt, _ in PAIRED_METRICS}}
+                for r in self.paired]
         columns = [("agent", "agent", "s"), ("filter", "filter", "s"),
                    *((k, k, "s") for k in context), ("reference", "reference", "s"),
                    ("pairs", "pairs", "d"),
                    ("counts", "both / only agent / only ref / neither", "s"),
                    ("diff", "success diff [95% bootstrap]", "s"),
-                   ("p", "McNemar exact p", ".3f"), ("verdict", "verdict", "s")]
+                   ("p", "McNemar exact p", ".3f"), ("verdict", "verdict", "s"),
+                   *((k, h, "s") for k, h, _, _ in PAIRED_METRICS)]
         return format_table(rows, columns, markdown)
 
     def write_json(self, path: str | Path) -> Path:

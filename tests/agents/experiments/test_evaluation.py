@@ -209,6 +209,34 @@ def test_paired_comparison_counts_tests_and_decides_one_way():
         summarize_paired(ref + other, ("hzd-library", "on"))
 
 
+def test_paired_differences_of_the_gaits_are_over_the_pairs_both_succeed_in():
+    # Seeds 0-3 both succeed; the agent alone on 4, the reference alone on 5.
+    wins_ref, wins_agent = [1, 1, 1, 1, 0, 1], [1, 1, 1, 1, 1, 0]
+    cot_ref, cot_agent = [0.6, 0.6, 0.7, 0.7, 9.0, 0.5], [0.7, 0.7, 0.8, 0.8, 0.1, 9.0]
+    ref = [dict(r, cost_of_transport=c, steps_completed=10.0 * w, landing_error_mean_m=0.01)
+           for r, c, w in zip(_paired_records("hzd-library", wins_ref), cot_ref, wins_ref,
+                              strict=True)]
+    agent = [dict(r, cost_of_transport=c, steps_completed=10.0 * w, landing_error_mean_m=None
+                  if s == 0 else 0.02)
+             for s, (r, c, w) in enumerate(zip(_paired_records("ppo:a.zip", wins_agent),
+                                               cot_agent, wins_agent, strict=True))]
+    (row,) = summarize_paired(ref + agent, ("hzd-library", "on"))
+    # CoT: only seeds 0-3 (the failed episodes' 9.0 never enter), each +0.1.
+    assert row["cost_of_transport_diff_pairs"] == 4
+    assert row["cost_of_transport_diff"] == pytest.approx(0.1)
+    lo, hi = row["cost_of_transport_diff_ci95"]
+    assert lo == pytest.approx(0.1) and hi == pytest.approx(0.1)
+    # Stones: every pair (+10 on seed 4, -10 on seed 5).
+    assert row["steps_completed_diff_pairs"] == 6 and row["steps_completed_diff"] == 0.0
+    # A value one record lacks drops the pair; none at all gives None, printed "-".
+    assert row["landing_error_mean_m_diff_pairs"] == 3
+    assert row["landing_error_mean_m_diff"] == pytest.approx(0.01)
+    assert row["min_landing_margin_m_diff"] is None
+    table = Evaluation.from_records({"seed": 0, "reference": ["hzd-library", "on"]},
+                                    ref + agent).format_paired()
+    assert "+0.1000 [0.1000, 0.1000]" in table and "CoT diff, both succeed" in table
+
+
 def test_mcnemar_exact_against_the_binomial_test():
     from scipy.stats import binomtest
 
