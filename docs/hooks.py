@@ -8,15 +8,23 @@ that includes it.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import io
 import shutil
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
-COMMANDS = ["", "walk", "reproduce", "sweep", "evaluate", "render", "gait optimize",
-            "gait verify", "calibrate", "check-bounds", "scenarios", "train", "train-curves",
-            "train-sweep"]
+
+
+def _commands(parser: argparse.ArgumentParser, prefix: str = "") -> list[str]:
+    """Every command of the parser, subcommands after their parent ("gait verify")."""
+    commands = [prefix]
+    for action in parser._actions:  # argparse exposes its subparsers no other way
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                commands += _commands(sub, f"{prefix} {name}".strip())
+    return commands
 
 
 def _help(command: str) -> str:
@@ -32,7 +40,9 @@ def on_pre_build(config, **kwargs) -> None:  # noqa: ARG001 (mkdocs hook signatu
     """Write docs/cli.md and copy the tutorial notebook."""
     lines = ["# Command line", "",
              "Generated from the parser at build time (`stepstone COMMAND --help`).", ""]
-    for command in COMMANDS:
+    from agents.cli import build_parser
+
+    for command in _commands(build_parser()):
         lines += [f"## `stepstone {command}`".replace(" `", " `", 1) if command
                   else "## `stepstone`", "", "```text", _help(command).rstrip(), "```", ""]
     (DOCS / "cli.md").write_text("\n".join(lines))
