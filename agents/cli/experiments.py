@@ -194,7 +194,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                       physics=args.physics, workers=args.workers, backend=args.backend,
                       address=args.address, max_seconds=args.max_seconds,
                       n_stones=args.n_stones, progress=not args.quiet, groups=groups,
-                      reference=(args.reference, args.reference_filter))
+                      reference=(args.reference, args.reference_filter),
+                      first_episode=args.first_episode)
     return _write_report(result, args)
 
 
@@ -350,6 +351,9 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
                    metavar="LO:HI", help="payload range, kg (sampled per episode)")
     e.add_argument("--episodes", type=integer(1), default=10, help="episodes per agent")
+    e.add_argument("--first-episode", type=integer(0), default=0,
+                   help="the first of the master seed's episodes to run (extend an earlier "
+                        "evaluation, then join both with `stepstone report`)")
     add_env_arguments(e)
     e.add_argument("--n-stones", type=integer(1), default=10, help="stones per episode")
     e.add_argument("--seed", type=int, default=0, help="master seed of the episode seeds")

@@ -221,9 +221,15 @@ class EpisodeTask:
             raise ValueError("n_stones must be >= 1 and max_seconds > 0")
 
 
-def episode_seeds(seed: int, episodes: int) -> list[int]:
-    """The reset seeds of the episodes, derived from the master ``seed``."""
-    return [int(s) for s in np.random.SeedSequence(seed).generate_state(episodes)]
+def episode_seeds(seed: int, episodes: int, first: int = 0) -> list[int]:
+    """The reset seeds of episodes ``first .. first + episodes - 1`` of the master ``seed``.
+
+    Episode ``i``'s seed does not depend on how many episodes are drawn (the state
+    words of a ``SeedSequence`` are a stream), so an evaluation of episodes 50-99 meets
+    the stones of the last 50 episodes of a 100-episode one.
+    """
+    return [int(s) for s in
+            np.random.SeedSequence(seed).generate_state(first + episodes)[first:]]
 
 
 def filter_config(task: EpisodeTask) -> FilterConfig:
@@ -883,6 +889,7 @@ def evaluate(
     difficulty: str | None = None,
     feasibility: str | None = None,
     reference: Sequence[str] | None = None,
+    first_episode: int = 0,
 ) -> Evaluation:
     """Run every agent with every filter mode on the same seeded episodes.
 
@@ -913,6 +920,9 @@ def evaluate(
             episode with the gait library's feasibility, or redraw infeasible stones.
         reference: (agent spec, filter label) every other configuration is compared
             with, episode by episode (:func:`summarize_paired`); None: no comparison.
+        first_episode: run the master seed's episodes ``first_episode ..
+            first_episode + episodes - 1`` (:func:`episode_seeds`): extends an earlier
+            evaluation, to be joined with it (:meth:`Evaluation.merge`).
 
     Returns:
         The settings, the per-episode records, the table, the groups and the
@@ -931,15 +941,15 @@ def evaluate(
             raise ValueError(f"filter modes must be in {FILTER_MODES}, got {mode!r}")
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if episodes < 1 or workers < 1:
-        raise ValueError("episodes and workers must be >= 1")
+    if episodes < 1 or workers < 1 or first_episode < 0:
+        raise ValueError("episodes and workers must be >= 1, first_episode >= 0")
     policies = {}
     for spec in agents:  # fail here, not in a worker: a missing file or package
         check_agent_spec(spec)
         if is_learned(spec):
             policies[spec] = read_policy(learned_spec(spec)[0])
             make_agent(spec, policy=policies[spec])
-    seeds = episode_seeds(seed, episodes)
+    seeds = episode_seeds(seed, episodes, first_episode)
     physics = (physics,) if isinstance(physics, str) else tuple(physics)
     configs = [(a, m, ph) for ph in physics for a in agents for m in filter_modes]
     tasks = [EpisodeTask(agent=a, filter_on=m != "off", episode=i, seed=s, scenario=scenario,
@@ -948,7 +958,7 @@ def evaluate(
                          policy=policies.get(a), difficulty=difficulty,
                          feasibility=feasibility,
                          authority="predictive" if m == "predictive" else "tube")
-             for i, s in enumerate(seeds) for a, m, ph in configs]
+             for i, s in enumerate(seeds, start=first_episode) for a, m, ph in configs]
     start = time.perf_counter()
     results = parallel_map(run_task, tasks, workers, backend, address)
     records = []
@@ -960,7 +970,8 @@ def evaluate(
     records.sort(key=lambda r: (order[r["agent"], r["filter"], r["physics"]], r["episode"]))
     settings = {
         "agents": agents, "filter_modes": list(filter_modes),
-        "payload_range_kg": list(payloads), "episodes": episodes, "scenario": scenario,
+        "payload_range_kg": list(payloads), "episodes": episodes,
+        "first_episode": first_episode, "scenario": scenario,
         "difficulty": difficulty, "feasibility": feasibility, "seed": seed, "episode_seeds": seeds,
         "physics": list(physics), "n_stones": n_stones, "max_seconds": max_seconds,
         "workers": workers, "backend": backend, "groups": groups,

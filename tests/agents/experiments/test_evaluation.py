@@ -81,6 +81,20 @@ def test_every_configuration_meets_the_same_episodes(result):
     assert [s[0][0] for s in episodes.values()] == episode_seeds(7, 2)
 
 
+def test_a_later_first_episode_runs_the_later_episodes_of_the_same_seed(result):
+    later = evaluate(["hzd"], filter_modes=("off",), episodes=1, first_episode=1,
+                     max_seconds=0.3, seed=7, progress=False)
+    (record,) = later.records
+    (same,) = [r for r in result.records if (r["agent"], r["filter"], r["episode"]) == (
+        "hzd", "off", 1)]
+    assert record["episode"] == 1 and later.settings["first_episode"] == 1
+    assert {k: v for k, v in record.items() if k != "wall_s"} == {
+        k: v for k, v in same.items() if k != "wall_s"}
+    assert episode_seeds(7, 3, first=2) == episode_seeds(7, 5)[2:]
+    with pytest.raises(ValueError, match="first_episode"):
+        evaluate(["hzd"], episodes=1, first_episode=-1, progress=False)
+
+
 def test_records_hold_the_metrics(result):
     for r in result.records:
         assert 0 < r["ticks"] <= 300 and r["sim_time_s"] == pytest.approx(r["ticks"] * 1e-3)
