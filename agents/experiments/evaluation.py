@@ -541,10 +541,10 @@ def summarize_paired(records: Sequence[dict[str, Any]], reference: Sequence[str]
                "only_reference": only_ref, "neither": counts[False, False],
                **_paired_difference(pairs, "success", seed),
                "p_value": p, "verdict": verdict}
-        for key, _, _, over in PAIRED_METRICS:
-            sel = pairs if over == "all" else [(a, b) for a, b in pairs
-                                               if a["success"] and b["success"]]
-            row.update(_paired_difference(sel, key, seed))
+        over = {"all": pairs, "both": [(a, b) for a, b in pairs
+                                       if a["success"] and b["success"]]}
+        for key, _, _, which in PAIRED_METRICS:
+            row.update(_paired_difference(over[which], key, seed))
         rows.append(row)
     return rows
 
