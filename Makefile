@@ -13,14 +13,17 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
-# torch is pinned first, from PyTorch's CPU index where this machine's local CPU wheel is
-# missing: a loose torch requirement (stable-baselines3 asks for one) would pull a
-# multi-GB CUDA build from PyPI. constraints.txt pins what the shipped results need.
+# torch is pinned first: the CPU wheel on this machine's disk when there is one, else
+# from PyTorch's CPU index. A loose torch requirement (stable-baselines3 asks for one)
+# would pull a multi-GB CUDA build from PyPI. The second torch line installs torch's own
+# dependencies. constraints.txt pins what the shipped results need.
 $(STAMP): $(BIN)/python pyproject.toml constraints.txt
-	$(BIN)/pip install -q -c constraints.txt "torch==2.13.0" \
-		--extra-index-url https://download.pytorch.org/whl/cpu --timeout 10 --retries 1
+	@echo "installing into $(VENV) (a few minutes on a fresh clone)"
+	$(BIN)/pip install -q --no-index --no-deps "torch==2.13.0" 2>/dev/null \
+		|| $(BIN)/pip install -q --no-deps "torch==2.13.0" --index-url https://download.pytorch.org/whl/cpu
+	$(BIN)/pip install -q -c constraints.txt "torch==2.13.0"
 	$(BIN)/pip install -q -c constraints.txt -e ".[dev,rl,video,ray]"
-	@echo "compiling kernels (first run only, cached in __pycache__)"
+	@echo "compiling the numba kernels (first run only, about 4-5 min on 2 cores; cached in __pycache__)"
 	$(BIN)/python -m benchmarks.warm
 	touch $(STAMP)
 
@@ -40,13 +43,21 @@ docs: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# About 4 min after the install: a 100-step walk, then the paper's experiment at 15 kg
+# with the robust controller and, as the contrast, the nominal one (which violates the
+# contact constraints: its exit code 1 is the expected result, reported, not an error).
 demo: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/stepstone walk --steps 100 --payload 0 --physics hybrid --json demo_out/walk.json --plots demo_out/walk
-	# The paper's experiment, robust vs nominal: `reproduce` exits 1 when a run violates a
-	# constraint (the nominal controller does, by design), which must not stop the demo.
-	-MUJOCO_GL=egl $(BIN)/stepstone reproduce --controller robust --payload 15 --json demo_out/reproduce_robust_15kg.json --figures demo_out/figures
-	-MUJOCO_GL=egl $(BIN)/stepstone reproduce --controller nominal --payload 15 --json demo_out/reproduce_nominal_15kg.json --figures demo_out/figures
-	-MUJOCO_GL=egl $(BIN)/stepstone reproduce --controller robust --payload 5 --json demo_out/reproduce_robust_5kg.json --figures demo_out/figures
+	@echo "[1/4] walking 100 steps, hybrid model, no payload -> demo_out/walk"
+	@MUJOCO_GL=egl $(BIN)/stepstone walk --steps 100 --payload 0 --physics hybrid --json demo_out/walk.json --plots demo_out/walk
+	@echo "[2/4] the paper's experiment, robust controller, unknown 15 kg payload -> demo_out/figures"
+	@MUJOCO_GL=egl $(BIN)/stepstone reproduce --controller robust --payload 15 --json demo_out/reproduce_robust_15kg.json --figures demo_out/figures
+	@echo "[3/4] the contrast: the nominal controller, same 15 kg (expected to violate)"
+	@MUJOCO_GL=egl $(BIN)/stepstone reproduce --controller nominal --payload 15 --json demo_out/reproduce_nominal_15kg.json --figures demo_out/figures \
+		&& echo "unexpected: the nominal controller violated nothing" \
+		|| echo "as expected: the nominal controller violates the constraints (exit code 1)"
+	@echo "[4/4] the robust controller at 5 kg"
+	@MUJOCO_GL=egl $(BIN)/stepstone reproduce --controller robust --payload 5 --json demo_out/reproduce_robust_5kg.json --figures demo_out/figures
+	@echo "done: demo_out/"
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks --json benchmarks/results.json

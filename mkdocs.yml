@@ -1,6 +1,5 @@
 site_name: stepstone-gym
 site_description: RABBIT on moving stepping stones - a Gymnasium environment, a robust CBF-CLF-QP safety filter, HZD and learned agents.
-repo_url: https://example.invalid/stepstone-gym
 docs_dir: docs
 site_dir: build/site
 theme:
@@ -8,12 +7,17 @@ theme:
   features: [navigation.sections, content.code.copy]
 nav:
   - Getting started: index.md
+  - The method: method.md
   - The environment: env.md
   - The safety filter: filter.md
-  - The agents: agents.md
   - The paper's experiment: experiment.md
+  - Agents, learning and evaluation: agents.md
+  - Results: results.md
+  - Benchmarks: benchmarks.md
+  - Layout: layout.md
   - Command line: cli.md
   - Tutorial: tutorial.ipynb
+  - Changelog: changelog.md
   - API reference:
       - stepstone_gym: api/stepstone_gym.md
       - safety_filter: api/safety_filter.md
@@ -31,6 +35,8 @@ plugins:
   - search
   - mkdocs-jupyter:
       execute: true
+      # executed at every build: the page shows what the code does now
+      cache: false
       include: ["tutorial.ipynb"]
   - mkdocstrings:
       handlers:

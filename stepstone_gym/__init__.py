@@ -15,7 +15,7 @@ if ("MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY")
         and not os.environ.get("WAYLAND_DISPLAY")):
     os.environ["MUJOCO_GL"] = "egl"
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 ENV_ID = "stepstone_gym/RabbitStones-v1"
 
