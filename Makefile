@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-quick demo bench lint install clean train train-hzd-residual evaluate docs
+.PHONY: test test-quick demo bench lint install clean train train-hzd-residual evaluate docs results results-data
 
 comma := ,
 space := $(subst ,, )
@@ -61,6 +61,14 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks --json benchmarks/results.json
+
+# The README's and docs/results.md's tables, from the JSON in docs/results/data/ (seconds).
+results: $(STAMP)
+	$(BIN)/python docs/results/build.py
+
+# Rerun every command behind those tables, then rebuild them (hours on 2 cores).
+results-data: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/python docs/results/build.py --run all
 
 # The learned gait of the comparison: PPO residuals on the gait library, trained through
 # the safety filter on random medium stones, one run per seed in runs/train/ (checkpoints,

@@ -1,0 +1,203 @@
+"""``make results``: the result tables of README.md and docs/results.md, from JSON.
+
+Each :class:`Result` names the command that measures it and the JSON file that command
+writes; the tables are formatted from that JSON by the library's own report code
+(:func:`agents.experiments.sweep.sweep_table`,
+:class:`agents.experiments.report.Evaluation`), so no figure is copied by hand.
+
+    python docs/results/build.py            # rewrite the tables from the JSON
+    python docs/results/build.py --check    # exit 1 if a table differs from its JSON
+    python docs/results/build.py --run NAME # rerun NAME's command first (or "all")
+
+The README holds each headline table between ``<!-- results:NAME -->`` and
+``<!-- /results:NAME -->``; ``docs/results.md`` is written whole.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shlex
+import subprocess
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+DATA = ROOT / "docs" / "results" / "data"
+README = ROOT / "README.md"
+PAGE = ROOT / "docs" / "results.md"
+
+
+@dataclass(frozen=True)
+class Result:
+    """One measured result: the command, its JSON, its tables.
+
+    Attributes:
+        name: the README marker's name.
+        title: the section's title.
+        command: the command that writes ``path`` (run from the repository root).
+        path: the JSON file, relative to the repository root.
+        readme: the README's headline table from the JSON.
+        full: the results page's section body from the JSON.
+        note: what the table shows, one or two sentences (the page and the README).
+    """
+
+    name: str
+    title: str
+    command: str
+    path: str
+    readme: Callable[[Any], str]
+    full: Callable[[Any], str]
+    note: str = ""
+
+    def load(self) -> Any:
+        """The JSON the command wrote."""
+        return json.loads((ROOT / self.path).read_text())
+
+
+def _sweep(data: list[dict]) -> str:
+    from agents.experiments.sweep import sweep_table
+
+    return sweep_table(data)
+
+
+def _sweep_readme(data: list[dict]) -> str:
+    """The robust and nominal controllers per payload and physics, without the gaits."""
+    table = _sweep(data).split("\n\n")[0].splitlines()
+    gaits = [i for i, h in enumerate(table[0].split("|")) if h.strip().startswith("gaits")]
+    keep = [i for i in range(len(table[0].split("|"))) if i not in gaits]
+    return "\n".join("|".join(cell for i, cell in enumerate(line.split("|")) if i in keep)
+                     for line in table)
+
+
+# (key, header, unit, format): the benchmark figures of the README's headline table.
+BENCH_HEADLINE = (
+    ("robust_qp_tick_us", "robust CBF-CLF-QP tick, compiled", "us", ".1f"),
+    ("filter_us_per_tick", "safety filter tick, planning included", "us", ".0f"),
+    ("filtered_env_ticks_per_s", "filtered env (hybrid)", "ticks/s", ",.0f"),
+    ("env_ticks_per_s.hybrid", "env, hybrid model", "ticks/s", ",.0f"),
+    ("env_ticks_per_s.mujoco", "env, MuJoCo", "ticks/s", ",.0f"),
+    ("vector_env_ticks_per_s.64", "batched hybrid env, N = 64", "ticks/s", ",.0f"),
+    ("reproduce_realtime_factor", "`stepstone reproduce`, real-time factor", "x", ".1f"),
+    ("train_library_ticks_per_s", "PPO residual training through the filter", "ticks/s",
+     ",.0f"),
+)
+
+
+def _flat(results: dict, prefix: str = "") -> dict[str, Any]:
+    """Benchmark results as ``key[.sub]`` -> number (medians for timing samples)."""
+    out: dict[str, Any] = {}
+    for key, value in results.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and "median" in value:
+            out[name] = value["median"]
+        elif isinstance(value, dict):
+            out.update(_flat(value, f"{name}."))
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            out[name] = value
+    return out
+
+
+def _bench_readme(results: dict) -> str:
+    flat = _flat(results)
+    lines = ["| benchmark | value |", "|---|---|"]
+    for key, header, unit, fmt in BENCH_HEADLINE:
+        lines.append(f"| {header} (`{key}`) | {format(flat[key], fmt)} {unit} |")
+    return "\n".join(lines)
+
+
+def _bench_full(results: dict) -> str:
+    flat = _flat({k: v for k, v in results.items() if k != "machine"})
+    machine = ", ".join(f"{k} {v}" for k, v in results.get("machine", {}).items())
+    lines = [f"Machine: {machine}; medians of timing samples.", "",
+             "| benchmark | value |", "|---|---|"]
+    lines += [f"| `{key}` | {value:.4g} |" for key, value in flat.items()]
+    return "\n".join(lines)
+
+
+RESULTS = (
+    Result(
+        name="sweep",
+        title="The paper's experiment: robust and nominal controllers, by payload",
+        command="stepstone sweep --payloads 0,5,10,15,20 --controllers robust,nominal "
+                "--physics hybrid,mujoco --json docs/results/data/sweep.json",
+        path="docs/results/data/sweep.json",
+        readme=_sweep_readme, full=_sweep,
+        note="The paper's ten moving stones with the gait library; a cell is steps "
+             "completed / landings inside their window / violating ticks. The bounds "
+             "are certified for 0-15 kg."),
+    Result(
+        name="bench",
+        title="Benchmarks",
+        command="make bench",
+        path="benchmarks/results.json",
+        readme=_bench_readme, full=_bench_full,
+        note="One run of `make bench` on a shared 2-core machine (noisy: compare rows "
+             "of one run)."),
+)
+
+
+def _section(result: Result, table: str) -> str:
+    return "\n".join([f"*{result.note}* Measured by `{result.command}`.", "", table])
+
+
+def page() -> str:
+    """docs/results.md from every result's JSON."""
+    parts = ["# Results", "",
+             "Generated by `make results` from the JSON each command wrote "
+             "(`docs/results/data/`, `benchmarks/results.json`); "
+             "`python docs/results/build.py --run NAME` reruns a command.", ""]
+    for result in RESULTS:
+        parts += [f"## {result.title}", "", _section(result, result.full(result.load())), ""]
+    return "\n".join(parts)
+
+
+def readme(text: str) -> str:
+    """The README with every marked block rewritten from its JSON."""
+    for result in RESULTS:
+        block = _section(result, result.readme(result.load()))
+        pattern = re.compile(rf"(<!-- results:{result.name} -->\n).*?(<!-- /results:"
+                             rf"{result.name} -->)", re.S)
+        if not pattern.search(text):
+            raise SystemExit(f"README.md has no block <!-- results:{result.name} -->")
+        text = pattern.sub(lambda m, b=block: f"{m.group(1)}{b}\n{m.group(2)}", text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Rewrite (or check) the README's tables and docs/results.md."""
+    parser = argparse.ArgumentParser(prog="docs/results/build.py", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--check", action="store_true",
+                        help="exit 1 if a table differs from what its JSON gives")
+    parser.add_argument("--run", default=None,
+                        help="rerun this result's command first ('all' for every one)")
+    args = parser.parse_args(argv)
+    if args.run:
+        chosen = [r for r in RESULTS if args.run in ("all", r.name)]
+        if not chosen:
+            parser.error(f"--run: no result named {args.run!r}")
+        for result in chosen:
+            print(f"running: {result.command}", flush=True)
+            argv_ = shlex.split(result.command)
+            if argv_[0] == "stepstone":  # the interpreter's own environment's command
+                argv_[0] = str(Path(sys.executable).parent / "stepstone")
+            subprocess.run(argv_, cwd=ROOT, check=True)
+    wanted = {README: readme(README.read_text()), PAGE: page()}
+    stale = [p for p, text in wanted.items() if not p.exists() or p.read_text() != text]
+    if args.check:
+        for p in stale:
+            print(f"{p.relative_to(ROOT)} differs from its JSON: run make results")
+        return 1 if stale else 0
+    for p in stale:
+        p.write_text(wanted[p])
+        print(f"wrote {p.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
