@@ -13,22 +13,14 @@ Experiments: :mod:`agents.experiments`; training: :mod:`agents.training`; gait d
 :mod:`agents.gait_design`; the ``stepstone`` command: :mod:`agents.cli`.
 """
 
-from agents.factory import hzd_agent, make_agent
-from agents.gait_library import GaitLibraryAgent, LibraryGait, RolloutPlanner, shipped_library
-from agents.hzd import HZDAgent, HZDConfig, HZDController
-from agents.learned import LearnedAgent
-from agents.training.loading import load_agent
+from stepstone_gym.lazy import lazy_exports
 
-__all__ = [
-    "GaitLibraryAgent",
-    "HZDAgent",
-    "HZDConfig",
-    "HZDController",
-    "LearnedAgent",
-    "LibraryGait",
-    "RolloutPlanner",
-    "hzd_agent",
-    "load_agent",
-    "make_agent",
-    "shipped_library",
-]
+# Loaded on first use: ``import agents.cli`` (the command's parser) stays light.
+__all__, __getattr__ = lazy_exports(__name__, {
+    "agents.factory": ("hzd_agent", "make_agent"),
+    "agents.gait_library": ("GaitLibraryAgent", "LibraryGait", "RolloutPlanner",
+                            "shipped_library"),
+    "agents.hzd": ("HZDAgent", "HZDConfig", "HZDController"),
+    "agents.learned": ("LearnedAgent",),
+    "agents.training.loading": ("load_agent",),
+})

@@ -20,72 +20,20 @@ RABBIT-specific, on top of the core:
   function underneath (:class:`RabbitSafetyFilter`).
 """
 
-from safety_filter.ecbf import ECBFRow, tv_ecbf_row
-from safety_filter.exceptions import (
-    InfeasibleQPError,
-    InvalidInputError,
-    SafetyFilterError,
-    SolverError,
-)
-from safety_filter.qp import (
-    BACKENDS,
-    DEFAULT_BACKEND,
-    ActiveSetBackend,
-    DAQPBackend,
-    OSQPBackend,
-    QPBackend,
-    QPSolution,
-    QPStatus,
-    QuadprogBackend,
-    available_backends,
-    make_backend,
-)
-from safety_filter.robust_qp import (
-    ConstraintGroup,
-    FilterStatus,
-    QPResult,
-    RobustCBFCLFQP,
-    RobustQPConfig,
-    Uncertainty,
-)
+from stepstone_gym.lazy import lazy_exports
 
-__all__ = [
-    "BACKENDS",
-    "DEFAULT_BACKEND",
-    "ActiveSetBackend",
-    "ConstraintGroup",
-    "DAQPBackend",
-    "ECBFRow",
-    "FilterStatus",
-    "InfeasibleQPError",
-    "InvalidInputError",
-    "OSQPBackend",
-    "QPBackend",
-    "QPResult",
-    "QPSolution",
-    "QPStatus",
-    "QuadprogBackend",
-    "RobustCBFCLFQP",
-    "RobustQPConfig",
-    "SafetyFilterError",
-    "SolverError",
-    "Uncertainty",
-    "available_backends",
-    "make_backend",
-    "tv_ecbf_row",
-]
-
-# The RABBIT safety-filter wrapper, built on the core above (imports the environment).
-from safety_filter.wrapper import (  # noqa: E402
-    FilterConfig,
-    FilterResult,
-    RabbitSafetyFilter,
-    SafetyFilterWrapper,
-)
-
-__all__ += [
-    "FilterConfig",
-    "FilterResult",
-    "RabbitSafetyFilter",
-    "SafetyFilterWrapper",
-]
+# Loaded on first use: the solvers and kernels stay unimported for a caller that needs
+# only a light module (safety_filter.options: the command line's parser).
+__all__, __getattr__ = lazy_exports(__name__, {
+    "safety_filter.ecbf": ("ECBFRow", "tv_ecbf_row"),
+    "safety_filter.exceptions": ("InfeasibleQPError", "InvalidInputError",
+                                 "SafetyFilterError", "SolverError"),
+    "safety_filter.qp": ("BACKENDS", "DEFAULT_BACKEND", "ActiveSetBackend", "DAQPBackend",
+                         "OSQPBackend", "QPBackend", "QPSolution", "QPStatus",
+                         "QuadprogBackend", "available_backends", "make_backend"),
+    "safety_filter.robust_qp": ("ConstraintGroup", "FilterStatus", "QPResult",
+                                "RobustCBFCLFQP", "RobustQPConfig", "Uncertainty"),
+    # The RABBIT safety-filter wrapper, built on the core above (imports the environment).
+    "safety_filter.wrapper": ("FilterConfig", "FilterResult", "RabbitSafetyFilter",
+                              "SafetyFilterWrapper"),
+})

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safety_filter.clf import RESCLF
-from safety_filter.qp import DEFAULT_BACKEND
+from safety_filter.options import CONTROLLERS, DEFAULT_BACKEND
 from safety_filter.rabbit import (
     BOUNDS,
     ConstraintSettings,
@@ -49,8 +49,6 @@ from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneWindow
 from stepstone_gym.validation import check_choice, check_payload_range
 
-#: The paper's two controllers: with the uncertainty bounds' worst case, or without.
-CONTROLLERS = ("robust", "nominal")
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,7 @@ import scipy.sparse as sp
 
 from safety_filter import dense_qp, kernels
 from safety_filter.exceptions import InvalidInputError, SolverError
+from safety_filter.options import DEFAULT_BACKEND, available_backends  # noqa: F401 (re-exported)
 
 try:
     import quadprog
@@ -56,11 +57,6 @@ _max = np.maximum.reduce
 _min = np.minimum.reduce
 _sum = np.add.reduce
 
-#: Backend used when none is named: the compiled Goldfarb-Idnani solver of
-#: :mod:`safety_filter.dense_qp` (exact, verified against DAQP on random and recorded QPs,
-#: about 2.5x faster per call). DAQP's warm start returned points up to 6e-6 infeasible on
-#: the controller's QPs, which sent ticks to the relaxed QP needlessly.
-DEFAULT_BACKEND = "activeset"
 
 
 class QPStatus(enum.Enum):
@@ -617,15 +613,6 @@ BACKENDS: dict[str, type[QPBackend]] = {
     backend.name: backend
     for backend in (DAQPBackend, OSQPBackend, QuadprogBackend, ActiveSetBackend)
 }
-
-
-def available_backends() -> tuple[str, ...]:
-    """Names of the registered backends whose solver library is importable.
-
-    Returns:
-        Backend names, in registry order.
-    """
-    return tuple(name for name in BACKENDS if name != QuadprogBackend.name or quadprog is not None)
 
 
 def make_backend(name: str, n: int, m: int, **kwargs: object) -> QPBackend:

@@ -77,6 +77,7 @@ from numba import njit
 
 from safety_filter import kernels
 from safety_filter.barriers import TwoCircleBarrier
+from safety_filter.options import BOUNDS  # noqa: F401 (re-exported)
 from safety_filter.robust_qp import (
     ConstraintGroup,
     Factors,
@@ -94,9 +95,6 @@ from stepstone_gym.stones import StoneWindow
 from stepstone_gym.validation import check_payload_range
 
 CHANNELS = {"output": robot.NU, "swing": 2, "contact": 3}
-#: How a robust QP bounds the model error (module docstring): "certified" (exact, per
-#: state, from the declared payload set) or "calibrated" (boxes sampled on a tube).
-BOUNDS = ("certified", "calibrated")
 N_FACTORS = 2  # the certified bounds' parameters phi_1, phi_2
 K_F = 0.8  # friction coefficient of the contact rows (paper sec. 6)
 

@@ -106,6 +106,7 @@ from safety_filter.library import (
     rollout_pool,
     shipped_library,
 )
+from safety_filter.options import ACCEPT_RULES, AUTHORITIES
 from safety_filter.predictive import FLOOR_TOL, OPEN_TUBE, PolicyVerifier
 from safety_filter.qp import DEFAULT_BACKEND, QPStatus
 from safety_filter.rabbit import (
@@ -137,8 +138,6 @@ ROW_NAMES: Mapping[str, tuple[str, ...]] = {
     "input": ("torque_left_hip", "torque_left_knee", "torque_right_hip", "torque_right_knee"),
 }
 MODES = ("invariant", "pointwise")
-AUTHORITIES = ("tube", "predictive")
-ACCEPT_RULES = ("ratchet", "lands")
 FALLBACKS = ("backup", "hzd", "passthrough", "raise")
 #: The rows whose holding makes a tick certified (the tube and the CLF are devices).
 SAFETY_GROUPS = ("footstep", "contact")

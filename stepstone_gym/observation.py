@@ -64,6 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stepstone_gym import robot
+from stepstone_gym.options import DEFAULT_PREVIEW
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import (
     FAMILIES,
@@ -103,8 +104,6 @@ _FIELDS: tuple[tuple[str, int], ...] = (
 )
 _BASE_SIZE = sum(width for _, width in _FIELDS)
 
-#: The environment's default number of previewed next stones.
-DEFAULT_PREVIEW = 2
 #: Knots of the longest ramp a previewed profile row holds.
 PREVIEW_RAMP_KNOTS = 3
 #: Entries of a previewed profile row (:func:`~stepstone_gym.stones.packed_width`).

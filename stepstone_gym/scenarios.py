@@ -56,6 +56,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from stepstone_gym.options import DIFFICULTIES, SCENARIOS
 from stepstone_gym.stones import (
     ConstantProfile,
     LinearProfile,
@@ -73,8 +74,6 @@ from stepstone_gym.validation import check_choice, check_int, check_number
 __all__ = ["DIFFICULTIES", "SCENARIOS", "TouchdownSummary", "difficulty_config",
            "jitter_profile", "make_stones", "paper_jitter_stones", "touchdown_summary"]
 
-SCENARIOS = ("paper", "paper-jitter", "random", "static")
-DIFFICULTIES = ("easy", "medium", "hard")
 HALF_WIDTH = 0.025  # m, the paper's stones' and every generated stone's
 SHORT_STEP = 0.360  # m, the library's shortest gait (gait_l036.json)
 PAPER_TOUCHDOWN_SPEED = 0.35  # m/s, the paper's stones' mean speed at touchdown

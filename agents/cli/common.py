@@ -18,24 +18,48 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from stepstone_gym.scenarios import DIFFICULTIES, SCENARIOS
+from stepstone_gym.options import DIFFICULTIES, SCENARIOS
 from stepstone_gym.validation import check_number, check_payload_range
 
 __all__ = ["Formatter", "Parser", "add_env_arguments", "choice_list", "env_options",
            "existing_file", "integer", "number", "number_list", "number_range", "on_off",
-           "payload_range", "write_json"]
+           "payload_range", "shown_default", "write_json"]
 
 
-class Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Every ``--help`` shows the defaults and keeps the descriptions' line breaks.
+def shown_default(value: Any, parse: Callable[[str], Any] | None = None) -> str:
+    """A default as the user would type it on the command line.
 
-    An option without a default (None, a flag) says in its help what happens without it.
+    The option's type says how when it can (``parse.show``: a range is ``LO:HI``);
+    otherwise a list is comma-separated, a boolean is on/off and a float is ``%g``.
+    """
+    show = getattr(parse, "show", None)
+    if show is not None:
+        return show(value)
+    if isinstance(value, (list, tuple)):
+        return ",".join(shown_default(v) for v in value)
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+class Formatter(argparse.RawDescriptionHelpFormatter):
+    """Every ``--help`` shows the defaults, as typed, and keeps the descriptions' breaks.
+
+    An option without a default (None, an empty list, a flag) says in its help what
+    happens without it.
     """
 
     def _get_help_string(self, action: argparse.Action) -> str:
-        if action.default is None or action.default is False:
-            return action.help or ""
-        return super()._get_help_string(action)
+        text = action.help or ""
+        default = action.default
+        if (action.nargs == 0 or not action.option_strings or default is None
+                or default is argparse.SUPPRESS
+                or (isinstance(default, (list, tuple)) and not default)):
+            return text
+        # argparse %-expands the help text: a literal % in the default must be doubled.
+        return f"{text} (default: {shown_default(default, action.type)})".replace("%", "%%")
 
 
 class Parser(argparse.ArgumentParser):
@@ -54,14 +78,21 @@ def write_json(path: str | None, data: dict | list) -> None:
         print(f"wrote {p}")
 
 
-def _typed(parse: Callable[[str], Any], what: str) -> Callable[[str], Any]:
-    """An argparse type from a parser: ValueError becomes argparse's one-line error."""
+def _typed(parse: Callable[[str], Any], what: str,
+           show: Callable[[Any], str] | None = None) -> Callable[[str], Any]:
+    """An argparse type from a parser: ValueError becomes argparse's one-line error.
+
+    ``show`` writes a value back as the user types it (the help's defaults:
+    :func:`shown_default`).
+    """
     def convert(text: str) -> Any:
         try:
             return parse(text)
         except ValueError as err:
             raise argparse.ArgumentTypeError(f"expected {what}, got {text!r} ({err})") from None
     convert.__name__ = what  # argparse names the type in "invalid <name> value"
+    if show is not None:
+        convert.show = show  # type: ignore[attr-defined]
     return convert
 
 
@@ -107,7 +138,11 @@ def number_range(minimum: float | None = None) -> Callable[[str], tuple[float, f
         if low > high or (minimum is not None and low < minimum):
             raise ValueError("need LO <= HI" + ("" if minimum is None else f", LO >= {minimum:g}"))
         return low, high
-    return _typed(parse, "LO:HI")
+    return _typed(parse, "LO:HI", _show_range)
+
+
+def _show_range(value: Sequence[float]) -> str:
+    return ":".join(f"{x:g}" for x in value)
 
 
 def _payload_range(text: str) -> tuple[float, float]:
@@ -115,7 +150,7 @@ def _payload_range(text: str) -> tuple[float, float]:
     return check_payload_range((_float(lo), _float(hi) if sep else _float(lo)))
 
 
-payload_range = _typed(_payload_range, "LO:HI in kg with 0 <= LO <= HI")
+payload_range = _typed(_payload_range, "LO:HI in kg with 0 <= LO <= HI", _show_range)
 
 
 def number_list(minimum: float | None = None) -> Callable[[str], list[float]]:

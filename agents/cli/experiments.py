@@ -19,17 +19,45 @@ from agents.cli.common import (
     payload_range,
     write_json,
 )
-from agents.experiments.evaluation import DEFAULT_REFERENCE, FILTER_MODES, PAIRED_ALPHA
+from agents.experiments.options import DEFAULT_REFERENCE, FILTER_MODES
 from agents.experiments.tables import format_table
-from safety_filter.controller import CONTROLLERS
-from safety_filter.qp import DEFAULT_BACKEND, available_backends
-from stepstone_gym.envs.config import PHYSICS
+from safety_filter.options import CONTROLLERS, DEFAULT_BACKEND, available_backends
+from stepstone_gym.options import PHYSICS
 
 STEP_COLUMNS = [
     ("index", "step", "d"), ("step_length_m", "length m", ".4f"),
     ("duration_s", "dur s", ".3f"), ("peak_torque_Nm", "max|u| Nm", ".1f"),
     ("min_N_over_mg", "min N/mg", ".3f"), ("max_F_over_N", "max|F/N|", ".3f"),
 ]
+#: Steps ``walk`` prints at each end of a longer walk (the JSON has every step).
+WALK_EDGE_STEPS = 3
+STATS_COLUMNS = [("figure", "", "s"), ("mean", "mean", ".4f"), ("sd", "sd", ".4f"),
+                 ("min", "min", ".4f"), ("max", "max", ".4f")]
+
+
+def walk_report(rows: list[dict], edge: int = WALK_EDGE_STEPS) -> str:
+    """The steps of a walk, compact: the first and last ``edge`` steps and statistics.
+
+    A walk on flat ground settles on its gait's orbit, so its steps repeat: the table
+    shows its two ends (all steps when there are few), and the length, duration and
+    speed of every step are summarized as mean, standard deviation, min and max.
+    """
+    if not rows:
+        return "no step completed"
+    if len(rows) <= 2 * edge + 1:
+        table = format_table(rows, STEP_COLUMNS)
+    else:
+        lines = format_table(rows[:edge] + rows[-edge:], STEP_COLUMNS).splitlines()
+        width = max(len("step"), len(str(rows[-1]["index"])))  # the step column's
+        lines.insert(2 + edge, f"{'...':>{width}}  ({len(rows) - 2 * edge} more steps; "
+                               "--json writes every step)")
+        table = "\n".join(lines)
+    length = np.array([r["step_length_m"] for r in rows])
+    duration = np.array([r["duration_s"] for r in rows])
+    stats = [{"figure": name, "mean": x.mean(), "sd": x.std(), "min": x.min(), "max": x.max()}
+             for name, x in (("length m", length), ("duration s", duration),
+                             ("speed m/s", length / duration))]
+    return f"{table}\n\nover {len(rows)} steps:\n{format_table(stats, STATS_COLUMNS)}"
 
 
 def cmd_walk(args: argparse.Namespace) -> int:
@@ -51,7 +79,7 @@ def cmd_walk(args: argparse.Namespace) -> int:
     log = run_episode(env, agent, max_steps=args.steps, progress=not args.quiet)
     env.close()
     rows = step_table(log)
-    print(format_table(rows, STEP_COLUMNS))
+    print(walk_report(rows))
     failure = None if log.success else (log.termination or "timeout")
     # Post-impact state (first tick of each step) against the closed-loop fixed point.
     x_star = np.asarray(gait.info["verification"]["fixed_point"])
@@ -215,6 +243,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _write_report(result, args: argparse.Namespace) -> int:
     """Print an evaluation's tables and write the files ``args`` names (evaluate, report)."""
+    from agents.experiments.evaluation import PAIRED_ALPHA
+
     print(result.format_table(report=args.report))
     print("(stones: touchdowns per episode; success: 95 % Wilson score interval; "
           "+- : 95 % Student-t half widths over episodes; KG columns: successes / "

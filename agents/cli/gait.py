@@ -18,7 +18,7 @@ from agents.cli.common import (
     write_json,
 )
 from agents.experiments.tables import format_table
-from safety_filter.rabbit import BOUNDS
+from safety_filter.options import BOUNDS
 
 
 def cmd_gait_optimize(args: argparse.Namespace) -> int:

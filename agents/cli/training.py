@@ -14,8 +14,8 @@ from agents.cli.common import (
 )
 from agents.training.config import ALGOS, BASES, MODES, TrainConfig
 from agents.training.sweep import BACKENDS
-from safety_filter.wrapper import ACCEPT_RULES, AUTHORITIES
-from stepstone_gym.envs.config import PHYSICS
+from safety_filter.options import ACCEPT_RULES, AUTHORITIES
+from stepstone_gym.options import PHYSICS
 
 
 def _seeds(text: str) -> list[int]:

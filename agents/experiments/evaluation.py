@@ -92,6 +92,7 @@ import numpy as np
 from tqdm import tqdm
 
 from agents.envs import make_env
+from agents.experiments.options import DEFAULT_REFERENCE, FILTER_MODES
 from agents.experiments.parallel import BACKENDS, parallel_map
 from agents.experiments.runner import run_episode
 from agents.experiments.stats import (
@@ -119,9 +120,6 @@ from stepstone_gym.model import GRAVITY
 from stepstone_gym.observation import JOINT_SLICE
 from stepstone_gym.validation import check_payload_range
 
-#: "on": the safety filter with the tube authority (its default); "predictive": with
-#: predictive authority (:mod:`safety_filter.predictive`); "off": no filter.
-FILTER_MODES = ("on", "off", "predictive")
 REPORTS = ("compact", "full")
 COT_FORMULA = ("sum_k sum_j |u_jk * qd_jk| * dt / (m_true * g * hip_displacement); "
                "u applied torque, qd joint rates from the observation at the tick's start")
@@ -151,8 +149,6 @@ COMPACT_METRICS = ("steps_completed", "violation_ticks", "intervention_rate",
                    "relaxed_ticks", "cost_of_transport")
 #: The level of the paired test behind a comparison's verdict (:func:`summarize_paired`).
 PAIRED_ALPHA = 0.05
-#: The reference configuration of the CLI's comparisons: (agent spec, filter label).
-DEFAULT_REFERENCE = ("hzd-library", "on")
 #: The record fields that must agree for two episodes to be a pair (with the seed).
 PAIR_CONTEXT = ("physics", "scenario", "difficulty")
 #: (key, header, format, pairs): the per-episode values whose paired difference

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from agents.hzd import CONTROLLERS
-from safety_filter.wrapper import ACCEPT_RULES, AUTHORITIES, FilterConfig
-from stepstone_gym.observation import DEFAULT_PREVIEW
-from stepstone_gym.scenarios import DIFFICULTIES, SCENARIOS
+from safety_filter.options import ACCEPT_RULES, AUTHORITIES, CONTROLLERS
+from stepstone_gym.options import DEFAULT_PREVIEW, DIFFICULTIES, SCENARIOS
 from stepstone_gym.validation import check_choice, check_int, check_number, check_payload_range
+
+if TYPE_CHECKING:
+    from safety_filter.wrapper import FilterConfig
 
 ALGOS = ("ppo", "sac")
 MODES = ("residual", "direct")
@@ -144,6 +145,8 @@ class TrainConfig:
         same library, plans shared), so the filter verifies that deviation; any other
         policy holds its torque (:attr:`FilterConfig.hold`).
         """
+        from safety_filter.wrapper import FilterConfig  # the filter's solvers: on use
+
         residual_on_backup = self.mode == "residual" and self.base == "library"
         return FilterConfig(authority=self.authority,
                             hold="deviation" if residual_on_backup else "action",

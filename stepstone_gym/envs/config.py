@@ -16,6 +16,7 @@ from typing import Any
 from stepstone_gym.envs.world import PHYSICS_TIMESTEP
 from stepstone_gym.gait import Gait
 from stepstone_gym.observation import DEFAULT_PREVIEW
+from stepstone_gym.options import PHYSICS
 from stepstone_gym.rendering import RENDER_MODES
 from stepstone_gym.scenarios import DIFFICULTIES, SCENARIOS
 from stepstone_gym.stones import RandomStoneConfig, StoneSequence, StoneSpecError, paper_stones
@@ -27,7 +28,6 @@ from stepstone_gym.validation import (
     check_range,
 )
 
-PHYSICS = ("mujoco", "hybrid")
 #: The reward weights, in the order of the reward terms (see the env's "Rewards").
 WEIGHT_NAMES = ("forward_reward_weight", "landing_reward_weight", "alive_reward_weight",
                 "torque_cost_weight", "constraint_cost_weight")

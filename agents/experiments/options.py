@@ -1,0 +1,11 @@
+"""The values the evaluation's options take, importable without running anything.
+
+Plain constants: the ``stepstone`` command line builds its parser from them; the
+evaluation and its report import them from here.
+"""
+
+#: "on": the safety filter with the tube authority (its default); "predictive": with
+#: predictive authority (:mod:`safety_filter.predictive`); "off": no filter.
+FILTER_MODES = ("on", "off", "predictive")
+#: The reference configuration of the CLI's comparisons: (agent spec, filter label).
+DEFAULT_REFERENCE = ("hzd-library", "on")
