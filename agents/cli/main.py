@@ -2,6 +2,12 @@
 
 One module per group of subcommands (:mod:`agents.cli.experiments`,
 :mod:`agents.cli.gait`, :mod:`agents.cli.training`); the benchmarks are ``make bench``.
+
+The parser is built from light modules only: the options' values come from
+:mod:`stepstone_gym.options`, :mod:`safety_filter.options`,
+:mod:`agents.experiments.options` and :mod:`agents.training.config`, and each ``cmd_*``
+imports what it runs, so ``--help`` and a bad argument answer before numba, MuJoCo, the
+QP solvers or torch load.
 """
 
 from __future__ import annotations
