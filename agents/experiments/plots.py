@@ -286,11 +286,10 @@ def stones_figure(log: RunLog, title: str = "") -> Figure:
                           color="black" if inside else colour)
         else:
             top.set_title(f"step {k + 1}: no landing", fontsize=9, color=FAILURE_COLOR)
-        for ev in events:
-            if idx[ev.tick] == k:
-                # Bottom right: below the rising l_f, away from the window.
-                _point_event(top, log.tau[ev.tick], log.swing[ev.tick, 0], ev.text,
-                             where=(0.97, 0.05))
+        # Bottom right, stacked upwards: below the rising l_f, away from the window.
+        for j, ev in enumerate(ev for ev in events if idx[ev.tick] == k):
+            _point_event(top, log.tau[ev.tick], log.swing[ev.tick, 0], ev.text,
+                         where=(0.97, 0.05 + 0.25 * j))
         if len(tau) > 1:
             h = barriers[sel]
             B = np.gradient(h, tau, axis=0) + GAMMA1 * h
