@@ -21,26 +21,24 @@ Specs (``stepstone evaluate --agents``, :func:`make_agent`):
   for 10 ticks, at the training runs' residual scale (:data:`RANDOM_RESIDUAL`: an
   untrained residual policy, the control of what a learned residual adds).
 
-:func:`hzd_agent` builds the paper's controllers with their options (uncertainty
-file, QP backend, gait, or a gait library planning on the observation's stone preview).
+:func:`agents.controllers.hzd_agent` builds the paper's controllers with their options
+(uncertainty file, QP backend, gait, or a gait library planning on the observation's
+stone preview).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
 
-from agents.gait_library import GaitLibraryAgent, LibraryGait
-from agents.hzd import HZDAgent, HZDConfig
+from agents.gait_library import GaitLibraryAgent
+from agents.hzd import HZDAgent
 from agents.learned import LearnedAgent
 from agents.training.base import make_base
 from agents.training.config import ALGOS, TrainConfig
 from agents.training.loading import SHIPPED_LIBRARY_POLICY, PolicyFiles, load_agent
-from safety_filter.rabbit import RabbitUncertainty
 from stepstone_gym import robot
-from stepstone_gym.gait import Gait
 from stepstone_gym.observation import DEFAULT_PREVIEW
 
 #: Spec -> (the paper controller, the base: one gait or the gait library) it names.
@@ -86,42 +84,6 @@ class RandomPolicy:
             self._hold = int(self._rng.integers(self.hold_ticks[0], self.hold_ticks[1] + 1))
         self._hold -= 1
         return self._action.copy(), None
-
-
-def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None = None,
-              backend: str | None = None, gait: Gait | None = None,
-              library: Sequence[LibraryGait] | None = None,
-              bounds: str | None = None, compiled: bool = True,
-              preview: int = DEFAULT_PREVIEW) -> HZDAgent | GaitLibraryAgent:
-    """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not.
-
-    Args:
-        controller: "robust" or "nominal".
-        uncertainty: calibrated bounds of the robust QP on one gait (implies
-            ``bounds="calibrated"``).
-        backend: QP backend name (default: DAQP).
-        gait: the controller's gait (default: the shipped one).
-        library: switch among these gaits (:mod:`agents.gait_library`; with calibrated
-            bounds, each gait's own, so ``uncertainty`` and ``gait`` are then ignored).
-        bounds: "certified" (default without ``uncertainty``) or "calibrated" (the
-            shipped calibration of the shipped gait when ``uncertainty`` is None).
-        compiled: use the compiled controllers (:mod:`safety_filter.fastpath`, the same
-            results) where the configuration has them.
-        preview: the environment's stone preview (the observations' length; the library
-            agent plans on the stones it shows).
-    """
-    bounds = bounds or ("calibrated" if uncertainty is not None else "certified")
-    config = HZDConfig.paper(controller, backend, bounds)
-    calibrated = config.robust and bounds == "calibrated"
-    if library is None:
-        if calibrated and uncertainty is None:
-            uncertainty = RabbitUncertainty.load()
-        return HZDAgent(config, uncertainty=uncertainty if calibrated else None, gait=gait,
-                        compiled=compiled, preview=preview)
-    if calibrated and any(e.uncertainty is None for e in library):
-        raise ValueError("a gait library with calibrated bounds needs them for every gait")
-    entries = library if calibrated else [LibraryGait(e.gait, None) for e in library]
-    return GaitLibraryAgent(entries, config, compiled=compiled, preview=preview)
 
 
 def learned_spec(spec: str) -> tuple[str, str | None]:

@@ -37,8 +37,16 @@ class GaitLibraryAgent:
     the planner looks ahead at the stones the observation shows. It counts steps by
     the stance flag. Call :meth:`reset` before a new episode.
 
+    ``GaitLibraryAgent()`` is the project's library agent, the same as
+    ``make_agent("hzd-library")``: the paper's robust QP (certified bounds) over the
+    shipped gaits.
+
     Args:
-        entries: the library; the first entry is active before the first step.
+        entries: the library; the first entry is active before the first step. Default
+            the shipped gaits (:func:`shipped_library`), with their calibrated bounds
+            where ``config`` asks for them (robust, ``bounds="calibrated"``), else
+            without (certified bounds come from the declared payload set, and the
+            entries then match the safety filter's default backup, so they share plans).
         config: controller settings shared by all gaits; default the paper's robust QP.
         observe_payload: whether observations carry the payload (the agent ignores it).
         planner: rollout settings.
@@ -52,10 +60,13 @@ class GaitLibraryAgent:
     """
 
     def __init__(
-        self, entries: Sequence[LibraryGait], config: HZDConfig | None = None,
+        self, entries: Sequence[LibraryGait] | None = None, config: HZDConfig | None = None,
         observe_payload: bool = False, planner: RolloutPlanner | None = None,
         compiled: bool = True, preview: int = DEFAULT_PREVIEW,
     ) -> None:
+        if entries is None:
+            config = config or HZDConfig.paper()
+            entries = shipped_library(robust=config.robust and config.bounds == "calibrated")
         self.library = GaitLibrary(entries, config, planner, compiled)
         self.layout = ObservationLayout(observe_payload=observe_payload, preview=preview)
         ahead = max(1, self.library.planner.horizon - 1)

@@ -7,8 +7,21 @@ MuJoCo tries GLFW, which needs a display.
 
 * ``"rgb_array"``: :class:`mujoco.Renderer` (offscreen) through the world's tracking
   camera; returns ``(height, width, 3)`` uint8 frames.
-* ``"human"``: MuJoCo's passive viewer window (needs a display), synchronized on each
-  call and paced to real time.
+* ``"human"``: MuJoCo's passive viewer window, synchronized on each call and paced to
+  real time. Without a display (Linux with neither ``DISPLAY`` nor ``WAYLAND_DISPLAY``)
+  it draws nothing: one :class:`HeadlessWarning` on the first frame, then every call
+  returns None at once.
+
+Why ``"human"`` degrades rather than raising, and stays advertised in the environment's
+``metadata["render_modes"]`` on every machine: the metadata is the class's, read by
+Gymnasium's registry and wrappers before any environment exists, and Gymnasium's own
+MuJoCo environments declare ``"human"`` whatever the machine, so a list that changed
+with the display would make one environment id mean different things on a laptop and
+on a cluster node. With a fixed list, Gymnasium's ``check_env`` (which re-makes the
+environment in every declared mode and renders) passes headless, and a script written
+on a desktop (``render_mode="human"``) still runs headless, its frames dropped, with a
+warning that says so; the window cannot be opened without a display in any case, and
+MuJoCo's GLFW start-up ends the whole process there instead of raising.
 """
 
 from __future__ import annotations
@@ -18,6 +31,7 @@ import itertools
 import os
 import sys
 import time
+import warnings
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -25,6 +39,16 @@ import mujoco
 import numpy as np
 
 RENDER_MODES = ("human", "rgb_array")
+
+
+class HeadlessWarning(UserWarning):
+    """``render_mode="human"`` without a display: the frames are dropped."""
+
+
+def has_display() -> bool:
+    """Whether a window can open: not on Linux without ``DISPLAY`` or ``WAYLAND_DISPLAY``."""
+    return not sys.platform.startswith("linux") or bool(
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 class SceneRenderer:
@@ -52,6 +76,12 @@ class SceneRenderer:
         self._renderer: mujoco.Renderer | None = None
         self._viewer = None
         self._last_sync = 0.0
+        self._headless = False
+
+    @property
+    def draws(self) -> bool:
+        """False once ``"human"`` found no display: :meth:`render` then does nothing."""
+        return not self._headless
 
     def render(self, data: mujoco.MjData) -> np.ndarray | None:
         """Draw ``data`` (its derived quantities must be current, e.g. after mj_forward).
@@ -59,20 +89,28 @@ class SceneRenderer:
         Returns:
             The frame, (height, width, 3) uint8, for ``"rgb_array"``; None for
             ``"human"``.
+
+        Warns:
+            HeadlessWarning: on the first ``"human"`` frame without a display (see the
+                module docstring); nothing is drawn then or later.
         """
         if self.render_mode == "rgb_array":
             if self._renderer is None:
                 self._renderer = mujoco.Renderer(self.model, self.height, self.width)
             self._renderer.update_scene(data, camera=self.camera)
             return self._renderer.render()
+        if self._headless:
+            return None
         if self._viewer is None:
             # Without a display MuJoCo's GLFW start-up ends the whole process, not with
-            # an exception: refuse first.
-            if sys.platform.startswith("linux") and not (
-                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
-            ):
-                raise RuntimeError("render_mode='human' needs a display (DISPLAY is not set); "
-                                   "use render_mode='rgb_array' with MUJOCO_GL=egl headless")
+            # an exception: check first.
+            if not has_display():
+                self._headless = True
+                warnings.warn("render_mode='human' without a display (DISPLAY is not "
+                              "set): nothing is drawn; for frames headless use "
+                              "render_mode='rgb_array' with MUJOCO_GL=egl",
+                              HeadlessWarning, stacklevel=3)
+                return None
             viewer = importlib.import_module("mujoco.viewer")
             self._viewer = viewer.launch_passive(
                 self.model, data, show_left_ui=False, show_right_ui=False

@@ -53,3 +53,107 @@ def test_the_checker_sees_a_wrong_arrow(tmp_path):
     module.write_text("import os\nfrom safety_filter.qp import x\n\n"
                       "def f():\n    import agents.hzd\n    from . import sibling\n")
     assert _imports(module) == {"os", "safety_filter", "agents"}
+
+
+def _module_names(root: Path, packages) -> dict[str, Path]:
+    """Dotted module name -> file, for every module of ``packages`` under ``root``."""
+    names = {}
+    for package in packages:
+        for path in sorted((root / package).rglob("*.py")):
+            parts = path.relative_to(root).with_suffix("").parts
+            names[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return names
+
+
+def _run_time_nodes(tree: ast.AST):
+    """The nodes that run on import or call: all but ``if TYPE_CHECKING:`` bodies."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            test = child.test if isinstance(child, ast.If) else None
+            if isinstance(test, (ast.Name, ast.Attribute)) and "TYPE_CHECKING" in (
+                    getattr(test, "id", None), getattr(test, "attr", None)):
+                stack.extend(child.orelse)
+            else:
+                stack.append(child)
+
+
+def _module_imports(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    """The project's modules that ``name`` imports, at module level or in functions.
+
+    ``from a import b`` names module ``a.b`` when it exists, else ``a``; ``import a.b.c``
+    the longest existing prefix. Imports under ``if TYPE_CHECKING:`` never run, and a
+    package's ``__init__`` run before its submodule is not an edge (it is always
+    imported first, whoever imports the submodule).
+    """
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in _run_time_nodes(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                target = alias.name
+                while target and target not in modules:
+                    target = target.rpartition(".")[0]
+                found.add(target)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[:len(package.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([base] if base else []))
+            for alias in node.names:
+                full = f"{base}.{alias.name}"
+                found.add(full if full in modules else base)
+    return (found & set(modules)) - {name}
+
+
+def _import_cycles(root: Path, packages) -> list[list[str]]:
+    """The import cycles among the modules of ``packages``: each a closed path of names."""
+    modules = _module_names(root, packages)
+    graph = {name: _module_imports(name, path, modules) for name, path in modules.items()}
+    cycles, done = [], set()
+    for start in sorted(graph):
+        # Depth-first from each module, the path kept: an edge back into it is a cycle.
+        path, on_path, todo = [], set(), [(start, iter(sorted(graph[start])))]
+        path.append(start)
+        on_path.add(start)
+        while todo:
+            node, edges = todo[-1]
+            nxt = next(edges, None)
+            if nxt is None:
+                todo.pop()
+                on_path.discard(path.pop())
+                done.add(node)
+            elif nxt in on_path:
+                cycle = path[path.index(nxt):] + [nxt]
+                if sorted(cycle[:-1]) not in [sorted(c[:-1]) for c in cycles]:
+                    cycles.append(cycle)
+            elif nxt not in done:
+                path.append(nxt)
+                on_path.add(nxt)
+                todo.append((nxt, iter(sorted(graph[nxt]))))
+    return cycles
+
+
+def test_no_import_cycles():
+    """No module imports itself through others, at import time or in a function."""
+    cycles = _import_cycles(ROOT, sorted(ALLOWED))
+    assert not cycles, "import cycles: " + "; ".join(" -> ".join(c) for c in cycles)
+
+
+def test_the_cycle_finder_sees_circles(tmp_path):
+    """Module-level and function-level imports close a cycle; TYPE_CHECKING ones do not."""
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from pkg.sub import b\n")
+    (pkg / "sub" / "b.py").write_text("def f():\n    from ..c import g\n")
+    (pkg / "c.py").write_text("import pkg.a\n")
+    (pkg / "d.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+                              "    from pkg import e\n")
+    (pkg / "e.py").write_text("from . import d\n")
+    assert _import_cycles(tmp_path, ["pkg"]) == [["pkg.a", "pkg.sub.b", "pkg.c", "pkg.a"]]
+    (pkg / "c.py").write_text("import os\n")
+    assert _import_cycles(tmp_path, ["pkg"]) == []

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.controllers import hzd_agent
 from agents.envs import make_env
 from agents.experiments.runner import RunLog, run_episode, step_table
-from agents.factory import hzd_agent
 from agents.gait_library import GaitLibraryAgent, shipped_library
 from agents.hzd import CONTROLLERS, HZDAgent
 from safety_filter.rabbit import BOUNDS, RabbitUncertainty
@@ -64,7 +64,7 @@ def settings_agent(settings: ReproduceSettings,
     """The agent :func:`reproduce` runs for ``settings``.
 
     The shipped gait library, or one gait when ``settings.gait_library`` is False; the
-    other arguments as for :func:`agents.factory.hzd_agent`.
+    other arguments as for :func:`agents.controllers.hzd_agent`.
     """
     calibrated = settings.controller == "robust" and settings.bounds == "calibrated"
     library = shipped_library(robust=calibrated) if settings.gait_library else None

@@ -1,7 +1,7 @@
 """The agent a residual policy corrects: built in one place for training and loading.
 
 :func:`make_base` is the one function that turns a :class:`TrainConfig`'s ``base`` and
-``hzd`` into an agent, through :func:`agents.factory.hzd_agent`; the training stack
+``hzd`` into an agent, through :func:`agents.controllers.hzd_agent`; the training stack
 (:class:`~agents.training.wrappers.Residual`) calls it at every episode reset and
 :class:`~agents.learned.LearnedAgent` at every episode start, so a saved policy runs on
 the base it was trained on.
@@ -9,14 +9,11 @@ the base it was trained on.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
+from agents.controllers import hzd_agent
+from agents.gait_library import GaitLibraryAgent, shipped_library
+from agents.hzd import HZDAgent
 from agents.training.config import BASES
 from stepstone_gym.observation import DEFAULT_PREVIEW
-
-if TYPE_CHECKING:
-    from agents.gait_library import GaitLibraryAgent
-    from agents.hzd import HZDAgent
 
 
 def make_base(base: str, hzd: str = "robust",
@@ -33,11 +30,6 @@ def make_base(base: str, hzd: str = "robust",
     Raises:
         ValueError: for an unknown base or QP kind.
     """
-    # agents.factory imports the loader, which imports LearnedAgent, which imports this
-    # module: the factory is imported when a base is built, not at import time.
-    from agents.factory import hzd_agent
-    from agents.gait_library import shipped_library
-
     if base not in BASES:
         raise ValueError(f"base must be one of {BASES}, got {base!r}")
     if base == "hzd":

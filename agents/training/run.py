@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.training.config import TrainConfig
+from stepstone_gym.validation import check_int
 
 #: Columns of ``progress.csv``: cumulative policy steps, ticks and episodes, then the
 #: rollout's wall time, ticks per wall second, and per-episode means of the episodes
@@ -38,6 +39,40 @@ EVAL_COLUMNS = ("steps", "ticks", "episodes", "success_rate", "intervention_rate
                 "mean_reward", "mean_stones")
 #: The cumulative counts a checkpoint stores beside the model.
 TOTALS = ("steps", "ticks", "episodes", "wall_s")
+#: torch's intra-op threads for training the project's 64x64 MLPs.
+TORCH_THREADS = 1
+
+
+def limit_torch_threads(threads: int = TORCH_THREADS) -> int:
+    """Set torch's intra-op threads for training, unless ``OMP_NUM_THREADS`` chose them.
+
+    A 64x64 MLP gains nothing from intra-op threads, and they contend with the
+    environments for the cores: a default PPO's ``learn(2000)`` on the registered
+    environment took 76-98 s with torch's default 2 threads and 20-24 s with one on a
+    loaded 2-core machine (SAC's updates were 20x slower with 2 threads).
+    :func:`~agents.training.sb3.train` and
+    :func:`~agents.training.sb3.make_training_env` call it, so a model trained through
+    the project's API gets one thread by itself; a user's ``OMP_NUM_THREADS`` (which
+    torch's default follows) is left as chosen. The environment never imports torch:
+    a model built on ``gymnasium.make(...)`` alone keeps torch's default unless this
+    is called.
+
+    Args:
+        threads: the thread count, >= 1.
+
+    Returns:
+        torch's intra-op thread count after the call.
+
+    Raises:
+        ValueError: for fewer than one thread.
+        ImportError: without torch (the ``rl`` extra).
+    """
+    import torch
+
+    threads = check_int("threads", threads, minimum=1)
+    if "OMP_NUM_THREADS" not in os.environ:
+        torch.set_num_threads(threads)
+    return torch.get_num_threads()
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,10 @@
 """Training with stable-baselines3 on the stack of :mod:`agents.training.wrappers`.
 
 torch and stable-baselines3 are optional (the ``rl`` extra): they are imported inside
-:func:`make_training_env` and :func:`train` only.
+:func:`make_training_env` and :func:`train` only. Both set torch to one intra-op thread
+(:func:`~agents.training.run.limit_torch_threads`: several times faster for these small
+networks; ``OMP_NUM_THREADS`` overrides it), so a user's own
+``PPO("MlpPolicy", make_training_env(config)).learn(...)`` trains at full speed too.
 
 A run lives in one folder (:mod:`agents.training.run`): it checkpoints every
 ``checkpoint_every`` policy steps and ``train(..., resume=True)`` continues from the
@@ -29,13 +32,16 @@ import stepstone_gym
 from agents.envs import make_env
 from agents.training.base import make_base
 from agents.training.config import TrainConfig
-from agents.training.run import TOTALS, Checkpoint, RunDir
+from agents.training.run import TOTALS, Checkpoint, RunDir, limit_torch_threads
 from agents.training.wrappers import ActionRepeat, Residual
 
 
 def make_training_env(config: TrainConfig, filter_on: bool | None = None,
                       seed: int | None = None, filter_config: Any = None) -> gymnasium.Env:
     """The training stack of :mod:`agents.training.wrappers`, Monitor outermost.
+
+    Also sets torch's threads for training (:func:`~agents.training.run.limit_torch_threads`):
+    a model built on this environment by the caller trains at full speed.
 
     Args:
         config: the run's configuration (environment, mode, base, repeat).
@@ -47,6 +53,7 @@ def make_training_env(config: TrainConfig, filter_on: bool | None = None,
     """
     from stable_baselines3.common.monitor import Monitor
 
+    limit_torch_threads()
     env = make_env(config.physics, scenario=config.scenario, difficulty=config.difficulty,
                    payload_range=config.payload_range, n_stones=config.n_stones,
                    max_seconds=config.max_seconds,
@@ -71,7 +78,8 @@ def train(out_dir: str | Path, config: TrainConfig | None = None, *, resume: boo
     ``eval.csv`` (every ``eval_every`` steps), TensorBoard logs, and at the end
     ``OUT/{algo}_{mode}.zip`` with its JSON sidecar (the :class:`TrainConfig`, wall
     time, steps done, versions), which :func:`~agents.training.loading.load_agent`
-    reads as ``"ppo:OUT/ppo_residual.zip"``.
+    reads as ``"ppo:OUT/ppo_residual.zip"``. torch runs on one intra-op thread
+    (:func:`~agents.training.run.limit_torch_threads`).
 
     Args:
         out_dir: the run's folder.
@@ -101,10 +109,7 @@ def train(out_dir: str | Path, config: TrainConfig | None = None, *, resume: boo
         config = TrainConfig(**fields)
     elif fields:
         raise ValueError(f"give a TrainConfig or its fields, not both: {sorted(fields)}")
-    # A 64x64 MLP gains nothing from intra-op threads, and they contend with the
-    # environments for the cores (measured: SAC updates 20x slower with 2 threads on a
-    # loaded 2-core machine).
-    torch.set_num_threads(1)
+    limit_torch_threads()
     run = RunDir(out_dir)
     checkpoint = _resume_point(run, config, resume)
     run.write_config(config)

@@ -188,11 +188,12 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
 
     ## Rendering
     ``render_mode="rgb_array"`` returns (height, width, 3) uint8 frames from a camera
-    tracking the robot, ``"human"`` opens MuJoCo's viewer (RuntimeError without a
-    display); both draw the stones (target orange, reached grey). Headless:
-    ``MUJOCO_GL=egl``. The hybrid backend is drawn by writing its state into the
-    MuJoCo world. ``metadata["render_fps"]`` is
-    ``1 / control_dt`` (a frame per step); for a real-time video record
+    tracking the robot, ``"human"`` opens MuJoCo's viewer (without a display it draws
+    nothing, with one warning: :mod:`stepstone_gym.rendering` says why); both draw the
+    stones (target orange, reached grey). Headless: ``MUJOCO_GL=egl``. The hybrid
+    backend is drawn by writing its state into the MuJoCo world.
+    ``metadata["render_fps"]`` is ``1 / control_dt`` (a frame per step); for a
+    real-time video record
     ``stepstone_gym.wrappers.ActionRepeat(env, 20)`` (50 fps, its ``render_fps``) with
     ``gymnasium.wrappers.RecordVideo``, or see :func:`stepstone_gym.rendering.write_video`.
 
@@ -576,6 +577,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
                 self._render_data = mujoco.MjData(self._world.model)
             self._renderer = SceneRenderer(self._world.model, self.render_mode, self.width,
                                            self.height, self._world.camera, self.control_dt)
+        if not self._renderer.draws:  # "human" without a display: nothing to place
+            return None
         data, model = self._render_data, self._world.model
         self._place_stones(data)
         if self.physics == "hybrid":

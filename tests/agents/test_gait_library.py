@@ -210,3 +210,36 @@ def test_a_library_residual_plans_each_step_once_with_the_filter(monkeypatch):
     alone, none = actions(False)
     assert none is None
     np.testing.assert_array_equal(shared, alone)
+
+
+def test_the_default_library_agent_is_the_hzd_library_spec_and_walks():
+    """``GaitLibraryAgent()``: the robust QP over the shipped gaits, as "hzd-library"."""
+    from agents import make_agent
+    from safety_filter.wrapper import SafetyFilterWrapper
+
+    agent = GaitLibraryAgent()
+    assert agent.library.definition == make_agent("hzd-library").library.definition
+    assert len(agent.entries) == 3 and all(e.uncertainty is None for e in agent.entries)
+    assert agent.controller.config.robust and agent.controller.certified
+    env = RabbitStonesEnv(physics="hybrid", scenario="random", payload_range=(0.0, 15.0))
+    obs, info = env.reset(seed=5)
+    landed = []
+    for _ in range(2000):
+        obs, _, terminated, truncated, info = env.step(agent.predict(obs)[0])
+        assert not (terminated or truncated), info["termination"]
+        if info["touchdown"]:
+            landed.append(info["landing_margin"])
+        if len(landed) == 3:
+            break
+    assert len(landed) == 3 and min(landed) > 0.0  # three steps, each inside its window
+    assert len(agent.choices) >= 3
+    # The filter's default backup is the same library: the two share plans.
+    backup = SafetyFilterWrapper(RabbitStonesEnv(physics="hybrid")).filter.library
+    assert agent.library.share_plans(backup)
+
+
+def test_a_default_library_agent_with_calibrated_bounds_loads_them():
+    agent = GaitLibraryAgent(config=HZDConfig.paper(bounds="calibrated"))
+    assert [e.uncertainty.to_dict() for e in agent.entries] == [
+        e.uncertainty.to_dict() for e in shipped_library()]
+    assert not agent.controller.certified

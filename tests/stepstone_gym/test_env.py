@@ -78,8 +78,8 @@ def test_gymnasium_check_env(physics, preview):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env, skip_render_check=False)
-    # Allowed: the documented unbounded entries, and no spec (a spec would make the
-    # checker open the "human" viewer, which needs a display).
+    # Allowed: the documented unbounded entries, and no spec (the registered env's
+    # check, every render mode: test_rendering.py).
     allowed = ("infinity", "not having a spec")
     unexpected = [str(w.message) for w in caught
                   if "env_checker" in str(w.filename) and not any(a in str(w.message)
@@ -393,14 +393,6 @@ def test_render_rgb_array(physics):
     assert not np.array_equal(first, later)
     env.close()
     assert RabbitStonesEnv(physics=physics).render() is None
-
-
-def test_human_mode_without_display_raises(monkeypatch):
-    monkeypatch.delenv("DISPLAY", raising=False)
-    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    env = RabbitStonesEnv(physics="hybrid", render_mode="human")
-    with pytest.raises(RuntimeError, match="display"):
-        env.reset(seed=0)
 
 
 def test_record_video(tmp_path):
