@@ -28,10 +28,11 @@ QP_BACKENDS = {"daqp": "daqp", "osqp": "osqp", "quadprog": "quadprog", "activese
 DEFAULT_BACKEND = "activeset"
 
 
-def available_backends() -> tuple[str, ...]:
-    """Names of the registered backends whose solver library is importable.
+def installed_backends() -> tuple[str, ...]:
+    """Names of the shipped backends whose solver library is installed (none imported).
 
     Returns:
-        Backend names, in registry order.
+        Backend names, in registry order (:func:`safety_filter.qp.available_backends`
+        adds the backends registered at run time).
     """
     return tuple(name for name, module in QP_BACKENDS.items() if find_spec(module) is not None)

@@ -38,7 +38,11 @@ import scipy.sparse as sp
 
 from safety_filter import dense_qp, kernels
 from safety_filter.exceptions import InvalidInputError, SolverError
-from safety_filter.options import DEFAULT_BACKEND, available_backends  # noqa: F401 (re-exported)
+from safety_filter.options import (
+    DEFAULT_BACKEND,  # noqa: F401 (re-exported)
+    QP_BACKENDS,
+    installed_backends,
+)
 
 try:
     import quadprog
@@ -613,6 +617,16 @@ BACKENDS: dict[str, type[QPBackend]] = {
     backend.name: backend
     for backend in (DAQPBackend, OSQPBackend, QuadprogBackend, ActiveSetBackend)
 }
+
+
+def available_backends() -> tuple[str, ...]:
+    """Names of the registered backends whose solver library is importable.
+
+    Returns:
+        Backend names, in registry order.
+    """
+    installed = installed_backends()
+    return tuple(name for name in BACKENDS if name in installed or name not in QP_BACKENDS)
 
 
 def make_backend(name: str, n: int, m: int, **kwargs: object) -> QPBackend:

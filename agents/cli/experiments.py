@@ -21,7 +21,7 @@ from agents.cli.common import (
 )
 from agents.experiments.options import DEFAULT_REFERENCE, FILTER_MODES
 from agents.experiments.tables import format_table
-from safety_filter.options import CONTROLLERS, DEFAULT_BACKEND, available_backends
+from safety_filter.options import CONTROLLERS, DEFAULT_BACKEND, installed_backends
 from stepstone_gym.options import PHYSICS
 
 STEP_COLUMNS = [
@@ -310,7 +310,7 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--physics", choices=PHYSICS, default="hybrid", help="physics backend")
     p.add_argument("--gait", type=existing_file, default=None,
                    help="gait JSON (default: the shipped gait)")
-    p.add_argument("--backend", choices=available_backends(), default=DEFAULT_BACKEND,
+    p.add_argument("--backend", choices=installed_backends(), default=DEFAULT_BACKEND,
                    help="QP backend")
     p.add_argument("--json", default=None, help="write the results here")
     p.add_argument("--plots", default=None, help="write plots into this folder")
@@ -336,7 +336,7 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                    help="walk on the shipped gait alone (the paper's setup) instead of "
                         "switching among the shipped gaits by rollouts at each step start")
     r.add_argument("--physics", choices=PHYSICS, default="hybrid", help="physics backend")
-    r.add_argument("--backend", choices=available_backends(), default=DEFAULT_BACKEND,
+    r.add_argument("--backend", choices=installed_backends(), default=DEFAULT_BACKEND,
                    help="QP backend")
     r.add_argument("--json", default=None, help="write the report here")
     r.add_argument("--figures", default=None, help="write Fig. 3 / Fig. 4 into this folder")

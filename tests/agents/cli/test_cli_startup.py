@@ -134,8 +134,8 @@ def test_every_lazily_exported_name_resolves(package):
 
 
 def test_the_backend_choices_are_the_registry():
-    from safety_filter.options import QP_BACKENDS, available_backends
-    from safety_filter.qp import BACKENDS
+    from safety_filter.options import QP_BACKENDS, installed_backends
+    from safety_filter.qp import BACKENDS, available_backends
 
     assert tuple(BACKENDS) == tuple(QP_BACKENDS)
-    assert set(available_backends()) <= set(BACKENDS)
+    assert installed_backends() == available_backends()
