@@ -26,8 +26,8 @@ from stepstone_gym.lazy import lazy_exports
 # only a light module (safety_filter.options: the command line's parser).
 __all__, __getattr__ = lazy_exports(__name__, {
     "safety_filter.ecbf": ("ECBFRow", "tv_ecbf_row"),
-    "safety_filter.exceptions": ("InfeasibleQPError", "InvalidInputError",
-                                 "SafetyFilterError", "SolverError"),
+    "safety_filter.exceptions": ("CertificateMismatchError", "InfeasibleQPError",
+                                 "InvalidInputError", "SafetyFilterError", "SolverError"),
     "safety_filter.qp": ("BACKENDS", "DEFAULT_BACKEND", "ActiveSetBackend", "DAQPBackend",
                          "OSQPBackend", "QPBackend", "QPSolution", "QPStatus",
                          "QuadprogBackend", "available_backends", "make_backend"),

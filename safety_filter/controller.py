@@ -50,7 +50,6 @@ from stepstone_gym.stones import StoneWindow
 from stepstone_gym.validation import check_choice, check_payload_range
 
 
-
 @dataclass(frozen=True)
 class HZDConfig:
     """Settings of :class:`HZDController` (SI units).
@@ -62,9 +61,11 @@ class HZDConfig:
         use_clf, footstep, contact, torque: constraint groups on/off.
         robust: enforce the worst case over the uncertainty bounds.
         bounds: "certified" (exact per-state bounds for the payload set
-            ``payload_range``; :class:`~safety_filter.rabbit.PayloadSet`) or
+            ``declared_payload_kg``; :class:`~safety_filter.rabbit.PayloadSet`) or
             "calibrated" (boxes sampled on the gait's tube, given to the controller).
-        payload_range: the declared payload set of the certified bounds, kg.
+        declared_payload_kg: the declared payload set of the certified bounds,
+            (lo, hi), kg (not the environment's ``payload_range``, the hidden
+            payload's sampling range).
         gamma1, gamma: ECBF poles of the footstep barriers, 1/s (eq. 23-24).
         R1, R2: two-circle radii, m.
         delta_N_ratio: N >= delta_N_ratio * m_max * g.
@@ -82,7 +83,7 @@ class HZDConfig:
     torque: bool = True
     robust: bool = False
     bounds: str = "certified"
-    payload_range: tuple[float, float] = (0.0, 15.0)
+    declared_payload_kg: tuple[float, float] = (0.0, 15.0)
     gamma1: float = 100.0
     gamma: float = 100.0
     R1: float = R1_DEFAULT
@@ -115,7 +116,8 @@ class HZDConfig:
         if not 0.0 <= self.delta_N_ratio < 1.0:
             raise ValueError("delta_N_ratio must be in [0, 1)")
         check_choice("bounds", self.bounds, BOUNDS)
-        object.__setattr__(self, "payload_range", check_payload_range(self.payload_range))
+        object.__setattr__(self, "declared_payload_kg",
+                           check_payload_range(self.declared_payload_kg, "declared_payload_kg"))
 
 
 @dataclass(frozen=True)
@@ -154,7 +156,7 @@ class HZDController:
         model: the controller's nominal model; default RABBIT without payload.
         uncertainty: calibrated bounds (needed when ``config.robust`` with
             ``bounds="calibrated"``). The declared payload set (the calibration's or
-            ``config.payload_range``) also sets delta_N (heaviest declared robot).
+            ``config.declared_payload_kg``) also sets delta_N (heaviest declared robot).
     """
 
     def __init__(
@@ -171,7 +173,7 @@ class HZDController:
         self.uncertainty = uncertainty
         bounds = None
         if cfg.robust and cfg.bounds == "certified":
-            bounds = PayloadSet(cfg.payload_range)
+            bounds = PayloadSet(cfg.declared_payload_kg)
         elif cfg.robust:
             if uncertainty is None:
                 raise ValueError("a robust controller with calibrated bounds needs them")

@@ -21,6 +21,15 @@ class InvalidInputError(SafetyFilterError, ValueError):
     """An argument has the wrong shape, a non-finite value or an invalid parameter."""
 
 
+class CertificateMismatchError(SafetyFilterError, ValueError):
+    """The filter's certificate does not cover the environment's settings.
+
+    Raised by :class:`~safety_filter.wrapper.SafetyFilterWrapper` (payloads outside the
+    declared set, lower friction than the rows assume, another control period); see
+    :meth:`~safety_filter.wrapper.RabbitSafetyFilter.certificate_gaps`.
+    """
+
+
 class InfeasibleQPError(SafetyFilterError):
     """The safety QP has no solution and the configured policy is ``"raise"``.
 

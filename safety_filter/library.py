@@ -431,7 +431,14 @@ class GaitLibrary:
         return True
 
     def reset(self) -> None:
-        """Forget the episode: the next step is step 0, on the first entry."""
+        """Forget the episode: the next step is step 0, on the first entry, QPs cold.
+
+        The live controllers' warm starts are a new library's (every rollout starts its
+        own cold), so the next episode does not depend on the ones before it; the
+        shared :attr:`memo` stays (a plan is a function of its key).
+        """
+        for ctrl in self.controllers:
+            ctrl.qp.cold_start()
         self.active = 0
         self.choices: list[int] = []
         self.scores: list[np.ndarray] = []

@@ -21,11 +21,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from safety_filter.rabbit import RabbitUncertainty
 from safety_filter.wrapper import FilterConfig, FilterResult, RabbitSafetyFilter
 from stepstone_gym import robot
+from stepstone_gym.envs.config import EnvConfig
 from stepstone_gym.observation import ObservationLayout
 
 #: Per-robot entries of the batched ``info["filter"]`` (arrays over robots).
 FILTER_INFO = ("action", "intervened", "delta_u_norm", "status", "certified",
-               "fallback_used", "reference_gait", "V", "solve_time_s")
+               "fallback_used", "reference_gait", "V", "uncertified_reason", "solve_time_s")
 
 
 class SafetyFilterVectorWrapper(VectorWrapper):
@@ -52,6 +53,8 @@ class SafetyFilterVectorWrapper(VectorWrapper):
     Raises:
         ValueError: ``env`` is not a batched ``RabbitStones`` environment, or its
             autoreset is disabled (the wrapper could not tell when a robot restarts).
+        CertificateMismatchError: the certificate does not cover the environment's settings
+            and ``config.on_mismatch="raise"`` (as :class:`SafetyFilterWrapper`).
     """
 
     def __init__(self, env: VectorEnv, config: FilterConfig | None = None,
@@ -59,7 +62,8 @@ class SafetyFilterVectorWrapper(VectorWrapper):
         super().__init__(env)
         base = env.unwrapped
         layout = getattr(base, "layout", None)
-        if not isinstance(layout, ObservationLayout) or not hasattr(base, "stones"):
+        if not (isinstance(layout, ObservationLayout) and hasattr(base, "stones")
+                and isinstance(getattr(base, "config", None), EnvConfig)):
             raise ValueError("SafetyFilterVectorWrapper needs a batched RabbitStones "
                              "environment (gymnasium.make_vec(stepstone_gym.ENV_ID, ...))")
         mode = AutoresetMode(base.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP))
@@ -68,6 +72,8 @@ class SafetyFilterVectorWrapper(VectorWrapper):
         self._same_step = mode == AutoresetMode.SAME_STEP
         self.filters = [RabbitSafetyFilter(config, uncertainty, layout=layout)
                         for _ in range(self.num_envs)]
+        for filt in self.filters:
+            filt.attach(base.config)
         self.last_results: list[FilterResult | None] = [None] * self.num_envs
         self._obs: np.ndarray | None = None
         self._ended = np.zeros(self.num_envs, bool)
@@ -105,7 +111,8 @@ class SafetyFilterVectorWrapper(VectorWrapper):
             "action": safe, "intervened": np.zeros(n, bool), "delta_u_norm": np.zeros(n),
             "status": np.full(n, None, object), "certified": np.zeros(n, bool),
             "fallback_used": np.full(n, None, object), "reference_gait": np.zeros(n, int),
-            "V": np.full(n, np.nan), "solve_time_s": np.zeros(n)}
+            "V": np.full(n, np.nan), "uncertified_reason": np.full(n, None, object),
+            "solve_time_s": np.zeros(n)}
         for k in np.flatnonzero(acted):
             filt = self.filters[k]
             filt.stones = stones[k]  # an unbounded sequence grows during the episode

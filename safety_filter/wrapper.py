@@ -96,7 +96,7 @@ import numpy as np
 from safety_filter import fastpath, kernels
 from safety_filter.clf import RESCLF
 from safety_filter.controller import HZDConfig, HZDOutput
-from safety_filter.exceptions import InfeasibleQPError, SolverError
+from safety_filter.exceptions import CertificateMismatchError, InfeasibleQPError, SolverError
 from safety_filter.fastpath import CompiledFilterQP, CompiledHZDController
 from safety_filter.library import (
     FAILED,
@@ -120,6 +120,7 @@ from safety_filter.rabbit import (
 )
 from safety_filter.robust_qp import FilterStatus, QPResult, RobustCBFCLFQP
 from stepstone_gym import robot
+from stepstone_gym.envs.config import EnvConfig
 from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.observation import ObservationLayout
 from stepstone_gym.stones import StoneSequence
@@ -138,6 +139,7 @@ ROW_NAMES: Mapping[str, tuple[str, ...]] = {
     "input": ("torque_left_hip", "torque_left_knee", "torque_right_hip", "torque_right_knee"),
 }
 MODES = ("invariant", "pointwise")
+ON_MISMATCH = ("raise", "uncertified")
 FALLBACKS = ("backup", "hzd", "passthrough", "raise")
 #: The rows whose holding makes a tick certified (the tube and the CLF are devices).
 SAFETY_GROUPS = ("footstep", "contact")
@@ -184,8 +186,11 @@ class FilterConfig:
             nominal model only).
         bounds: ``"certified"`` (per-state bounds for the payload set) or
             ``"calibrated"`` (the shipped tube calibrations).
-        payload_range: the declared payload set of the certified bounds, kg; its upper
-            end also sets ``delta_N``.
+        declared_payload_kg: the declared payload set of the certified bounds,
+            (lo, hi), kg; its upper end also sets ``delta_N``, its ends are the backup
+            planner's models. The wrapper refuses an environment whose payload sampling
+            range (``RabbitStones-v1``'s ``payload_range``) is not inside it
+            (:func:`certificate_gaps`).
         footstep, contact, torque: constraint groups on/off. With ``torque=False`` the
             QP ignores the actuator limits, but the environment still clips the action
             to +/-150 N m, and the other rows then hold only on ticks it did not clip.
@@ -229,6 +234,13 @@ class FilterConfig:
             planner's rollouts as compiled calls (:mod:`safety_filter.fastpath`) where the
             configuration has them (certified bounds, the "activeset" backend, fallback
             "backup" or "raise"): the same results as the Python path, to the bit.
+        on_mismatch: what :class:`SafetyFilterWrapper` does with an environment whose
+            settings the certificate does not cover (:meth:`RabbitSafetyFilter.
+            certificate_gaps`: payloads outside the declared set, lower friction,
+            another control period): ``"raise"`` (:class:`~safety_filter.exceptions.
+            CertificateMismatchError`) or ``"uncertified"`` (filter it as usual, with
+            ``certified=False`` on every tick and the gaps in
+            ``info["filter"]["uncertified_reason"]``).
         intervention_tol: ``||u - u_des||`` above which the filter counts as having
             intervened, N m; above the solvers' round-off on an inactive problem.
         active_tol: a row whose margin is below this is reported active, in the row's
@@ -244,7 +256,7 @@ class FilterConfig:
     clf_penalty: float = 1e4
     robust: bool = True
     bounds: str = "certified"
-    payload_range: tuple[float, float] = (0.0, 15.0)
+    declared_payload_kg: tuple[float, float] = (0.0, 15.0)
     footstep: bool = True
     contact: bool = True
     torque: bool = True
@@ -266,6 +278,7 @@ class FilterConfig:
     accept: Literal["ratchet", "lands"] = "ratchet"
     hold: Literal["action", "deviation"] = "action"
     hold_tol: float = 1e-3
+    on_mismatch: Literal["raise", "uncertified"] = "raise"
     intervention_tol: float = 1e-3
     active_tol: float = 1e-6
 
@@ -292,7 +305,7 @@ class FilterConfig:
                               ("infeasible_policy", ("relax", "raise")),
                               ("fallback", FALLBACKS), ("bounds", BOUNDS),
                               ("authority", AUTHORITIES), ("hold", ("action", "deviation")),
-                              ("accept", ACCEPT_RULES)):
+                              ("accept", ACCEPT_RULES), ("on_mismatch", ON_MISMATCH)):
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         for name in ("verify_ticks", "verify_stones"):
@@ -304,7 +317,8 @@ class FilterConfig:
         for name in ("robust", "footstep", "contact", "torque", "compiled"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        object.__setattr__(self, "payload_range", check_payload_range(self.payload_range))
+        object.__setattr__(self, "declared_payload_kg",
+                           check_payload_range(self.declared_payload_kg, "declared_payload_kg"))
         if self.mode == "invariant":
             if self.stability != "off":
                 raise ValueError("stability='soft' is a pointwise-mode option (the invariant "
@@ -327,7 +341,7 @@ class FilterConfig:
         return HZDConfig(
             epsilon=self.epsilon, u_max=self.u_max, footstep=self.footstep,
             contact=self.contact, torque=self.torque, robust=self.robust, bounds=self.bounds,
-            payload_range=self.payload_range, gamma1=self.gamma1, gamma=self.gamma,
+            declared_payload_kg=self.declared_payload_kg, gamma1=self.gamma1, gamma=self.gamma,
             R1=self.R1, R2=self.R2, delta_N_ratio=self.delta_N_ratio, k_f=self.k_f,
             backend=self.backend)
 
@@ -368,6 +382,8 @@ class FilterResult:
         verify_score: predictive authority: the score, m (the smallest landing margin
             on the models; FAILED = -1), of the running block where ``verified``, else
             of the last check; NaN otherwise.
+        uncertified_reason: why no tick of this filter is certified
+            (:attr:`RabbitSafetyFilter.uncertified_reason`), or None.
     """
 
     action: np.ndarray
@@ -389,6 +405,7 @@ class FilterResult:
     V: float = math.nan
     verified: bool | None = None
     verify_score: float = math.nan
+    uncertified_reason: str | None = None
 
     def __post_init__(self) -> None:
         if self.action.shape != (robot.NU,) or self.u.shape != (robot.NU,):
@@ -419,6 +436,9 @@ class RabbitSafetyFilter:
             pointwise mode).
         delta_N: the normal-force floor, N.
         qp: the filter's QP core (structure fixed at construction).
+        uncertified_reason: why no tick is certified (the configuration has no
+            certificate, or :meth:`attach` found an environment it does not cover), or
+            None: a tick is certified where its rows hold without slack.
     """
 
     def __init__(
@@ -479,6 +499,11 @@ class RabbitSafetyFilter:
                                  "(a library of compiled gaits)")
             self._verifier = PolicyVerifier(self.library, new_qp,
                                             cfg.verify_stones or self.library.planner.horizon)
+        self._no_certificate = (
+            None if cfg.robust and cfg.bounds == "certified" else
+            "calibrated bounds, not certified ones" if cfg.robust else
+            "nominal rows (robust=False)")
+        self.uncertified_reason = self._no_certificate
         self.stones: StoneSequence | None = None
         self._stance: int | None = None
         self._reset_blocks()
@@ -498,9 +523,60 @@ class RabbitSafetyFilter:
         """The gait the rows follow now (the reference gait)."""
         return self.library.controller.gait
 
+    def certificate_gaps(self, env: EnvConfig) -> tuple[str, ...]:
+        """What of an environment's settings the certificate does not cover (empty: all).
+
+        The certified rows hold for every payload of the declared set at the torso's
+        centre of mass (:class:`~safety_filter.rabbit.PayloadSet`), keep ``|F/N| <=
+        k_f`` (no slip only on ground whose friction is at least ``k_f``), and are
+        applied, and the backup's plans simulated, at the planning models' control
+        period. MuJoCo's soft contacts are outside the rigid model too, but not a gap
+        here (the module docstring's limits).
+
+        Args:
+            env: the environment's settings (``env.unwrapped.config``).
+        """
+        cfg = self.config
+        gaps = []
+        lo, hi = cfg.declared_payload_kg
+        if not lo <= env.payload_range[0] <= env.payload_range[1] <= hi:
+            gaps.append(f"payload_range {env.payload_range} kg is not inside "
+                        f"declared_payload_kg {cfg.declared_payload_kg}")
+        if env.payload_offset_range != (0.0, 0.0):
+            gaps.append(f"payload_offset_range {env.payload_offset_range} m: the certified "
+                        f"bounds hold for a payload at the torso's centre of mass")
+        if cfg.contact and env.friction < cfg.k_f:
+            gaps.append(f"friction {env.friction} is below the contact rows' k_f {cfg.k_f}")
+        dt = self.library.simulators[0].config.dt
+        if not math.isclose(env.control_dt, dt, rel_tol=1e-9):
+            gaps.append(f"control_dt {env.control_dt} s is not the filter's {dt} s")
+        return tuple(gaps)
+
+    def attach(self, env: EnvConfig) -> None:
+        """Check the environment the filter will run on against its certificate.
+
+        Raises:
+            CertificateMismatchError: the certificate does not cover ``env``
+                (:meth:`certificate_gaps`) and ``on_mismatch="raise"``; nothing changed.
+        """
+        if self._no_certificate is not None:
+            return  # nothing claimed, nothing to refuse
+        gaps = self.certificate_gaps(env)
+        if gaps and self.config.on_mismatch == "raise":
+            raise CertificateMismatchError(
+                f"the filter's certificate does not cover this environment: "
+                f"{'; '.join(gaps)} (FilterConfig(on_mismatch='uncertified') runs it "
+                f"uncertified)")
+        self.uncertified_reason = "; ".join(gaps) or None
+
     def reset(self, stones: StoneSequence | None = None) -> None:
-        """Start an episode: forget the steps, plan on ``stones`` from the first one."""
+        """Start an episode: forget the steps, plan on ``stones`` from the first one.
+
+        Every QP starts cold (as a new filter's): an episode is a function of its
+        observations, not of the episodes before it.
+        """
         self.library.reset()
+        self.qp.cold_start()
         self.stones = stones
         self._stance = None
         self._reset_blocks()
@@ -683,7 +759,7 @@ class RabbitSafetyFilter:
             for name, value in zip(ROW_NAMES[key], values.tolist(), strict=True)
             if value < tol
         )
-        certified = (cfg.robust and cfg.bounds == "certified" and fallback in (None, "backup")
+        certified = (self.uncertified_reason is None and fallback in (None, "backup")
                      and res.status is FilterStatus.OPTIMAL)
         return FilterResult(
             # Only torque=False leaves u unbounded: the action is what the env will apply.
@@ -694,7 +770,7 @@ class RabbitSafetyFilter:
             filter_time_s=time.perf_counter() - start, iterations=res.iterations,
             fallback_used=fallback, barriers=barriers,
             reference_gait=self.library.active, V=V, verified=verified,
-            verify_score=verify_score,
+            verify_score=verify_score, uncertified_reason=self.uncertified_reason,
         )
 
     def _solve(self, tick, u_des_nm: np.ndarray, backup: HZDOutput | None) -> QPResult:
@@ -728,16 +804,29 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
     applied, normalized), ``intervened``, ``delta_u_norm``
     (N m), ``status`` (a :class:`FilterStatus` value string), ``certified``, ``slacks``,
     ``active``, ``margins``, ``solve_time_s``, ``fallback_used``, ``reference_gait``,
-    ``V`` and ``intervention_rate`` (the fraction of this episode's steps so far in which
-    the filter intervened). The full result of the last step is :attr:`last_result`.
+    ``V``, ``verified``, ``verify_score``, ``uncertified_reason`` (None, or why no tick
+    is certified: :attr:`RabbitSafetyFilter.uncertified_reason`) and
+    ``intervention_rate`` (the fraction of this episode's steps so far in which the
+    filter intervened). The full result of the last step is :attr:`last_result`.
     The observation layout (payload observed or not) is read from
     ``env.unwrapped.layout``; the stones the backup plans on are the episode's
     (``env.unwrapped.stones``: the task, not the hidden payload).
+
+    The environment's settings (``env.unwrapped.config``) are checked against the
+    certificate at construction (:meth:`RabbitSafetyFilter.certificate_gaps`): one it
+    does not cover is refused, or run uncertified with ``on_mismatch="uncertified"``.
+    An episode is a function of its reset seed: :meth:`reset` returns the filter to a
+    new filter's state.
 
     Args:
         env: a ``RabbitStones-v1`` environment (possibly wrapped).
         config: filter settings; default :class:`FilterConfig()`.
         uncertainty: calibrated bounds (``bounds="calibrated"``, pointwise mode).
+
+    Raises:
+        ValueError: ``env`` is not a ``RabbitStones-v1`` environment.
+        CertificateMismatchError: the certificate does not cover ``env``'s settings and
+            ``config.on_mismatch="raise"``.
 
     Attributes:
         filter: the safety filter.
@@ -749,13 +838,15 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
                  uncertainty: RabbitUncertainty | None = None) -> None:
         super().__init__(env)
         layout = getattr(env.unwrapped, "layout", None)
-        if not isinstance(layout, ObservationLayout):
+        if not (isinstance(layout, ObservationLayout)
+                and isinstance(getattr(env.unwrapped, "config", None), EnvConfig)):
             raise ValueError("SafetyFilterWrapper needs a RabbitStones-v1 environment "
-                             "(env.unwrapped.layout must be an ObservationLayout)")
+                             "(env.unwrapped.layout an ObservationLayout, .config an EnvConfig)")
         if env.observation_space.shape != (layout.size,):
             raise ValueError(f"the observation space {env.observation_space.shape} does not "
                              f"match the layout's ({layout.size},)")
         self.filter = RabbitSafetyFilter(config, uncertainty, layout=layout)
+        self.filter.attach(env.unwrapped.config)
         self.last_result: FilterResult | None = None
         self.filter_time_s = 0.0
         self._obs: np.ndarray | None = None
@@ -804,6 +895,7 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
             "V": result.V,
             "verified": result.verified,
             "verify_score": result.verify_score,
+            "uncertified_reason": result.uncertified_reason,
             "intervention_rate": self._interventions / self._steps,
         }
         return obs, reward, terminated, truncated, info

@@ -7,7 +7,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import TimeLimit
 
 import stepstone_gym
-from safety_filter import SafetyFilterWrapper
+from safety_filter import CertificateMismatchError, FilterConfig, SafetyFilterWrapper
 from safety_filter.vector import FILTER_INFO, SafetyFilterVectorWrapper
 from stepstone_gym.envs import RabbitStonesEnv, RabbitStonesVectorEnv
 
@@ -70,3 +70,14 @@ def test_refuses_other_envs_and_bad_actions():
     actions[1, 2] = np.nan
     with pytest.raises(ValueError, match="finite"):
         vec.step(actions)
+
+
+def test_refuses_an_env_its_certificate_does_not_cover_or_runs_it_uncertified():
+    with pytest.raises(CertificateMismatchError, match="friction"):
+        SafetyFilterVectorWrapper(RabbitStonesVectorEnv(2, friction=0.6, **KWARGS))
+    vec = SafetyFilterVectorWrapper(RabbitStonesVectorEnv(2, friction=0.6, **KWARGS),
+                                    FilterConfig(on_mismatch="uncertified"))
+    vec.reset(seed=0)
+    info = vec.step(np.zeros((2, 4)))[-1]["filter"]
+    assert not info["certified"].any()
+    assert all("friction 0.6" in reason for reason in info["uncertified_reason"])

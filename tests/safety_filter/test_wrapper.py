@@ -14,7 +14,7 @@ from safety_filter import (
     RabbitSafetyFilter,
     SafetyFilterWrapper,
 )
-from safety_filter.exceptions import SolverError
+from safety_filter.exceptions import CertificateMismatchError, SolverError
 from safety_filter.rabbit import ConstraintSettings, io_map
 from safety_filter.robust_qp import FilterStatus
 from safety_filter.wrapper import ROW_NAMES
@@ -23,7 +23,7 @@ from stepstone_gym.stones import static_stones
 
 INFO_KEYS = {"action", "intervened", "delta_u_norm", "status", "certified", "slacks",
              "active", "margins", "solve_time_s", "fallback_used", "reference_gait", "V",
-             "verified", "verify_score",
+             "verified", "verify_score", "uncertified_reason",
              "intervention_rate"}
 
 
@@ -61,7 +61,8 @@ def test_config_defaults_follow_the_constraint_settings():
     assert (cfg.gamma1, cfg.gamma, cfg.R1, cfg.R2, cfg.k_f) == (s.gamma1, s.gamma, s.R1, s.R2,
                                                                  s.k_f)
     assert cfg.weights == (1.0, 1.0, 1.0, 1.0) and cfg.u_max == 150.0
-    assert (cfg.mode, cfg.bounds, cfg.payload_range) == ("invariant", "certified", (0.0, 15.0))
+    assert (cfg.mode, cfg.bounds, cfg.declared_payload_kg) == ("invariant", "certified",
+                                                               (0.0, 15.0))
     assert (cfg.stability, cfg.robust, cfg.footstep, cfg.contact, cfg.torque) == (
         "off", True, True, True, True)
     assert (cfg.infeasible_policy, cfg.fallback) == ("relax", "backup")
@@ -75,8 +76,8 @@ def test_config_defaults_follow_the_constraint_settings():
     {"infeasible_policy": "ignore"}, {"u_max": 200.0}, {"u_max": -1.0}, {"gamma": 0.0},
     {"delta_N_ratio": 1.5}, {"robust": 1}, {"clf_penalty": math.inf}, {"mode": "strict"},
     {"bounds": "guessed"}, {"tube_level": 0.0}, {"tube_torque": -1.0},
-    {"payload_range": (5.0, 1.0)}, {"payload_range": (-1.0, 1.0)}, {"stability": "soft"},
-    {"footstep": False},
+    {"declared_payload_kg": (5.0, 1.0)}, {"declared_payload_kg": (-1.0, 1.0)},
+    {"stability": "soft"}, {"footstep": False}, {"on_mismatch": "ignore"},
 ])
 def test_config_validation(kwargs):
     with pytest.raises(ValueError):
@@ -84,9 +85,9 @@ def test_config_validation(kwargs):
 
 
 def test_delta_N_uses_the_heaviest_declared_robot(default_filter):
-    assert default_filter.config.payload_range == (0.0, 15.0)
+    assert default_filter.config.declared_payload_kg == (0.0, 15.0)
     assert default_filter.delta_N == pytest.approx(0.1 * (RabbitModel().mass + 15.0) * GRAVITY)
-    heavier = RabbitSafetyFilter(FilterConfig(payload_range=(0.0, 25.0)))
+    heavier = RabbitSafetyFilter(FilterConfig(declared_payload_kg=(0.0, 25.0)))
     assert heavier.delta_N == pytest.approx(0.1 * (RabbitModel().mass + 25.0) * GRAVITY)
 
 
@@ -160,6 +161,9 @@ class _BrokenBackend:
 
     def solve(self, *args, **kwargs):
         raise SolverError("broken on purpose")
+
+    def cold_start(self):
+        pass
 
 
 @pytest.mark.parametrize("fallback", ["hzd", "passthrough", "raise"])
@@ -297,6 +301,108 @@ def test_wrapper_reads_the_observe_payload_layout():
 def test_wrapper_refuses_other_environments():
     with pytest.raises(ValueError, match="RabbitStones"):
         SafetyFilterWrapper(gymnasium.make("Pendulum-v1"))
+
+
+# --- an episode is a function of its seed -----------------------------------------------
+
+
+def _trace(env, seed, ticks):
+    """Every observation and safe action of an episode under seeded random torques."""
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    trace = [obs]
+    for _ in range(ticks):
+        obs, _, terminated, truncated, info = env.step(rng.uniform(-1.0, 1.0, 4))
+        trace += [info["filter"]["action"], obs]
+        if terminated or truncated:
+            break
+    return np.concatenate(trace)
+
+
+@pytest.mark.parametrize(("config", "ticks"), [
+    (FilterConfig(), 400), (FilterConfig(authority="predictive"), 150),
+    (FilterConfig(mode="pointwise"), 400),
+], ids=["tube", "predictive", "pointwise"])
+def test_an_episode_after_others_is_a_fresh_filters_to_the_bit(config, ticks):
+    """reset() leaves nothing of the earlier episodes (warm starts, plans, blocks).
+
+    Before reset() started the filter's QP cold, the first safe action already differed.
+    """
+    used = SafetyFilterWrapper(make_env(scenario="paper"), config)
+    for seed in (1, 2):
+        _trace(used, seed, ticks)
+    after = _trace(used, 3, ticks)
+    fresh = _trace(SafetyFilterWrapper(make_env(scenario="paper"), config), 3, ticks)
+    assert after.size == fresh.size
+    np.testing.assert_array_equal(after, fresh)
+
+
+# --- the certificate and the environment's settings -------------------------------------
+
+
+@pytest.mark.parametrize(("env_kwargs", "gap"), [
+    ({"payload_range": (16.0, 20.0)}, "payload_range"),
+    ({"payload_range": (0.0, 15.5)}, "payload_range"),
+    ({"payload_offset_range": (-0.02, 0.02)}, "payload_offset_range"),
+    ({"friction": 0.6}, "friction 0.6"),
+    ({"control_dt": 2e-3}, "control_dt"),
+    ({"physics": "mujoco", "payload_range": (0.0, 20.0)}, "payload_range"),
+    ({"physics": "mujoco", "friction": 0.7}, "friction 0.7"),
+])
+def test_the_wrapper_refuses_an_env_its_certificate_does_not_cover(env_kwargs, gap):
+    with pytest.raises(CertificateMismatchError, match=gap) as err:
+        SafetyFilterWrapper(gymnasium.make(stepstone_gym.ENV_ID, **{"physics": "hybrid",
+                                                                    **env_kwargs}))
+    assert isinstance(err.value, ValueError) and "\n" not in str(err.value)
+
+
+def test_an_env_inside_the_certificate_is_certified():
+    """Narrower payloads, more friction, MuJoCo or a matching declared set are covered."""
+    for env, config in [
+        (make_env(payload_range=(2.0, 3.0), friction=1.0), FilterConfig()),
+        (gymnasium.make(stepstone_gym.ENV_ID, physics="mujoco"), FilterConfig()),
+        (make_env(payload_range=(16.0, 20.0)), FilterConfig(declared_payload_kg=(0.0, 20.0))),
+    ]:
+        wrapped = SafetyFilterWrapper(env, config)
+        assert wrapped.filter.uncertified_reason is None
+        assert wrapped.filter.certificate_gaps(env.unwrapped.config) == ()
+        wrapped.reset(seed=0)
+        info = wrapped.step(np.zeros(4))[-1]["filter"]
+        assert info["certified"] and info["uncertified_reason"] is None
+
+
+def test_an_uncovered_env_runs_uncertified_when_told_and_is_filtered_the_same():
+    """on_mismatch="uncertified": the same safe actions, none certified, the reason given."""
+    env = make_env(scenario="paper", friction=0.6, payload_range=(16.0, 20.0))
+    wrapped = SafetyFilterWrapper(env, FilterConfig(on_mismatch="uncertified"))
+    bare = RabbitSafetyFilter(layout=env.unwrapped.layout)  # no env checked: trusts it
+    obs, _ = wrapped.reset(seed=4)
+    bare.reset(env.unwrapped.stones)
+    rng = np.random.default_rng(4)
+    bare_certified = 0
+    for _ in range(300):
+        action = rng.uniform(-1.0, 1.0, 4)
+        expected = bare.filter(obs, action)
+        obs, _, terminated, truncated, info = wrapped.step(action)
+        f = info["filter"]
+        np.testing.assert_array_equal(f["action"], expected.action)
+        assert not f["certified"]
+        assert "friction 0.6" in f["uncertified_reason"]
+        assert "payload_range (16.0, 20.0)" in f["uncertified_reason"]
+        bare_certified += expected.certified
+        if terminated or truncated:
+            break
+    assert bare_certified > 0  # the flag, not the filter, is what changed
+
+
+def test_filters_without_a_certificate_say_why_and_refuse_nothing():
+    env = make_env(friction=0.6)
+    for config, reason in [(FilterConfig(mode="pointwise", robust=False), "robust=False"),
+                           (FilterConfig(mode="pointwise", bounds="calibrated"), "calibrated")]:
+        wrapped = SafetyFilterWrapper(env, config)
+        wrapped.reset(seed=0)
+        info = wrapped.step(np.zeros(4))[-1]["filter"]
+        assert not info["certified"] and reason in info["uncertified_reason"]
 
 
 # --- property: what the filter guarantees on the true robot -----------------------------
