@@ -108,20 +108,31 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def bounds_table(report: dict, markdown: bool = False) -> str:
+    """A check-bounds report as a table per row and per state source, and its summary.
+
+    Args:
+        report: :func:`safety_filter.certify.check_bounds`'s report (or its JSON).
+        markdown: a markdown table instead of fixed-width text.
+    """
+    rows = [{"row": name, **figures} for name, figures in report["by_row"].items()]
+    rows += [{"row": f"[{name}]", **figures} for name, figures in report["by_source"].items()]
+    table = format_table(rows, [("row", "row", "s"), ("rows_checked", "checked", "d"),
+                                ("exceedances", "exceeded", "d"),
+                                ("max_exceedance", "max rel.", ".2e")], markdown=markdown)
+    return (f"{table}\n\n{report['bounds']} bounds, payloads {report['payload_range_kg']} kg: "
+            f"{report['exceedances']} of {report['rows_checked']} rows exceeded their bound "
+            f"(relative tolerance {report['tolerance']:g}); max relative excess "
+            f"{report['max_exceedance']:.3g} ({report['wall_s']:.0f} s)")
+
+
 def cmd_check_bounds(args: argparse.Namespace) -> int:
     """Falsification campaign of the robust rows' bounds; exit 1 if one is exceeded."""
     from safety_filter.certify import check_bounds
 
     report = check_bounds(samples=args.samples, seed=args.seed,
                           payload_range=args.payload_range, bounds=args.bounds)
-    rows = [{"row": name, **figures} for name, figures in report["by_row"].items()]
-    rows += [{"row": f"[{name}]", **figures} for name, figures in report["by_source"].items()]
-    print(format_table(rows, [("row", "row", "s"), ("rows_checked", "checked", "d"),
-                       ("exceedances", "exceeded", "d"), ("max_exceedance", "max rel.", ".2e")]))
-    print(f"\n{report['bounds']} bounds, payloads {report['payload_range_kg']} kg: "
-          f"{report['exceedances']} of {report['rows_checked']} rows exceeded their bound "
-          f"(relative tolerance {report['tolerance']:g}); max relative excess "
-          f"{report['max_exceedance']:.3g} ({report['wall_s']:.0f} s)")
+    print(bounds_table(report))
     write_json(args.json, report)
     return 0 if report["exceedances"] == 0 else 1
 

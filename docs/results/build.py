@@ -45,6 +45,8 @@ class Result:
         full: the results page's section body from the JSON.
         readme: the README's headline table from the JSON (None: not in the README).
         note: what the table shows, one or two sentences (the page and the README).
+        exit_codes: the command's exit codes that mean it ran (a falsification
+            campaign that finds an exceedance exits 1: that is its result).
     """
 
     name: str
@@ -54,6 +56,7 @@ class Result:
     full: Callable[[Any], str]
     readme: Callable[[Any], str] | None = None
     note: str = ""
+    exit_codes: tuple[int, ...] = (0,)
 
     def load(self) -> Any:
         """The JSON the command wrote."""
@@ -73,6 +76,12 @@ def _sweep_readme(data: list[dict]) -> str:
     keep = [i for i in range(len(table[0].split("|"))) if i not in gaits]
     return "\n".join("|".join(cell for i, cell in enumerate(line.split("|")) if i in keep)
                      for line in table)
+
+
+def _bounds(report: dict) -> str:
+    from agents.cli.gait import bounds_table
+
+    return bounds_table(report, markdown=True)
 
 
 # (key, header, unit, format): the benchmark figures of the README's headline table.
@@ -141,6 +150,27 @@ RESULTS = (
         full=_sweep,
         note="As above, the shipped gait alone (as in the paper)."),
     Result(
+        name="check_bounds",
+        title="Falsification of the certified bounds",
+        command="stepstone check-bounds --samples 20000 "
+                "--json docs/results/data/check_bounds.json",
+        path="docs/results/data/check_bounds.json",
+        full=_bounds,
+        note="Each robust row's bound against the row's true value from MuJoCo's own "
+             "dynamics (the pinned foot's KKT system solved separately), at states on "
+             "the gaits, far from them and visited by random and bang-bang torques, "
+             "payloads in the declared set; a positive relative excess would break "
+             "the claim."),
+    Result(
+        name="check_bounds_calibrated",
+        title="Falsification of the calibrated (sampled) bounds",
+        command="stepstone check-bounds --bounds calibrated --samples 2000 "
+                "--json docs/results/data/check_bounds_calibrated.json",
+        path="docs/results/data/check_bounds_calibrated.json",
+        full=_bounds, exit_codes=(0, 1),
+        note="The same campaign on the sampled boxes of `stepstone calibrate` "
+             "(`bounds=\"calibrated\"`): they hold near the gait's tube only."),
+    Result(
         name="bench",
         title="Benchmarks",
         command="make bench",
@@ -199,7 +229,9 @@ def main(argv: list[str] | None = None) -> int:
             argv_ = shlex.split(result.command)
             if argv_[0] == "stepstone":  # the interpreter's own environment's command
                 argv_[0] = str(Path(sys.executable).parent / "stepstone")
-            subprocess.run(argv_, cwd=ROOT, check=True)
+            code = subprocess.run(argv_, cwd=ROOT).returncode
+            if code not in result.exit_codes:
+                raise SystemExit(f"{result.command} failed (exit code {code})")
     wanted = {README: readme(README.read_text()), **tables()}
     stale = [p for p, text in wanted.items() if not p.exists() or p.read_text() != text]
     if args.check:
