@@ -174,13 +174,33 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Reproduce over payloads, controllers and physics: the README's tables."""
-    from agents.experiments.sweep import sweep, sweep_table
+    from agents.cli.outputs import check_outputs, drop_default_stream, interrupted
 
-    reports = sweep(args.payloads, args.controllers, args.physics,
-                    gait_library=not args.single_gait, steps=args.steps, workers=args.workers)
-    print(sweep_table(reports))
-    write_json(args.json, reports)
-    return 0
+    records = check_outputs(args, stream=True)
+    try:
+        from agents.experiments.sweep import sweep, sweep_table
+
+        reports = sweep(args.payloads, args.controllers, args.physics,
+                        gait_library=not args.single_gait, steps=args.steps,
+                        workers=args.workers, records=records, resume=args.resume)
+        print(sweep_table(reports))
+        write_json(args.json, reports)
+        drop_default_stream(args, records)
+        return 0
+    except KeyboardInterrupt as stop:
+        return interrupted("sweep", stop)
+
+
+EVALUATE_DESCRIPTION = """\
+Runs every agent with every filter mode on the same seeded episodes and prints the
+report. Every output path is checked before the first episode. With --json (or
+--records), each finished episode's record is appended to a JSON-lines stream (by
+default the --json path with .jsonl, removed once the report is written), so that no
+finished episode is lost: Ctrl-C stops the workers at once, says in one line how many
+episodes finished (exit code 130), and the same command with --resume runs only the
+episodes the stream lacks and writes the report of the whole run."""
+#: The file options of the evaluation report (evaluate, report); --plots is a folder.
+REPORT_FILES = ("json", "csv", "markdown")
 
 
 def policy_group(text: str) -> tuple[str, tuple[str, ...]]:
@@ -210,27 +230,35 @@ def add_reference_arguments(parser: argparse.ArgumentParser) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Evaluate agents on the same seeded episodes; print and write the report."""
-    from agents.experiments.evaluation import evaluate
-    from agents.factory import check_agent_spec
+    from agents.cli.outputs import check_outputs, drop_default_stream, interrupted
 
-    agents = [a.strip() for a in args.agents.split(",") if a.strip()]
-    for spec in agents:
-        check_agent_spec(spec)
-    groups = dict(args.policy_group or [])
-    result = evaluate(agents, filter_modes=args.filter, payloads=args.payload_range,
-                      episodes=args.episodes, seed=args.seed, **env_options(args),
-                      physics=args.physics, workers=args.workers, backend=args.backend,
-                      address=args.address, max_seconds=args.max_seconds,
-                      n_stones=args.n_stones, progress=not args.quiet, groups=groups,
-                      reference=(args.reference, args.reference_filter),
-                      first_episode=args.first_episode)
-    return _write_report(result, args)
+    records = check_outputs(args, files=REPORT_FILES, folders=("plots",), stream=True)
+    try:
+        from agents.experiments.evaluation import EvaluationConfig, evaluate
+
+        config = EvaluationConfig(
+            agents=tuple(a.strip() for a in args.agents.split(",") if a.strip()),
+            filter_modes=args.filter, payloads=args.payload_range, episodes=args.episodes,
+            first_episode=args.first_episode, seed=args.seed, **env_options(args),
+            physics=args.physics, n_stones=args.n_stones, max_seconds=args.max_seconds,
+            groups=dict(args.policy_group or []),
+            reference=(args.reference, args.reference_filter))
+        result = evaluate(config, workers=args.workers, backend=args.backend,
+                          address=args.address, progress=not args.quiet, records=records,
+                          resume=args.resume)
+        code = _write_report(result, args)
+        drop_default_stream(args, records)
+        return code
+    except KeyboardInterrupt as stop:
+        return interrupted("evaluate", stop)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
     """Join evaluations' JSON files into one report; print and write it."""
-    from agents.experiments.evaluation import Evaluation
+    from agents.cli.outputs import check_outputs
+    from agents.experiments.report import Evaluation
 
+    check_outputs(args, files=REPORT_FILES, folders=("plots",))
     evaluations = []
     for path in args.files:
         try:
@@ -243,7 +271,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _write_report(result, args: argparse.Namespace) -> int:
     """Print an evaluation's tables and write the files ``args`` names (evaluate, report)."""
-    from agents.experiments.evaluation import PAIRED_ALPHA
+    from agents.experiments.paired import PAIRED_ALPHA
 
     print(result.format_table(report=args.report))
     print("(stones: touchdowns per episode; success: 95 % Wilson score interval; "
@@ -303,6 +331,8 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def add_subcommands(sub: argparse._SubParsersAction) -> None:
     """Add the experiment subcommands to the ``stepstone`` parser."""
+    from agents.cli.outputs import add_stream_arguments
+
     p = sub.add_parser("walk", help="walk RABBIT with the HZD controller (nominal CLF-QP)",
                        formatter_class=Formatter)
     p.add_argument("--steps", type=integer(1), default=100, help="touchdowns to walk")
@@ -356,10 +386,36 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--steps", type=integer(1), default=10, help="stones per run")
     w.add_argument("--workers", type=integer(1), default=1, help="processes")
     w.add_argument("--json", default=None, help="write every report here")
+    add_stream_arguments(w, "run")
     w.set_defaults(func=cmd_sweep)
 
+    _add_evaluation_commands(sub)
+
+    v = sub.add_parser("render", help="render an episode to a video file",
+                       formatter_class=Formatter,
+                       description="Headless: MUJOCO_GL=egl is used when no display is "
+                                   "set.")
+    v.add_argument("--out", default="walk.mp4", help="video file (.mp4 or .gif)")
+    v.add_argument("--agent", default="hzd",
+                   help="an agent spec, as in evaluate (hzd, hzd-nominal, ppo, ...)")
+    v.add_argument("--physics", choices=PHYSICS, default="mujoco", help="physics backend")
+    v.add_argument("--payload", type=number(0.0), default=0.0, help="torso payload, kg")
+    v.add_argument("--seconds", type=number(0.0, strict=True), default=5.0,
+                   help="simulated time, s")
+    v.add_argument("--fps", type=number(0.0, 1000.0, strict=True), default=30.0,
+                   help="frames per second of the video")
+    v.add_argument("--width", type=integer(16, 4096), default=480, help="pixels")
+    v.add_argument("--height", type=integer(16, 4096), default=360, help="pixels")
+    v.add_argument("--seed", type=int, default=0, help="reset seed")
+    v.set_defaults(func=cmd_render)
+
+
+def _add_evaluation_commands(sub: argparse._SubParsersAction) -> None:
+    """Add ``evaluate`` and ``report`` (the evaluation report's commands)."""
+    from agents.cli.outputs import add_stream_arguments
+
     e = sub.add_parser("evaluate", help="compare agents on the same seeded episodes",
-                       formatter_class=Formatter)
+                       formatter_class=Formatter, description=EVALUATE_DESCRIPTION)
     e.add_argument("--agents", default="hzd,hzd-nominal",
                    help="comma-separated: hzd, hzd-nominal (one gait), hzd-library, "
                         "hzd-library-nominal (the gait library), random, bang-bang, ppo "
@@ -400,6 +456,7 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--markdown", default=None,
                    help="write the report's table (and the groups') as markdown here")
     e.add_argument("--plots", default=None, help="write the figures into this folder")
+    add_stream_arguments(e, "episode")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     add_reference_arguments(e)
     e.set_defaults(func=cmd_evaluate)
@@ -419,21 +476,3 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--plots", default=None, help="write the figures into this folder")
     add_reference_arguments(r)
     r.set_defaults(func=cmd_report)
-
-    v = sub.add_parser("render", help="render an episode to a video file",
-                       formatter_class=Formatter,
-                       description="Headless: MUJOCO_GL=egl is used when no display is "
-                                   "set.")
-    v.add_argument("--out", default="walk.mp4", help="video file (.mp4 or .gif)")
-    v.add_argument("--agent", default="hzd",
-                   help="an agent spec, as in evaluate (hzd, hzd-nominal, ppo, ...)")
-    v.add_argument("--physics", choices=PHYSICS, default="mujoco", help="physics backend")
-    v.add_argument("--payload", type=number(0.0), default=0.0, help="torso payload, kg")
-    v.add_argument("--seconds", type=number(0.0, strict=True), default=5.0,
-                   help="simulated time, s")
-    v.add_argument("--fps", type=number(0.0, 1000.0, strict=True), default=30.0,
-                   help="frames per second of the video")
-    v.add_argument("--width", type=integer(16, 4096), default=480, help="pixels")
-    v.add_argument("--height", type=integer(16, 4096), default=360, help="pixels")
-    v.add_argument("--seed", type=int, default=0, help="reset seed")
-    v.set_defaults(func=cmd_render)

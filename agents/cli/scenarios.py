@@ -29,15 +29,24 @@ FAMILIES = {
     "static": ("static", "medium"),
 }
 PAYLOAD_RANGE = (0.0, 15.0)  # kg, the declared set of the library's bounds
+#: The per-episode values of a family (:func:`survey`).
+EPISODE_FIELDS = ("centres_m", "speeds_mps", "short_share", "longest_short_run", "feasible",
+                  "tag_s")
+#: The ``stream`` of the command's records stream (:mod:`agents.experiments.records`).
+STREAM_KIND = "stepstone scenarios"
 DESCRIPTION = """\
 Per family, episodes on reset seeds S, S+1, ... (hybrid physics, payload 0-15 kg): the
 window centres and stone speeds at the env gait's nominal touchdown, the share of short
 stones (window ending before the gait's step) and their longest run, and the gait
 library's feasibility tag (a gait plan lands every stone at 0 and 15 kg) with its time.
-Prints a table; --json writes every episode's values, --plots one PNG per family."""
+Prints a table; --json writes every episode's values, --plots one PNG per family.
+Every output path is checked first; each episode is streamed to --records (default: the
+--json path with .jsonl, removed at the end) as it finishes, Ctrl-C keeps them (exit
+code 130), and the same command with --resume draws only the episodes missing."""
 
 
-def survey(label: str, episodes: int, seed: int, n_stones: int) -> dict[str, Any]:
+def survey(label: str, episodes: int, seed: int, n_stones: int,
+           stream: Any = None) -> dict[str, Any]:
     """Per-episode touchdown statistics and feasibility tags of one family.
 
     Args:
@@ -45,6 +54,9 @@ def survey(label: str, episodes: int, seed: int, n_stones: int) -> dict[str, Any
         episodes: episodes to draw (reset seeds ``seed .. seed + episodes - 1``).
         seed: the first reset seed.
         n_stones: stones per episode.
+        stream: a :class:`~agents.experiments.records.RecordStream`: its episodes
+            (key ``(label, reset seed)``) are not drawn again, each new one is appended
+            as it finishes; None: none.
 
     Returns:
         ``{"summary", "step_length_m", "step_duration_s", "episodes"}``: the env
@@ -53,26 +65,30 @@ def survey(label: str, episodes: int, seed: int, n_stones: int) -> dict[str, Any
         ``feasible``, ``tag_s``; the summary of them (see :func:`summarize`).
     """
     from agents.envs import make_env
+    from agents.experiments.records import RecordStream
     from stepstone_gym.envs.task import nominal_step_duration
     from stepstone_gym.scenarios import touchdown_summary
 
+    stream = RecordStream() if stream is None else stream
     scenario, difficulty = FAMILIES[label]
     env = make_env("hybrid", scenario=scenario, difficulty=difficulty, n_stones=n_stones,
                    payload_range=PAYLOAD_RANGE, feasibility="tag")
     base = env.unwrapped
     step_duration = nominal_step_duration(base.gait)
-    record: dict[str, list] = {"centres_m": [], "speeds_mps": [], "short_share": [],
-                               "longest_short_run": [], "feasible": [], "tag_s": []}
-    for episode in range(episodes):
-        _, info = env.reset(seed=seed + episode)
-        touch = touchdown_summary(base.stones, base.gait_step_length, step_duration)
-        record["centres_m"].append(touch.centres.tolist())
-        record["speeds_mps"].append(touch.speeds.tolist())
-        record["short_share"].append(touch.short_share)
-        record["longest_short_run"].append(touch.longest_short_run)
-        record["feasible"].append(info["feasible"])
-        record["tag_s"].append(info["feasibility_seconds"])
-    env.close()
+    keys = [(label, seed + episode) for episode in range(episodes)]
+    try:
+        for key in (k for k in keys if k not in stream.done):
+            _, info = env.reset(seed=key[1])
+            touch = touchdown_summary(base.stones, base.gait_step_length, step_duration)
+            stream.append(key, {"centres_m": touch.centres.tolist(),
+                                "speeds_mps": touch.speeds.tolist(),
+                                "short_share": touch.short_share,
+                                "longest_short_run": touch.longest_short_run,
+                                "feasible": info["feasible"],
+                                "tag_s": info["feasibility_seconds"]})
+    finally:
+        env.close()
+    record = {name: [stream.done[k][name] for k in keys] for name in EPISODE_FIELDS}
     return {"summary": summarize(record), "step_length_m": base.gait_step_length,
             "step_duration_s": step_duration, "episodes": record}
 
@@ -113,8 +129,30 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
     """Survey the families; print the table, write JSON and figures."""
-    results = {label: survey(label, args.episodes, args.seed, args.n_stones)
-               for label in args.families}
+    from agents.cli.outputs import check_outputs, drop_default_stream, interrupted
+
+    records = check_outputs(args, folders=("plots",), stream=True)
+    try:
+        from agents.experiments.records import Interrupted, RecordStream
+
+        settings = {"families": list(args.families), "episodes": args.episodes,
+                    "seed": args.seed, "n_stones": args.n_stones}
+        with RecordStream.open(records, STREAM_KIND, settings, args.resume) as stream:
+            try:
+                results = {label: survey(label, args.episodes, args.seed, args.n_stones,
+                                         stream) for label in args.families}
+            except KeyboardInterrupt:
+                raise Interrupted(len(stream.done), args.episodes * len(args.families),
+                                  stream.path, "episode") from None
+        _write_survey(results, args)
+        drop_default_stream(args, records)
+        return 0
+    except KeyboardInterrupt as stop:
+        return interrupted("scenarios", stop)
+
+
+def _write_survey(results: dict[str, dict[str, Any]], args: argparse.Namespace) -> None:
+    """Print the families' table, write the JSON and the figures ``args`` names."""
     print(format_table(results))
     print(f"({args.episodes} episodes per family from seed {args.seed}, {args.n_stones} "
           "stones; centre and speed at the env gait's nominal touchdown; short: the window "
@@ -128,11 +166,12 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
             path = plot_scenario_family(label, result["episodes"], result["step_length_m"],
                                         args.plots)
             print(f"wrote {path}")
-    return 0
 
 
 def add_subcommands(sub: argparse._SubParsersAction) -> None:
     """Register ``scenarios``."""
+    from agents.cli.outputs import add_stream_arguments
+
     s = sub.add_parser("scenarios", help="distributions of the scenario families, with figures",
                        formatter_class=Formatter, description=DESCRIPTION)
     s.add_argument("--families", type=choice_list(tuple(FAMILIES)), default=tuple(FAMILIES),
@@ -142,4 +181,5 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--n-stones", type=integer(1, 10), default=10, help="stones per episode")
     s.add_argument("--plots", default=None, help="write one PNG per family into this folder")
     s.add_argument("--json", default=None, help="write the per-episode values here")
+    add_stream_arguments(s, "episode")
     s.set_defaults(func=cmd_scenarios)

@@ -1,16 +1,23 @@
 """``stepstone sweep``: the paper's experiment over payloads, controllers and physics.
 
 Runs :func:`agents.experiments.reproduce.reproduce` on the paper's stones for every
-combination and formats the reports as the README's markdown tables.
+combination and formats the reports as the README's markdown tables. Each finished
+run's report can be streamed to disk and a stopped sweep resumed
+(:func:`~agents.experiments.parallel.run_streamed`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
-from agents.experiments.parallel import parallel_map
+from agents.experiments.parallel import run_streamed
+from agents.experiments.records import RecordStream
 from agents.experiments.reproduce import ReproduceSettings, reproduce, summary_cell
 from agents.experiments.tables import format_table
+
+#: The ``stream`` of a sweep's records stream (:mod:`agents.experiments.records`).
+STREAM_KIND = "stepstone sweep"
 
 
 def _sweep_one(job: tuple[ReproduceSettings, str]) -> dict:
@@ -21,7 +28,7 @@ def _sweep_one(job: tuple[ReproduceSettings, str]) -> dict:
 def sweep(
     payloads: Sequence[float], controllers: Sequence[str] = ("robust", "nominal"),
     physics: Sequence[str] = ("hybrid",), gait_library: bool = True, steps: int = 10,
-    workers: int = 1,
+    workers: int = 1, records: str | Path | None = None, resume: bool = False,
 ) -> list[dict]:
     """``reproduce`` on the paper's stones for every (physics, controller, payload).
 
@@ -32,17 +39,27 @@ def sweep(
         gait_library: switch gaits (else the shipped gait alone).
         steps: stones per run.
         workers: processes (runs are independent and deterministic).
+        records: stream each finished run's report to this JSON-lines file
+            (:mod:`agents.experiments.records`); None: no stream.
+        resume: continue the stream ``records`` (same settings): run only the
+            (physics, controller, payload) runs it lacks.
 
     Returns:
         The reports, in the order physics, controller, payload.
+
+    Raises:
+        agents.experiments.records.Interrupted: on Ctrl-C; the finished runs are in
+            the stream.
     """
-    jobs = [(ReproduceSettings(controller=c, payload_kg=float(p), steps=steps,
-                               gait_library=gait_library), ph)
-            for ph in physics for c in controllers for p in payloads]
-    order = {(s.controller, s.payload_kg, ph): k for k, (s, ph) in enumerate(jobs)}
-    reports = list(parallel_map(_sweep_one, jobs, workers))
-    return sorted(reports, key=lambda r: order[(r["controller"], r["payload_kg"],
-                                               r["physics"])])
+    jobs = {(ph, c, float(p)): (ReproduceSettings(controller=c, payload_kg=float(p),
+                                                  steps=steps, gait_library=gait_library), ph)
+            for ph in physics for c in controllers for p in payloads}
+    settings = {"payloads": [float(p) for p in payloads], "controllers": list(controllers),
+                "physics": list(physics), "gait_library": gait_library, "steps": steps}
+    stream = RecordStream.open(records, STREAM_KIND, settings,
+                                                            resume)
+    with stream:
+        return list(run_streamed(_sweep_one, jobs, stream, workers, unit="run").values())
 
 
 def sweep_table(reports: Sequence[dict]) -> str:

@@ -8,22 +8,23 @@ import pytest
 
 from agents.cli import build_parser, main
 from agents.experiments.evaluation import (
-    ALL_BANDS,
-    LANDING_COLUMNS,
-    METRICS,
     EpisodeTask,
-    Evaluation,
+    EvaluationConfig,
     episode_seeds,
     evaluate,
     filter_config,
     filter_label,
+)
+from agents.experiments.paired import summarize_paired
+from agents.experiments.report import LANDING_COLUMNS, Evaluation, short_name
+from agents.experiments.stats import iqm, mcnemar_exact, t_interval, wilson_interval
+from agents.experiments.summary import (
+    ALL_BANDS,
+    METRICS,
     payload_band,
-    short_name,
     summarize,
     summarize_groups,
-    summarize_paired,
 )
-from agents.experiments.stats import iqm, mcnemar_exact, t_interval, wilson_interval
 from agents.factory import learned_spec, make_agent
 from agents.gait_library import GaitLibraryAgent
 from agents.hzd import HZDAgent
@@ -38,16 +39,18 @@ ROW_KEYS = ("episodes", "successes", "success_rate", "success_ci95", "terminatio
 
 @pytest.fixture(scope="module")
 def result():
-    return evaluate(["hzd", "hzd-nominal"], filter_modes=("on", "off"), episodes=2,
-                    max_seconds=0.3, workers=2, seed=7, progress=False)
+    return evaluate(EvaluationConfig(["hzd", "hzd-nominal"], filter_modes=("on", "off"),
+                                     episodes=2, max_seconds=0.3, seed=7),
+                    workers=2, progress=False)
 
 
 @pytest.fixture(scope="module")
 def short_run(library_policy):
     """Library, one gait and the residual on the library, 3 short hybrid episodes."""
-    return evaluate(["hzd-library", "hzd", f"ppo-residual-library:{library_policy}"],
-                    filter_modes=("off",),
-                    episodes=3, n_stones=2, max_seconds=2.0, seed=3, progress=False)
+    return evaluate(EvaluationConfig(
+        ["hzd-library", "hzd", f"ppo-residual-library:{library_policy}"],
+        filter_modes=("off",), episodes=3, n_stones=2, max_seconds=2.0, seed=3),
+        progress=False)
 
 
 def _by_episode(records):
@@ -82,8 +85,9 @@ def test_every_configuration_meets_the_same_episodes(result):
 
 
 def test_a_later_first_episode_runs_the_later_episodes_of_the_same_seed(result):
-    later = evaluate(["hzd"], filter_modes=("off",), episodes=1, first_episode=1,
-                     max_seconds=0.3, seed=7, progress=False)
+    later = evaluate(EvaluationConfig(["hzd"], filter_modes=("off",), episodes=1,
+                                      first_episode=1, max_seconds=0.3, seed=7),
+                     progress=False)
     (record,) = later.records
     (same,) = [r for r in result.records if (r["agent"], r["filter"], r["episode"]) == (
         "hzd", "off", 1)]
@@ -92,7 +96,7 @@ def test_a_later_first_episode_runs_the_later_episodes_of_the_same_seed(result):
         k: v for k, v in same.items() if k != "wall_s"}
     assert episode_seeds(7, 3, first=2) == episode_seeds(7, 5)[2:]
     with pytest.raises(ValueError, match="first_episode"):
-        evaluate(["hzd"], episodes=1, first_episode=-1, progress=False)
+        EvaluationConfig(["hzd"], episodes=1, first_episode=-1)
 
 
 def test_records_hold_the_metrics(result):
@@ -345,25 +349,25 @@ def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
 
 def test_rejects_unknown_agents_modes_and_groups():
     with pytest.raises(ValueError, match="unknown agent"):
-        evaluate(["mpc"], episodes=1)
+        EvaluationConfig(["mpc"], episodes=1)
     with pytest.raises(ValueError, match="filter modes"):
-        evaluate(["hzd"], filter_modes=("maybe",), episodes=1)
+        EvaluationConfig(["hzd"], filter_modes=("maybe",), episodes=1)
     with pytest.raises(ValueError, match="two or more learned"):
-        evaluate(["hzd"], groups={"g": ["ppo", "hzd"]}, episodes=1)
+        EvaluationConfig(["hzd"], groups={"g": ["ppo", "hzd"]}, episodes=1)
 
 
 def test_learned_agent_is_evaluated_like_the_hzd_agents():
-    res = evaluate(["hzd", "ppo"], filter_modes=("on",), episodes=2, max_seconds=0.2,
-                   workers=2, progress=False)
+    res = evaluate(EvaluationConfig(["hzd", "ppo"], filter_modes=("on",), episodes=2,
+                                    max_seconds=0.2), workers=2, progress=False)
     episodes = _by_episode(res.records)
     assert all(len(set(same)) == 1 for same in episodes.values())
     assert {r["agent"] for r in res.records} == {"hzd", "ppo"}
 
 
 def test_ray_backend_gives_the_local_results():
-    kw = {"filter_modes": ("off",), "episodes": 2, "max_seconds": 0.2, "progress": False}
-    ray_res = evaluate(["hzd"], workers=2, backend="ray", **kw)
-    local = evaluate(["hzd"], workers=1, **kw)
+    config = EvaluationConfig(["hzd"], filter_modes=("off",), episodes=2, max_seconds=0.2)
+    ray_res = evaluate(config, workers=2, backend="ray", progress=False)
+    local = evaluate(config, workers=1, progress=False)
     drop = ("wall_s",)
     assert [{k: v for k, v in r.items() if k not in drop} for r in ray_res.records] == [
         {k: v for k, v in r.items() if k not in drop} for r in local.records]
