@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from agents.gait_library import GaitLibraryAgent, LibraryGait
 from agents.hzd import HZDAgent, HZDConfig
-from safety_filter.rabbit import RabbitUncertainty
+from safety_filter.rabbit.rows import RabbitUncertainty
 from stepstone_gym.gait import Gait
 from stepstone_gym.observation import DEFAULT_PREVIEW
 
@@ -35,7 +35,7 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
             bounds, each gait's own, so ``uncertainty`` and ``gait`` are then ignored).
         bounds: "certified" (default without ``uncertainty``) or "calibrated" (the
             shipped calibration of the shipped gait when ``uncertainty`` is None).
-        compiled: use the compiled controllers (:mod:`safety_filter.fastpath`, the same
+        compiled: use the compiled controllers (:mod:`safety_filter.rabbit.fastpath`, the same
             results) where the configuration has them.
         preview: the environment's stone preview (the observations' length; the library
             agent plans on the stones it shows).

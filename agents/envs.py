@@ -3,7 +3,7 @@
 Experiments (``walk``, ``reproduce``, ``sweep``, ``evaluate``, ``render``), the
 benchmarks and the training stack all build their ``RabbitStones-v1`` here: the
 registered environment with a time limit in simulated seconds, optionally behind the
-safety filter (:class:`safety_filter.wrapper.SafetyFilterWrapper`).
+safety filter (:class:`safety_filter.filter.wrapper.SafetyFilterWrapper`).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def make_env(
     """``RabbitStones-v1`` with a time limit, safety-filtered when ``filter_on``.
 
     The stack, inside out: the environment, ``TimeLimit``, the feasibility tag
-    (:class:`~safety_filter.feasibility.FeasibilityTag`), the safety filter.
+    (:class:`~safety_filter.rabbit.feasibility.FeasibilityTag`), the safety filter.
 
     Args:
         physics: "hybrid" or "mujoco".
@@ -50,7 +50,7 @@ def make_env(
             then defaults to 0 (an exact experiment, as the paper's).
         n_stones: stones per episode (None: unbounded; "paper" takes at most 10).
         max_seconds: episode time limit, simulated s (``TimeLimit`` truncation).
-        filter_on: wrap in :class:`~safety_filter.wrapper.SafetyFilterWrapper`.
+        filter_on: wrap in :class:`~safety_filter.filter.wrapper.SafetyFilterWrapper`.
         filter_config: the filter's ``FilterConfig`` (None: its defaults).
         feasibility: None (no tag), "tag" (``info["feasible"]``) or "reject" (the tag,
             and infeasible draws are redrawn).
@@ -73,11 +73,11 @@ def make_env(
                          max_episode_steps=max(1, int(round(max_seconds / control_dt))),
                          **env_kwargs)
     if feasibility is not None:
-        from safety_filter.feasibility import FeasibilityTag
+        from safety_filter.rabbit.feasibility import FeasibilityTag
 
         env = FeasibilityTag(env, reject_infeasible=feasibility == "reject")
     if filter_on:
-        from safety_filter.wrapper import SafetyFilterWrapper
+        from safety_filter.filter.wrapper import SafetyFilterWrapper
 
         env = SafetyFilterWrapper(env, config=filter_config)
     return env

@@ -1,6 +1,6 @@
 """The HZD controller over the gait library as an agent on observations.
 
-:class:`GaitLibraryAgent` wraps :class:`~safety_filter.library.GaitLibrary` (the
+:class:`GaitLibraryAgent` wraps :class:`~safety_filter.rabbit.library.GaitLibrary` (the
 paper's remedy for its first failure mode: switching among periodic gaits at step
 starts, by closed-loop rollouts) in stable-baselines3's ``predict`` interface.
 """
@@ -13,10 +13,10 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from safety_filter.controller import HZDConfig, HZDController, HZDOutput
-from safety_filter.fastpath import CompiledOutput
-from safety_filter.library import GaitLibrary, LibraryGait, RolloutPlanner, shipped_library
-from safety_filter.wrapper import SafetyFilterWrapper
+from safety_filter.filter.wrapper import SafetyFilterWrapper
+from safety_filter.rabbit.controller import HZDConfig, HZDController, HZDOutput
+from safety_filter.rabbit.fastpath import CompiledOutput
+from safety_filter.rabbit.library import GaitLibrary, LibraryGait, RolloutPlanner, shipped_library
 from stepstone_gym import robot
 from stepstone_gym.observation import DEFAULT_PREVIEW, DecodedObservation, ObservationLayout
 from stepstone_gym.stones import StoneSequence
@@ -50,7 +50,7 @@ class GaitLibraryAgent:
         config: controller settings shared by all gaits; default the paper's robust QP.
         observe_payload: whether observations carry the payload (the agent ignores it).
         planner: rollout settings.
-        compiled: use the compiled controllers and rollouts (:mod:`safety_filter.fastpath`,
+        compiled: use the compiled controllers and rollouts (:mod:`safety_filter.rabbit.fastpath`,
             the same results) where the configuration has them.
         preview: the environment's ``preview``, at least 1 and at least
             ``planner.horizon - 1`` (the planner's look-ahead beyond the target stone).
@@ -157,9 +157,9 @@ class GaitLibraryAgent:
 def share_plans(agent: Any, env: gymnasium.Env) -> bool:
     """Let an agent's gait library and the environment's safety filter share their plans.
 
-    The filter's backup (:class:`~safety_filter.library.GaitLibrary`) plans every step
+    The filter's backup (:class:`~safety_filter.rabbit.library.GaitLibrary`) plans every step
     from the same observed state as a library agent, or a residual policy's library
-    base, would: with one :class:`~safety_filter.library.PlanMemo` the second planning
+    base, would: with one :class:`~safety_filter.rabbit.library.PlanMemo` the second planning
     of a step is a lookup (:meth:`GaitLibrary.share_plans`). Call it after the agent's
     (or base's) construction for the episode.
 

@@ -1,6 +1,6 @@
 """The HZD controller as an agent on observations: the paper's baseline.
 
-:class:`HZDAgent` wraps :class:`~safety_filter.controller.HZDController` (input-output
+:class:`HZDAgent` wraps :class:`~safety_filter.rabbit.controller.HZDController` (input-output
 linearization on a periodic gait + the robust time-varying CBF-CLF-QP of the paper) in
 stable-baselines3's ``predict`` interface, reading the state from the observation.
 """
@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from safety_filter.controller import CONTROLLERS, HZDConfig, HZDController, HZDOutput
-from safety_filter.fastpath import CompiledOutput, make_controller
-from safety_filter.rabbit import RabbitUncertainty
+from safety_filter.rabbit.controller import CONTROLLERS, HZDConfig, HZDController, HZDOutput
+from safety_filter.rabbit.fastpath import CompiledOutput, make_controller
+from safety_filter.rabbit.rows import RabbitUncertainty
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait
 
@@ -34,7 +34,7 @@ class HZDAgent:
         controller: an existing controller to wrap instead (then config, uncertainty,
             gait and compiled are ignored).
         gait: the controller's gait; default the shipped one.
-        compiled: use the compiled controller (:mod:`safety_filter.fastpath`, the same
+        compiled: use the compiled controller (:mod:`safety_filter.rabbit.fastpath`, the same
             results) where the configuration has one.
         preview: the environment's stone preview (the observation's length); default
             the environment's (2). The agent reads the current window only.

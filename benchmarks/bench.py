@@ -27,9 +27,9 @@ from benchmarks.speed import (
     measure_walker2d_speed,
 )
 from benchmarks.train import measure_train_speed
-from safety_filter.qp import available_backends
-from safety_filter.rabbit import io_map
-from safety_filter.wrapper import FilterConfig
+from safety_filter.core.qp import available_backends
+from safety_filter.filter.wrapper import FilterConfig
+from safety_filter.rabbit.rows import io_map
 from stepstone_gym import robot
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel
@@ -136,7 +136,7 @@ def bench_robust_tick(backend: str | None, n_steps: int, compiled: bool = True) 
     Measured on the states of a reproduction walk (:func:`_reproduce_ticks`), each with
     the controller of the gait that ran it; the library's step-start rollouts are not
     ticks (they count in the realtime factor). ``compiled``: the compiled controller
-    (:mod:`safety_filter.fastpath`) where the backend has one, else the Python path.
+    (:mod:`safety_filter.rabbit.fastpath`) where the backend has one, else the Python path.
     """
     _, _, ticks = _reproduce_ticks(backend, n_steps, compiled)
     return _time_each(lambda ctrl, *state: ctrl.control(*state), ticks)

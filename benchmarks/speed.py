@@ -19,8 +19,8 @@ import gymnasium
 import numpy as np
 
 import stepstone_gym
-from safety_filter.vector import SafetyFilterVectorWrapper
-from safety_filter.wrapper import FilterConfig, SafetyFilterWrapper
+from safety_filter.filter.vector import SafetyFilterVectorWrapper
+from safety_filter.filter.wrapper import FilterConfig, SafetyFilterWrapper
 
 _ACTION_BATCH = 4096  # random actions drawn at once, so that sampling costs ~nothing
 
@@ -103,7 +103,7 @@ def measure_vector_env_speed(num_envs: int, seconds: float = 2.0, seed: int = 0,
         seed: seeds the robots (seed, seed + 1, ...) and the action sampler.
         autoreset_mode: a Gymnasium ``AutoresetMode`` value.
         filtered: every robot's actions through its safety filter
-            (:class:`~safety_filter.vector.SafetyFilterVectorWrapper`, defaults).
+            (:class:`~safety_filter.filter.vector.SafetyFilterVectorWrapper`, defaults).
         **kwargs: further environment arguments.
 
     Returns:

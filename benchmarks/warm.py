@@ -24,7 +24,7 @@ def main() -> None:
     import stepstone_gym
     from agents import HZDAgent
     from safety_filter import SafetyFilterWrapper
-    from safety_filter.certify import check_bounds
+    from safety_filter.rabbit.certify import check_bounds
 
     _stage("imports", start)
     for physics in ("hybrid", "mujoco"):

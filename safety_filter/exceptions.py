@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from safety_filter.robust_qp import QPResult
+    from safety_filter.core.robust_qp import QPResult
 
 
 class SafetyFilterError(Exception):
@@ -24,9 +24,9 @@ class InvalidInputError(SafetyFilterError, ValueError):
 class CertificateMismatchError(SafetyFilterError, ValueError):
     """The filter's certificate does not cover the environment's settings.
 
-    Raised by :class:`~safety_filter.wrapper.SafetyFilterWrapper` (payloads outside the
+    Raised by :class:`~safety_filter.filter.wrapper.SafetyFilterWrapper` (payloads outside the
     declared set, lower friction than the rows assume, another control period); see
-    :meth:`~safety_filter.wrapper.RabbitSafetyFilter.certificate_gaps`.
+    :meth:`~safety_filter.filter.wrapper.RabbitSafetyFilter.certificate_gaps`.
     """
 
 

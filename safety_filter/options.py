@@ -11,17 +11,17 @@ from importlib.util import find_spec
 
 #: The paper's two controllers: with the uncertainty bounds' worst case, or without.
 CONTROLLERS = ("robust", "nominal")
-#: How a robust QP bounds the model error (:mod:`safety_filter.rabbit`): "certified"
+#: How a robust QP bounds the model error (:mod:`safety_filter.rabbit.rows`): "certified"
 #: (exact, per state, from the declared payload set) or "calibrated" (sampled boxes).
 BOUNDS = ("certified", "calibrated")
-#: The filter's policy authority (:class:`~safety_filter.wrapper.FilterConfig`).
+#: The filter's policy authority (:class:`~safety_filter.filter.wrapper.FilterConfig`).
 AUTHORITIES = ("tube", "predictive")
 #: Predictive authority's acceptance rules of a verified block.
 ACCEPT_RULES = ("ratchet", "lands")
-#: The QP backends of :data:`safety_filter.qp.BACKENDS`, in registry order, each with the
+#: The QP backends of :data:`safety_filter.core.qp.BACKENDS`, in registry order, each with the
 #: module its solver needs (quadprog is an optional dependency).
 QP_BACKENDS = {"daqp": "daqp", "osqp": "osqp", "quadprog": "quadprog", "activeset": "numba"}
-#: The compiled Goldfarb-Idnani solver of :mod:`safety_filter.dense_qp` (exact, verified
+#: The compiled Goldfarb-Idnani solver of :mod:`safety_filter.core.dense_qp` (exact, verified
 #: against DAQP on random and recorded QPs, about 2.5x faster per call). DAQP's warm start
 #: returned points up to 6e-6 infeasible on the controller's QPs, which sent ticks to the
 #: relaxed QP needlessly.
@@ -32,7 +32,7 @@ def installed_backends() -> tuple[str, ...]:
     """Names of the shipped backends whose solver library is installed (none imported).
 
     Returns:
-        Backend names, in registry order (:func:`safety_filter.qp.available_backends`
+        Backend names, in registry order (:func:`safety_filter.core.qp.available_backends`
         adds the backends registered at run time).
     """
     return tuple(name for name, module in QP_BACKENDS.items() if find_spec(module) is not None)

@@ -9,7 +9,7 @@ window ``[l_min, l_max]``, the two-circle construction keeps the foot inside cir
     h2 = sqrt((R2 + h_f)^2 + (l_f - l_min/2)^2) - sqrt(R2^2 + (l_min/2)^2) >= 0
 
 so that a touchdown (``h_f = 0``) lands in the window. The environment reports these
-values; :mod:`safety_filter.barriers` enforces them as exponential CBFs.
+values; :mod:`safety_filter.core.barriers` enforces them as exponential CBFs.
 """
 
 from __future__ import annotations

@@ -140,7 +140,7 @@ class Gait:
             y (4,) rad, y_dot (4,) rad/s, J_y (4, 7) with y_dot = J_y qd, the second
             derivative of h_d along theta times theta_dot^2 (4,), and theta (rad).
         """
-        return _outputs(*self._C, self.theta_plus, self.dtheta, *self._stance_maps[stance],
+        return outputs_kernel(*self._C, self.theta_plus, self.dtheta, *self._stance_maps[stance],
                         np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
 
     def io_linearization(
@@ -156,7 +156,7 @@ class Gait:
         Returns:
             y (4,), y_dot (4,), Lf2_y (4,) in rad/s^2, LgLf_y (4, 4) in rad/s^2 per N m.
         """
-        return _io_linearization(*self._C, self.theta_plus, self.dtheta,
+        return io_linearization_kernel(*self._C, self.theta_plus, self.dtheta,
                                  *self._stance_maps[sd.stance], np.asarray(q, dtype=float),
                                  np.asarray(qd, dtype=float), sd.a, sd.b)
 
@@ -252,7 +252,8 @@ def _desired(C0, C1, C2, theta_plus, dtheta, theta):
 
 
 @njit(cache=True)
-def _outputs(C0, C1, C2, theta_plus, dtheta, idx, c, H0, q, qd):
+def outputs_kernel(C0, C1, C2, theta_plus, dtheta, idx, c, H0, q, qd):
+    """Kernel of :meth:`Gait.outputs` (the arrays of one stance map): y, y_dot, J_y, curv, theta."""
     theta = 0.0
     theta_dot = 0.0
     for k in range(q.shape[0]):
@@ -271,8 +272,9 @@ def _outputs(C0, C1, C2, theta_plus, dtheta, idx, c, H0, q, qd):
 
 
 @njit(cache=True)
-def _io_linearization(C0, C1, C2, theta_plus, dtheta, idx, c, H0, q, qd, a, b):
-    y, y_dot, J_y, curv, _ = _outputs(C0, C1, C2, theta_plus, dtheta, idx, c, H0, q, qd)
+def io_linearization_kernel(C0, C1, C2, theta_plus, dtheta, idx, c, H0, q, qd, a, b):
+    """Kernel of :meth:`Gait.io_linearization` for ``qdd = a + b u``."""
+    y, y_dot, J_y, curv, _ = outputs_kernel(C0, C1, C2, theta_plus, dtheta, idx, c, H0, q, qd)
     n, nq = J_y.shape
     m = b.shape[1]
     Lf2, LgLf = -curv, np.zeros((n, m))

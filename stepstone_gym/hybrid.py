@@ -19,7 +19,7 @@ The tick itself is one compiled function, :func:`tick`: :class:`HybridSimulator`
 calls it for one robot; the batched environment (:mod:`stepstone_gym.envs.vector`)
 calls it from numba for each robot of a batch, each with its own packed model
 (payload), in one call per step, and so do the compiled closed-loop rollouts of
-:mod:`safety_filter.fastpath`.
+:mod:`safety_filter.rabbit.fastpath`.
 """
 
 from __future__ import annotations
@@ -268,7 +268,7 @@ def tick(q, qd, u, stance, t, step_start, foot_x, config, ip, fp):
 
     The one compiled tick: :meth:`HybridSimulator.step`, the batched environment
     (:mod:`stepstone_gym.envs.vector`) and the closed-loop rollouts of
-    :mod:`safety_filter.fastpath` all run it. The contact force at the tick's start
+    :mod:`safety_filter.rabbit.fastpath` all run it. The contact force at the tick's start
     decides lift-off and slip before the flow is integrated (a failing tick costs one
     acceleration, not the RK4 step; the flow starts from that same acceleration, so the
     bits do not depend on it).

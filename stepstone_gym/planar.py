@@ -317,7 +317,7 @@ def _chol_solve(L, B):
 
 
 @njit(cache=True)
-def _mm(A, B):
+def mat_mat(A, B):
     """A @ B for small matrices (numba's @ calls BLAS, slower at this size)."""
     n, k = A.shape
     m = B.shape[1]
@@ -332,7 +332,7 @@ def _mm(A, B):
 
 
 @njit(cache=True)
-def _mv(A, x):
+def mat_vec(A, x):
     """A @ x for a small matrix and vector."""
     n, k = A.shape
     out = np.zeros(n)
@@ -445,13 +445,13 @@ def _pinned(M, bias, G, J_st, jd_st, J_rel, jd_rel):
     rhs[:, -1] = bias
     X = _chol_solve(_cholesky(M), rhs)
     MiJt, MiG, Mib = X[:, :2], X[:, 2:2 + k], X[:, -1]
-    Lam = _inv2(_mm(J_st, MiJt))
-    c = _mv(Lam, _mv(J_st, Mib) - jd_st)
-    d = -_mm(Lam, _mm(J_st, MiG))
-    a = _mv(MiJt, c) - Mib
-    b = MiG + _mm(MiJt, d)
-    e = _mv(J_rel, a) + jd_rel
-    E = _mm(J_rel, b)
+    Lam = _inv2(mat_mat(J_st, MiJt))
+    c = mat_vec(Lam, mat_vec(J_st, Mib) - jd_st)
+    d = -mat_mat(Lam, mat_mat(J_st, MiG))
+    a = mat_vec(MiJt, c) - Mib
+    b = MiG + mat_mat(MiJt, d)
+    e = mat_vec(J_rel, a) + jd_rel
+    E = mat_mat(J_rel, b)
     return a, b, c, d, e, E
 
 
@@ -476,7 +476,7 @@ def stance_dynamics(q, qd, stance, swing, ip, fp):
     p_sw, J_sw, jd_sw = point(site_body[swing], site_pos[swing], o, phi, Jo, Jphi, om, ao)
     J_rel = J_sw - J_st
     a, b, c, d, e, E = _pinned(M, bias, B, J_st, jd_st, J_rel, jd_sw - jd_st)
-    return M, bias, a, b, c, d, p_sw - p_st, _mv(J_rel, qd), e, E
+    return M, bias, a, b, c, d, p_sw - p_st, mat_vec(J_rel, qd), e, E
 
 
 @njit(cache=True)
@@ -552,9 +552,9 @@ def payload_response(q, qd, stance, swing, payload, ip, fp):
     b, R_qdd = np.ascontiguousarray(bG[:, :nu]), np.ascontiguousarray(bG[:, nu:])
     d, Gamma = np.ascontiguousarray(dG[:, :nu]), np.ascontiguousarray(dG[:, nu:])
     E, R_sw = np.ascontiguousarray(EG[:, :nu]), np.ascontiguousarray(EG[:, nu:])
-    s, V = _eig_sym2(_mm(Jp, R_qdd))
-    return (M, bias, a, b, c, d, p_sw - p_st, _mv(J_rel, qd), e, E,
-            p, Jp, jdp, _mv(Jp, a) + jdp, _mm(Jp, b), s, V, R_qdd, Gamma, R_sw)
+    s, V = _eig_sym2(mat_mat(Jp, R_qdd))
+    return (M, bias, a, b, c, d, p_sw - p_st, mat_vec(J_rel, qd), e, E,
+            p, Jp, jdp, mat_vec(Jp, a) + jdp, mat_mat(Jp, b), s, V, R_qdd, Gamma, R_sw)
 
 
 @njit(cache=True)
@@ -568,11 +568,11 @@ def acceleration(q, qd, u, stance, ip, fp):
     _, J, jd = point(site_body[stance], site_pos[stance], o, phi, Jo, Jphi, om, ao)
     rhs = np.empty((q.shape[0], 3))
     rhs[:, :2] = J.T
-    rhs[:, 2] = _mv(B, u) - bias
+    rhs[:, 2] = mat_vec(B, u) - bias
     X = _chol_solve(_cholesky(M), rhs)
     MiJt, x = X[:, :2], X[:, 2]
-    lam = _mv(_inv2(_mm(J, MiJt)), -jd - _mv(J, x))
-    return x + _mv(MiJt, lam), lam
+    lam = mat_vec(_inv2(mat_mat(J, MiJt)), -jd - mat_vec(J, x))
+    return x + mat_vec(MiJt, lam), lam
 
 
 @njit(cache=True)
@@ -588,7 +588,7 @@ def sites(q, qd, ip, fp):
     for k in range(ns):
         p, J, _ = point(site_body[k], site_pos[k], o, phi, Jo, Jphi, om, ao)
         pos[k] = p
-        vel[k] = _mv(J, qd)
+        vel[k] = mat_vec(J, qd)
     return pos, vel
 
 
@@ -645,6 +645,6 @@ def impact(q, qd_minus, new, old, ip, fp):
     _, J, _ = point(site_body[new], site_pos[new], o, phi, Jo, Jphi, om, ao)
     _, J_old, _ = point(site_body[old], site_pos[old], o, phi, Jo, Jphi, om, ao)
     MiJt = _chol_solve(_cholesky(M), np.ascontiguousarray(J.T))
-    impulse = -_mv(_inv2(_mm(J, MiJt)), _mv(J, qd_minus))
-    qd_plus = qd_minus + _mv(MiJt, impulse)
-    return qd_plus, impulse, _mv(J_old, qd_plus)[1]
+    impulse = -mat_vec(_inv2(mat_mat(J, MiJt)), mat_vec(J, qd_minus))
+    qd_plus = qd_minus + mat_vec(MiJt, impulse)
+    return qd_plus, impulse, mat_vec(J_old, qd_plus)[1]

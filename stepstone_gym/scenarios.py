@@ -13,7 +13,7 @@ unbounded sequence). The families:
 
 How the difficulties are set (not tuned on any agent's success; the numbers follow from
 the library's gaits and the paper's stones). The gait library
-(:mod:`safety_filter.library`) steps 0.425 m (the shipped gait, 0.90 m/s, 0.47 s a
+(:mod:`safety_filter.rabbit.library`) steps 0.425 m (the shipped gait, 0.90 m/s, 0.47 s a
 step), 0.380 m and 0.360 m (0.75 m/s, 0.51 and 0.48 s); a stone's window is its centre
 +/- 0.025 m; the paper's stones move at about 0.35 m/s at touchdown, their sines peak at
 0.8-0.9 m/s (0.1 x 8, 0.08 x 10, 0.06 x 15), their centres at touchdown spread over

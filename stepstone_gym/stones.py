@@ -22,7 +22,7 @@ an ``np.ndarray`` of the same shape).
 Compiled evaluation: :func:`pack_profiles` writes profiles as rows of numbers
 (:attr:`StoneSequence.packed` a whole sequence's) that the compiled
 :func:`window_kernel` evaluates to the same bits as :meth:`StoneSequence.window` (the
-closed-loop rollouts of :mod:`safety_filter.fastpath`, the batched environment
+closed-loop rollouts of :mod:`safety_filter.rabbit.fastpath`, the batched environment
 :mod:`stepstone_gym.envs.vector`).
 
 JSON format (read by :meth:`StoneSequence.load`, written by :meth:`StoneSequence.save`)::

@@ -50,7 +50,7 @@ def test_imports_follow_the_arrows(package):
 def test_the_checker_sees_a_wrong_arrow(tmp_path):
     """The AST reader catches imports at module level and inside functions."""
     module = tmp_path / "m.py"
-    module.write_text("import os\nfrom safety_filter.qp import x\n\n"
+    module.write_text("import os\nfrom safety_filter.core.qp import x\n\n"
                       "def f():\n    import agents.hzd\n    from . import sibling\n")
     assert _imports(module) == {"os", "safety_filter", "agents"}
 
@@ -157,3 +157,59 @@ def test_the_cycle_finder_sees_circles(tmp_path):
     assert _import_cycles(tmp_path, ["pkg"]) == [["pkg.a", "pkg.sub.b", "pkg.c", "pkg.a"]]
     (pkg / "c.py").write_text("import os\n")
     assert _import_cycles(tmp_path, ["pkg"]) == []
+
+
+# The safety filter's rooms, and the rooms each may import (besides itself and the
+# package's shared light modules, exceptions and options): core <- rabbit <- filter.
+ROOMS = {
+    "safety_filter.core": set(),
+    "safety_filter.rabbit": {"safety_filter.core"},
+    "safety_filter.filter": {"safety_filter.core", "safety_filter.rabbit"},
+}
+SHARED = {"safety_filter", "safety_filter.exceptions", "safety_filter.options"}
+
+
+def _room(module: str) -> str | None:
+    return next((room for room in ROOMS if module == room or module.startswith(room + ".")),
+                None)
+
+
+def test_the_safety_filter_rooms_import_one_way():
+    modules = _module_names(ROOT, ["safety_filter"])
+    assert {_room(m) for m in modules} >= set(ROOMS), "a room is missing"
+    outside = sorted(m for m in modules if _room(m) is None and m not in SHARED)
+    assert not outside, f"modules outside the rooms: {outside}"
+    wrong = {}
+    for name, path in modules.items():
+        room = _room(name)
+        if room is None:
+            continue
+        for target in _module_imports(name, path, modules):
+            if target in SHARED or _room(target) in ROOMS[room] | {room}:
+                continue
+            wrong.setdefault(name, []).append(target)
+    assert not wrong, f"imports against core <- rabbit <- filter: {wrong}"
+
+
+def _private_imports(path: Path, modules: dict[str, Path]) -> list[str]:
+    """``from m import _name`` of another project module (a name it keeps private)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module in modules:
+            found += [f"{node.module}.{a.name}" for a in node.names
+                      if a.name.startswith("_") and not a.name.startswith("__")]
+    return found
+
+
+def test_no_module_imports_a_private_name_of_another():
+    modules = _module_names(ROOT, ["stepstone_gym", "safety_filter", "agents", "benchmarks"])
+    wrong = {name: found for name, path in modules.items()
+             if (found := _private_imports(path, modules))}
+    assert not wrong, f"private names imported across modules: {wrong}"
+
+
+def test_the_private_import_check_sees_one(tmp_path):
+    module = tmp_path / "m.py"
+    module.write_text("from safety_filter.core.clf import _terms, RESCLF, __all__\n")
+    assert _private_imports(module, {"safety_filter.core.clf": module}) == [
+        "safety_filter.core.clf._terms"]

@@ -126,7 +126,7 @@ REPRODUCE_COLUMNS = [
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """The paper's Section 6 experiment on the hybrid model."""
     from agents.experiments.reproduce import ReproduceSettings, reproduce, settings_agent
-    from safety_filter.rabbit import RabbitUncertainty
+    from safety_filter.rabbit.rows import RabbitUncertainty
     from stepstone_gym.gait import load_gait
     from stepstone_gym.stones import StoneSequence, paper_stones
 

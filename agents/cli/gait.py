@@ -90,7 +90,7 @@ def cmd_gait_verify(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """Calibrate the uncertainty bounds over a payload range."""
-    from safety_filter.rabbit import calibrate
+    from safety_filter.rabbit.rows import calibrate
     from stepstone_gym.gait import load_gait
 
     unc = calibrate(payload_range=args.payload_range,
@@ -112,7 +112,7 @@ def bounds_table(report: dict, markdown: bool = False) -> str:
     """A check-bounds report as a table per row and per state source, and its summary.
 
     Args:
-        report: :func:`safety_filter.certify.check_bounds`'s report (or its JSON).
+        report: :func:`safety_filter.rabbit.certify.check_bounds`'s report (or its JSON).
         markdown: a markdown table instead of fixed-width text.
     """
     rows = [{"row": name, **figures} for name, figures in report["by_row"].items()]
@@ -128,7 +128,7 @@ def bounds_table(report: dict, markdown: bool = False) -> str:
 
 def cmd_check_bounds(args: argparse.Namespace) -> int:
     """Falsification campaign of the robust rows' bounds; exit 1 if one is exceeded."""
-    from safety_filter.certify import check_bounds
+    from safety_filter.rabbit.certify import check_bounds
 
     report = check_bounds(samples=args.samples, seed=args.seed,
                           payload_range=args.payload_range, bounds=args.bounds)

@@ -5,7 +5,7 @@ the command resets the environment (hybrid physics, payload 0-15 kg) on seeds ``
 ``S + 1``, ... and records, per episode, what the env gait meets at its nominal
 touchdown (:func:`stepstone_gym.scenarios.touchdown_summary`: window centres, stone
 speeds ``|dl/dtau|``, the share of short stones and the longest run of them) and the
-feasibility tag of :class:`safety_filter.feasibility.FeasibilityTag` with its wall time.
+feasibility tag of :class:`safety_filter.rabbit.feasibility.FeasibilityTag` with its wall time.
 It prints a table, and writes the per-episode values (``--json``) and one PNG of
 histograms per family (``--plots``).
 """

@@ -86,7 +86,7 @@ from agents.factory import (
 )
 from agents.training.config import TrainConfig
 from agents.training.loading import PolicyFiles, read_policy
-from safety_filter.wrapper import AUTHORITIES, FilterConfig
+from safety_filter.filter.wrapper import AUTHORITIES, FilterConfig
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.observation import JOINT_SLICE

@@ -5,7 +5,7 @@ evaluation and its report import them from here.
 """
 
 #: "on": the safety filter with the tube authority (its default); "predictive": with
-#: predictive authority (:mod:`safety_filter.predictive`); "off": no filter.
+#: predictive authority (:mod:`safety_filter.filter.predictive`); "off": no filter.
 FILTER_MODES = ("on", "off", "predictive")
 #: The reference configuration of the CLI's comparisons: (agent spec, filter label).
 DEFAULT_REFERENCE = ("hzd-library", "on")

@@ -3,7 +3,7 @@
 The controller's nominal model has no payload; the simulated robot carries
 ``payload`` kg on its torso. The run goes through the Gymnasium environment (the
 controller reads observations only), on either physics backend. ``robust`` uses the
-calibrated uncertainty bounds (:mod:`safety_filter.rabbit`), ``nominal`` is the same
+calibrated uncertainty bounds (:mod:`safety_filter.rabbit.rows`), ``nominal`` is the same
 CBF-CLF-QP without them (the paper's non-robust comparison). Violations are counted
 per control tick on the true robot by the environment, with the project's one
 definition (:mod:`stepstone_gym.constraints`: normal force with the true mass,
@@ -23,7 +23,7 @@ from agents.envs import make_env
 from agents.experiments.runner import RunLog, run_episode, step_table
 from agents.gait_library import GaitLibraryAgent, shipped_library
 from agents.hzd import CONTROLLERS, HZDAgent
-from safety_filter.rabbit import BOUNDS, RabbitUncertainty
+from safety_filter.rabbit.rows import BOUNDS, RabbitUncertainty
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait
 from stepstone_gym.stones import StoneSequence, paper_stones

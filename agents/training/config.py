@@ -10,7 +10,7 @@ from stepstone_gym.options import DEFAULT_PREVIEW, DIFFICULTIES, SCENARIOS
 from stepstone_gym.validation import check_choice, check_int, check_number, check_payload_range
 
 if TYPE_CHECKING:
-    from safety_filter.wrapper import FilterConfig
+    from safety_filter.filter.wrapper import FilterConfig
 
 ALGOS = ("ppo", "sac")
 MODES = ("residual", "direct")
@@ -30,7 +30,7 @@ class TrainConfig:
             policy alone).
         filter_on: train through the safety filter.
         authority: the filter's policy authority, "tube" or "predictive"
-            (:class:`~safety_filter.wrapper.FilterConfig`; :meth:`filter_config`).
+            (:class:`~safety_filter.filter.wrapper.FilterConfig`; :meth:`filter_config`).
         verify_stones, accept: predictive authority's verification horizon (None: the
             backup planner's) and acceptance rule ("ratchet" or "lands").
         steps: policy steps in total (each ``repeat`` ticks), all envs together.
@@ -145,7 +145,7 @@ class TrainConfig:
         same library, plans shared), so the filter verifies that deviation; any other
         policy holds its torque (:attr:`FilterConfig.hold`).
         """
-        from safety_filter.wrapper import FilterConfig  # the filter's solvers: on use
+        from safety_filter.filter.wrapper import FilterConfig  # the filter's solvers: on use
 
         residual_on_backup = self.mode == "residual" and self.base == "library"
         return FilterConfig(authority=self.authority,

@@ -15,7 +15,7 @@ compiled call a tick for its two QPs, and its backup's planning at every step st
 which is most of a filtered tick's time), so filtered training vectorizes over processes
 (``n_envs`` > 1: ``SubprocVecEnv``), not over the batched hybrid vector env of
 :mod:`stepstone_gym.envs.vector`: its filter twin
-(:class:`~safety_filter.vector.SafetyFilterVectorWrapper`) runs one such filter per
+(:class:`~safety_filter.filter.vector.SafetyFilterVectorWrapper`) runs one such filter per
 robot in the same process, which saves nothing on the planning.
 """
 

@@ -6,14 +6,14 @@ import pytest
 from agents.experiments.reproduce import ReproduceSettings, reproduce
 from agents.gait_design.verify import start_state
 from agents.gait_library import GaitLibraryAgent
-from safety_filter.controller import HZDConfig, HZDController
-from safety_filter.library import (
+from safety_filter.rabbit.controller import HZDConfig, HZDController
+from safety_filter.rabbit.library import (
     UNCERTIFIED_PENALTY,
     RolloutPlanner,
     plan_by_rollout,
     shipped_library,
 )
-from safety_filter.rabbit import calibrate
+from safety_filter.rabbit.rows import calibrate
 from stepstone_gym.envs.rabbit_stones import RabbitStonesEnv
 from stepstone_gym.hybrid import HybridSimulator
 from stepstone_gym.model import RabbitModel
@@ -79,8 +79,8 @@ def test_concurrent_planning_makes_the_sequential_plans(library):
     (and abandons some). Every rollout starts its QP cold: the plans are those of the
     sequential search whatever ran before (the second search reuses the controllers).
     """
-    from safety_filter.fastpath import CompiledHZDController
-    from safety_filter.library import rollout_pool
+    from safety_filter.rabbit.fastpath import CompiledHZDController
+    from safety_filter.rabbit.library import rollout_pool
 
     config = HZDConfig.paper()
     sims = []
@@ -161,7 +161,7 @@ def test_nominal_gait_library_fails_with_the_paper_load():
 
 
 def test_plan_memo_keeps_the_last_plans_and_copies_them():
-    from safety_filter.library import PlanMemo
+    from safety_filter.rabbit.library import PlanMemo
 
     memo = PlanMemo(size=2)
     scores = np.arange(9.0).reshape(3, 3)
@@ -180,7 +180,7 @@ def test_plan_memo_keeps_the_last_plans_and_copies_them():
 
 
 def test_only_libraries_of_one_definition_share_plans(library):
-    from safety_filter.library import GaitLibrary
+    from safety_filter.rabbit.library import GaitLibrary
 
     a, b = GaitLibrary(library), GaitLibrary(shipped_library())
     assert a.share_plans(b) and a.memo is b.memo
@@ -215,7 +215,7 @@ def test_a_library_residual_plans_each_step_once_with_the_filter(monkeypatch):
 def test_the_default_library_agent_is_the_hzd_library_spec_and_walks():
     """``GaitLibraryAgent()``: the robust QP over the shipped gaits, as "hzd-library"."""
     from agents import make_agent
-    from safety_filter.wrapper import SafetyFilterWrapper
+    from safety_filter.filter.wrapper import SafetyFilterWrapper
 
     agent = GaitLibraryAgent()
     assert agent.library.definition == make_agent("hzd-library").library.definition

@@ -14,7 +14,7 @@ from agents.cli.experiments import walk_report
 
 #: Modules whose import takes seconds (compiled kernels, simulators, solvers, learning).
 HEAVY = ("numba", "mujoco", "torch", "scipy", "stable_baselines3", "osqp", "daqp",
-         "safety_filter.qp", "safety_filter.fastpath", "safety_filter.wrapper",
+         "safety_filter.core.qp", "safety_filter.rabbit.fastpath", "safety_filter.filter.wrapper",
          "stepstone_gym.envs", "stepstone_gym.stones", "agents.hzd", "agents.factory",
          "agents.experiments.evaluation")
 
@@ -134,8 +134,8 @@ def test_every_lazily_exported_name_resolves(package):
 
 
 def test_the_backend_choices_are_the_registry():
+    from safety_filter.core.qp import BACKENDS, available_backends
     from safety_filter.options import QP_BACKENDS, installed_backends
-    from safety_filter.qp import BACKENDS, available_backends
 
     assert tuple(BACKENDS) == tuple(QP_BACKENDS)
     assert installed_backends() == available_backends()

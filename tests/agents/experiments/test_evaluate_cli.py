@@ -15,7 +15,7 @@ from agents.cli import main
 from agents.experiments import evaluation
 from agents.experiments.evaluation import EvaluationConfig, evaluate
 from agents.experiments.report import Evaluation
-from safety_filter.wrapper import FilterConfig
+from safety_filter.filter.wrapper import FilterConfig
 
 ROOT = Path(__file__).resolve().parents[3]
 STEPSTONE = str(Path(sys.executable).with_name("stepstone"))

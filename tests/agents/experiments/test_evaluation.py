@@ -29,7 +29,7 @@ from agents.factory import learned_spec, make_agent
 from agents.gait_library import GaitLibraryAgent
 from agents.hzd import HZDAgent
 from agents.training.loading import SHIPPED_POLICY, read_policy
-from safety_filter.wrapper import FilterConfig
+from safety_filter.filter.wrapper import FilterConfig
 
 EPISODE_KEYS = ("seed", "payload_kg", "start_window_m")
 ROW_KEYS = ("episodes", "successes", "success_rate", "success_ci95", "terminations",
