@@ -18,6 +18,7 @@ import sys
 import stepstone_gym
 from agents.cli import experiments, gait, scenarios, training
 from agents.cli.common import Formatter, Parser
+from agents.cli.outputs import interrupted
 
 DESCRIPTION = ("RABBIT on moving stepping stones: the paper's experiment, agent "
                "evaluation, gait design, uncertainty bounds and training.")
@@ -42,7 +43,8 @@ def main(argv: list[str] | None = None) -> int:
 
     Bad values are caught by the argument types (argparse's one-line error, exit 2); a
     value that only the library can judge (a malformed stones file, an infeasible
-    setting) is reported the same way, in one line, without a traceback.
+    setting) is reported the same way, in one line, without a traceback. Ctrl-C ends
+    any command with one line saying what it kept (exit 130).
     """
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -50,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except (ValueError, OSError) as err:
         parser.exit(2, f"{parser.prog} {args.command}: error: {err}\n")
+    except KeyboardInterrupt as stop:
+        return interrupted(args.command, stop)
 
 
 if __name__ == "__main__":

@@ -75,6 +75,28 @@ def limit_torch_threads(threads: int = TORCH_THREADS) -> int:
     return torch.get_num_threads()
 
 
+class TrainingInterrupted(KeyboardInterrupt):
+    """Training stopped by Ctrl-C: the run folder and its newest checkpoint stay.
+
+    Attributes:
+        root: the run's folder.
+        steps: policy steps done when it stopped.
+        checkpoint: the newest checkpoint on disk (None: none yet).
+    """
+
+    def __init__(self, root: Path, steps: int, checkpoint: Checkpoint | None) -> None:
+        self.root, self.steps, self.checkpoint = root, steps, checkpoint
+        super().__init__(root, steps, checkpoint)
+
+    def __str__(self) -> str:
+        if self.checkpoint is None:
+            return (f"interrupted at {self.steps} policy steps, before the first checkpoint "
+                    f"of {self.root} (nothing to resume from)")
+        return (f"interrupted at {self.steps} policy steps; {self.root} keeps the checkpoint "
+                f"at {int(self.checkpoint.state['steps'])} steps: run the same command with "
+                "--resume to continue from it")
+
+
 @dataclass(frozen=True)
 class Checkpoint:
     """One complete checkpoint.

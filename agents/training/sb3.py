@@ -21,6 +21,7 @@ robot in the same process, which saves nothing on the planning.
 
 from __future__ import annotations
 
+import contextlib
 import json
 from functools import partial
 from pathlib import Path
@@ -32,7 +33,13 @@ import stepstone_gym
 from agents.envs import make_env
 from agents.training.base import make_base
 from agents.training.config import TrainConfig
-from agents.training.run import TOTALS, Checkpoint, RunDir, limit_torch_threads
+from agents.training.run import (
+    TOTALS,
+    Checkpoint,
+    RunDir,
+    TrainingInterrupted,
+    limit_torch_threads,
+)
 from agents.training.wrappers import ActionRepeat, Residual
 
 
@@ -96,6 +103,8 @@ def train(out_dir: str | Path, config: TrainConfig | None = None, *, resume: boo
     Raises:
         ValueError: ``out_dir`` holds a run and ``resume`` is false, or it holds a run
             of another configuration.
+        TrainingInterrupted: Ctrl-C; the run's checkpoints stay, ``resume`` continues
+            from the newest.
     """
     import stable_baselines3
     import torch
@@ -116,6 +125,7 @@ def train(out_dir: str | Path, config: TrainConfig | None = None, *, resume: boo
     algo = PPO if config.algo == "ppo" else SAC
     vec_cls = SubprocVecEnv if config.n_envs > 1 else DummyVecEnv
     vec_env = vec_cls([partial(make_training_env, config) for _ in range(config.n_envs)])
+    model = None
     try:
         if checkpoint is None:
             run.rewind(0)
@@ -141,8 +151,12 @@ def train(out_dir: str | Path, config: TrainConfig | None = None, *, resume: boo
             model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),
                         tb_log_name=f"{config.algo}_{config.mode}", progress_bar=progress,
                         reset_num_timesteps=checkpoint is None)
+    except KeyboardInterrupt:
+        steps = 0 if model is None else int(model.num_timesteps)
+        raise TrainingInterrupted(run.root, steps, run.newest_checkpoint()) from None
     finally:
-        vec_env.close()
+        with contextlib.suppress(EOFError, BrokenPipeError):  # workers hit by the same ^C
+            vec_env.close()
     path = run.root / f"{config.algo}_{config.mode}.zip"
     model.save(path)
     meta = dict(config.to_dict(), wall_s=totals["wall_s"], ticks=totals["ticks"],

@@ -168,3 +168,33 @@ def test_cli_train_resume_and_curves(tmp_path, capsys):
     png = tmp_path / "c.png"
     assert main(["train-curves", str(out), "--out", str(png)]) == 0
     assert png.is_file() and png.with_suffix(".csv").is_file()
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_training_says_where_to_resume_and_resume_continues(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    out = tmp_path / "run"
+    args = ["train", "--steps", "100000", "--envs", "1", "--n-steps", "32", "--n-stones",
+            "2", "--max-seconds", "2", "--eval-every", "0", "--checkpoint-every", "32",
+            "--quiet", "--out", str(out)]
+    proc = subprocess.Popen([str(Path(sys.executable).parent / "stepstone"), *args], text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env={**os.environ, "MUJOCO_GL": "egl"})
+    deadline = time.monotonic() + 240.0
+    while RunDir(out).newest_checkpoint() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.communicate()[1][-2000:]
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=60)[1].strip().splitlines()
+    assert proc.returncode == 130, err[-20:]
+    assert len(err) == 1 and "--resume" in err[0] and str(out) in err[0], err
+    kept = int(RunDir(out).newest_checkpoint().state["steps"])
+    assert kept >= 32 and f"checkpoint at {kept} steps" in err[0]
+    assert main(["train", *args[1:2], str(kept + 32), *args[3:], "--resume"]) == 0
+    assert read_rows(RunDir(out).progress_csv)[-1]["steps"] == kept + 32
