@@ -92,11 +92,8 @@ class TwoCircleBarrier:
     def lower(self, p: np.ndarray, l_min: float, l_min_dot: float, l_min_ddot: float):
         """h2 and its partials (outside O2: l_f >= l_min at touchdown).
 
-        Args:
-            p: swing foot (l_f, h_f), (2,), m.
-            l_min: window lower edge, m.
-            l_min_dot: its rate, m/s.
-            l_min_ddot: its second derivative, m/s^2.
+        The arguments are those of :meth:`upper`, with the window's lower edge ``l_min``
+        and its two derivatives in place of the upper edge's.
         """
         a, a_dot, a_ddot = 0.5 * l_min, 0.5 * l_min_dot, 0.5 * l_min_ddot
         w = np.array([p[0] - a, self.R2 + p[1]])

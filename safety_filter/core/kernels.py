@@ -64,25 +64,16 @@ def robust_rows(A, l, r0, s0, a, b, w, sign, Delta1_center, Delta2_center, Delta
 def factor_rows(A, l, r0, t0, a, b, w, sign, C, theta_lo, theta_hi, zeta0, Zeta):
     """Write the worst-case rows of one parametric block into the QP data, in place.
 
+    ``A``, ``l``, ``r0``, ``a``, ``b``, ``w`` and ``sign`` are those of
+    :func:`robust_rows`, here with the uncertain part ``sign * w . (z_true - z_nom)``;
+    ``C`` (k, n_f) is the channel's sensitivity, ``theta_lo`` and ``theta_hi`` (n_f,)
+    the parameter bounds, ``zeta0`` (n_f,) and ``Zeta`` (n_f, m_in) the factors at
+    mu = 0 and per unit mu, and ``t0`` the first column of the auxiliary variables t.
+
     With ``g = sign * w @ C`` (n_g, n_f), the parameters' centre ``c`` and radius ``r``
     and the factors ``zeta(mu) = zeta0 + Zeta mu``, row ``r0 + i`` becomes
     ``a_i + b_i . mu + sum_j c_j g_ij zeta_j(mu) - sum_j r_j |g_ij| t_j >= 0``
     (see :mod:`safety_filter.core.robust_qp`, "Parametric uncertainty").
-
-    Args:
-        A: QP rows, (m, n), written in place.
-        l: lower bounds, (m,), written in place.
-        r0: first row of the block.
-        t0: first column of the auxiliary variables t.
-        a: row offsets, (n_g,).
-        b: row gains on mu, (n_g, m_in).
-        w: channel weights, (n_g, k).
-        sign: sign of the rows' uncertain part ``sign * w . (z_true - z_nom)``.
-        C: the channel's sensitivity, (k, n_f).
-        theta_lo: lower parameter bounds, (n_f,).
-        theta_hi: upper parameter bounds, (n_f,).
-        zeta0: factors at mu = 0, (n_f,).
-        Zeta: factors per unit mu, (n_f, m_in).
     """
     n_g, m_in = b.shape
     k, n_f = C.shape
@@ -254,24 +245,23 @@ def mu_rows(W, z0, Z, u_star, U, offset):
     Returns:
         a = W (z0 + Z u_star) + offset, (r,), and b = W Z U, (r, m).
     """
-    k, n_u = Z.shape
-    m = U.shape[1]
-    z = z0.copy()
-    ZU = np.zeros((k, m))
-    for i in range(k):
-        for j in range(n_u):
-            z[i] += Z[i, j] * u_star[j]
+    z, ZU = _affine(z0, Z, u_star, U)
+    return _affine(offset, W, z, ZU)
+
+
+@njit(cache=True)
+def _affine(y0, M, x, X):
+    """``y0 + M x`` and ``M X``, each sum accumulated in the order of ``M``'s columns."""
+    n, p = M.shape
+    m = X.shape[1]
+    y = y0.copy()
+    MX = np.zeros((n, m))
+    for i in range(n):
+        for j in range(p):
+            y[i] += M[i, j] * x[j]
             for c in range(m):
-                ZU[i, c] += Z[i, j] * U[j, c]
-    r = W.shape[0]
-    a = offset.copy()
-    b = np.zeros((r, m))
-    for i in range(r):
-        for j in range(k):
-            a[i] += W[i, j] * z[j]
-            for c in range(m):
-                b[i, c] += W[i, j] * ZU[j, c]
-    return a, b
+                MX[i, c] += M[i, j] * X[j, c]
+    return y, MX
 
 
 @njit(cache=True)

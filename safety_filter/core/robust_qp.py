@@ -498,6 +498,15 @@ class QPLayout(NamedTuple):
     warm_starts: tuple[np.ndarray | None, np.ndarray | None]
 
 
+class _Inputs(NamedTuple):
+    """A tick's physical inputs ``u = u0 + U mu`` and their bounds, as float arrays."""
+
+    u0: np.ndarray
+    U: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+
+
 @dataclass
 class _RowBlock:
     """Position of a block of rows (a group or the CLF) and its robust terms.
@@ -802,8 +811,7 @@ class RobustCBFCLFQP:
             SolverError: The backend failed and the policy is ``"raise"``.
         """
         start = time.perf_counter()
-        u0, U, u_min, u_max = self._assemble(H_mu, f_mu, u0, U, u_min, u_max, rows, clf,
-                                             factors)
+        inputs = self._assemble(H_mu, f_mu, u0, U, u_min, u_max, rows, clf, factors)
         config = self.config
         H, f, A, l, u = self._H, self._f, self._A, self._l, self._u
 
@@ -816,17 +824,8 @@ class RobustCBFCLFQP:
             return self._failed(QPStatus.ERROR, 0, start)
         self._backend_time = solution.solve_time_s
         if solution.status is QPStatus.SOLVED:
-            return self._result(
-                solution.x,
-                FilterStatus.OPTIMAL,
-                solution.status,
-                solution.iterations,
-                u0,
-                U,
-                u_min,
-                u_max,
-                start,
-            )
+            return self._result(solution.x, FilterStatus.OPTIMAL, solution.status,
+                                solution.iterations, inputs, start)
         if config.infeasible_policy == "raise":
             result = self._failed(solution.status, solution.iterations, start)
             if solution.status is QPStatus.INFEASIBLE:
@@ -834,7 +833,7 @@ class RobustCBFCLFQP:
             raise SolverError(f"backend {config.backend!r} returned {solution.status.value}")
         if config.infeasible_policy == "fail":
             return self._failed(solution.status, solution.iterations, start)
-        return self._solve_relaxed(solution, u0, U, u_min, u_max, start)
+        return self._solve_relaxed(solution, inputs, start)
 
     def _assemble(
         self,
@@ -847,7 +846,7 @@ class RobustCBFCLFQP:
         rows: Mapping[str, tuple[object, object, object]],
         clf: tuple[object, object, object] | None,
         factors: Factors | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ) -> _Inputs:
         """Validate the tick's data and write it into the preallocated QP arrays.
 
         Returns:
@@ -897,8 +896,9 @@ class RobustCBFCLFQP:
         # One compiled pass over the assembled data; the diagnosis runs only on failure.
         if not kernels.assembled_ok(H, f, A, u0, l, u, r_in.start, r_in.stop,
                                     self._n_margin_rows):
-            self._raise_invalid(H_mu, f_mu, u0, U, u_min, u_max, rows, clf)
-        return u0, U, u_min, u_max
+            self._raise_invalid({"H_mu": H_mu, "f_mu": f_mu, "u0": u0, "U": U}, u_min, u_max,
+                                rows, clf)
+        return _Inputs(u0, U, u_min, u_max)
 
     def _set_factors(self, factors: Factors | None) -> Factors | None:
         """Validate the tick's factors and write the ``|zeta(mu)| <= t`` rows."""
@@ -962,15 +962,7 @@ class RobustCBFCLFQP:
                             box.Delta1_center, box.Delta2_center, box.Delta1_max,
                             box.Delta2_max, block.with_s)
 
-    def _solve_relaxed(
-        self,
-        first: QPSolution,
-        u0: np.ndarray,
-        U: np.ndarray,
-        u_min: np.ndarray,
-        u_max: np.ndarray,
-        start: float,
-    ) -> QPResult:
+    def _solve_relaxed(self, first: QPSolution, inputs: _Inputs, start: float) -> QPResult:
         """Second solve with penalised slacks on all group rows ("relax" policy)."""
         if self._relaxed is None:  # no groups: only the (hard) input bounds can conflict
             return self._failed(first.status, first.iterations, start)
@@ -992,17 +984,8 @@ class RobustCBFCLFQP:
         iterations = first.iterations + solution.iterations
         if solution.status is not QPStatus.SOLVED:
             return self._failed(solution.status, iterations, start)
-        return self._result(
-            solution.x,
-            FilterStatus.RELAXED,
-            solution.status,
-            iterations,
-            u0,
-            U,
-            u_min,
-            u_max,
-            start,
-        )
+        return self._result(solution.x, FilterStatus.RELAXED, solution.status, iterations,
+                            inputs, start)
 
     def _result(
         self,
@@ -1010,10 +993,7 @@ class RobustCBFCLFQP:
         status: FilterStatus,
         qp_status: QPStatus,
         iterations: int,
-        u0: np.ndarray,
-        U: np.ndarray,
-        u_min: np.ndarray,
-        u_max: np.ndarray,
+        inputs: _Inputs,
         start: float,
     ) -> QPResult:
         config = self.config
@@ -1023,8 +1003,8 @@ class RobustCBFCLFQP:
         # instead of passing it on. Margins use |mu| rather than s: the true worst case
         # at this mu (s >= |mu|).
         mu, u_cmd, values, input_margin = kernels.solution_values(
-            x, m_in, self._s0, self._needs_s, self._t0, self._zeta0, self._Zeta, U, u0,
-            u_min, u_max, self._A, self._l, self._n_margin_rows)
+            x, m_in, self._s0, self._needs_s, self._t0, self._zeta0, self._Zeta, inputs.U,
+            inputs.u0, inputs.u_min, inputs.u_max, self._A, self._l, self._n_margin_rows)
         margins = {block.name: values[block.r0 : block.r1] for block in self._blocks}
         if config.use_clf:
             r_clf = self._clf_block.r0
@@ -1075,17 +1055,18 @@ class RobustCBFCLFQP:
 
     def _raise_invalid(
         self,
-        H_mu: np.ndarray,
-        f_mu: np.ndarray,
-        u0: np.ndarray,
-        U: np.ndarray,
+        finite: Mapping[str, np.ndarray],
         u_min: np.ndarray,
         u_max: np.ndarray,
         rows: Mapping[str, tuple[object, object, object]],
         clf: tuple[object, object, object] | None,
     ) -> None:
-        """Name the argument that failed the aggregated check of :meth:`solve`."""
-        named = [("H_mu", H_mu), ("f_mu", f_mu), ("u0", u0), ("U", U)]
+        """Name the argument that failed the aggregated check of :meth:`solve`.
+
+        ``finite`` holds, by name and in the order checked, the arrays of :meth:`solve`
+        that must be finite; the other arguments are those of :meth:`solve`.
+        """
+        named = list(finite.items())
         for block in self._blocks:
             a, b, w = rows[block.name]
             named += [(f"{block.label}: a", a), (f"{block.label}: b", b)]
