@@ -315,7 +315,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     # The invariant filter (default: backup QP + filter QP per tick, planning at step
     # starts) against the pointwise filter of the rows alone, same process.
     pointwise = measure_filtered_speed(seconds=1.0 if quick else 3.0,
-                                       config=FilterConfig(mode="pointwise"))
+                                       config=FilterConfig(authority="pointwise"))
     # Predictive authority: one verification (the remaining step and the next on both
     # planning models) per 10-tick block of these per-tick random actions.
     predictive = measure_filtered_speed(seconds=2.0 if quick else 6.0,

@@ -86,7 +86,9 @@ from agents.factory import (
 )
 from agents.training.config import TrainConfig
 from agents.training.loading import PolicyFiles, read_policy
-from safety_filter.filter.wrapper import AUTHORITIES, FilterConfig
+from safety_filter.filter.authority import PredictiveConfig
+from safety_filter.filter.wrapper import FilterConfig
+from safety_filter.options import AUTHORITIES
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.observation import JOINT_SLICE
@@ -176,7 +178,7 @@ def filter_config(task: EpisodeTask) -> FilterConfig:
     if trained is not None:
         return replace(trained, authority=task.authority).filter_config()
     hold = "deviation" if task.agent == "hzd-library" else "action"
-    return FilterConfig(authority=task.authority, hold=hold)
+    return FilterConfig(authority=PredictiveConfig(hold=hold))
 
 
 def filter_label(config: FilterConfig | None) -> str:
@@ -188,14 +190,15 @@ def filter_label(config: FilterConfig | None) -> str:
     """
     if config is None:
         return "off"
-    if config.authority == "tube":
+    rule = config.authority
+    if not isinstance(rule, PredictiveConfig):
         return "on"
-    default = FilterConfig(authority=config.authority)
-    if (config.accept, config.verify_stones) == (default.accept, default.verify_stones):
-        return config.authority
-    stones = "planner's horizon" if config.verify_stones is None else \
-        f"{config.verify_stones} stones"
-    return f"{config.authority} ({config.accept}, {stones})"
+    default = PredictiveConfig()
+    if (rule.accept, rule.verify_stones) == (default.accept, default.verify_stones):
+        return "predictive"
+    stones = "planner's horizon" if rule.verify_stones is None else \
+        f"{rule.verify_stones} stones"
+    return f"predictive ({rule.accept}, {stones})"
 
 
 def run_task(task: EpisodeTask) -> dict[str, Any]:

@@ -143,15 +143,18 @@ class TrainConfig:
         With predictive authority, a residual on the gait library holds its correction
         of the base's torque over a policy step (the base is the filter's backup: the
         same library, plans shared), so the filter verifies that deviation; any other
-        policy holds its torque (:attr:`FilterConfig.hold`).
+        policy holds its torque (:attr:`PredictiveConfig.hold`).
         """
-        from safety_filter.filter.wrapper import FilterConfig  # the filter's solvers: on use
+        # The filter's solvers: imported on use.
+        from safety_filter.filter.authority import PredictiveConfig
+        from safety_filter.filter.wrapper import FilterConfig
 
+        if self.authority == "tube":
+            return FilterConfig()
         residual_on_backup = self.mode == "residual" and self.base == "library"
-        return FilterConfig(authority=self.authority,
-                            hold="deviation" if residual_on_backup else "action",
-                            verify_ticks=self.repeat, verify_stones=self.verify_stones,
-                            accept=self.accept)
+        return FilterConfig(authority=PredictiveConfig(
+            hold="deviation" if residual_on_backup else "action", verify_ticks=self.repeat,
+            verify_stones=self.verify_stones, accept=self.accept))
 
     def policy_kwargs(self) -> dict[str, Any]:
         """The SB3 policy's architecture (training and loading build the same network)."""

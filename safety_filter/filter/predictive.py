@@ -1,12 +1,14 @@
-r"""Predictive authority: a policy's torques pass where the backup provably recovers on the models.
+r"""Predictive authority's verifier: checks a policy's block on the backup's planning models.
 
-The invariant filter's tube (:mod:`safety_filter.filter.wrapper`) gives a policy authority by
-the backup's CLF value ``V``: none once ``V`` reaches ``tube_level``. The library's own
+The tube (:class:`~safety_filter.filter.authority.Tube`) gives a policy authority by the
+backup's CLF value ``V``: none once ``V`` reaches the tube's level. The library's own
 walk exceeds that level for much of each step, so a policy through the tube is
 overridden on 0.89-1.00 of the ticks and can neither walk differently nor help where
-the backup fails. This module gives authority by *verification* instead (model
-predictive shielding, Bastani et al. 2021; the predictive safety filter of Wabersich
-and Zeilinger 2018), with the planner's own models and rollouts:
+the backup fails. Predictive authority (:class:`~safety_filter.filter.authority.
+Predictive`: its acceptance rule, the argument of its guarantee and its limits) gives
+authority by *verification* instead (model predictive shielding, Bastani et al. 2021;
+the predictive safety filter of Wabersich and Zeilinger 2018), with the planner's own
+models and rollouts; this module is the verification:
 
 A *block* is ``verify_ticks`` ticks over which the policy's desired torque is held
 (``hold="action"``: ``u_des`` itself; ``hold="deviation"``: its deviation from the
@@ -24,56 +26,7 @@ backup's planner uses) and from the observed state:
 
 score the landings as the planner does (the smallest window margin; a step whose
 backup relaxed a row is penalized by ``UNCERTIFIED_PENALTY``; a fall, slip, scuff or a
-step not landed in time: ``FAILED``). The block is *accepted* (``accept="ratchet"``,
-the default) iff its score is not FAILED and at least the score of the last block
-accepted in this step, the first block's at least the backup's own score from its
-state (the same check without policy ticks): on the models, the verified worst landing
-margin never falls within a step, whatever the policy; ``accept="lands"`` accepts any
-score >= 0 (every verified stone lands). An accepted block then runs to its end (or to
-the touchdown) with the verified held quantity through the rows alone, whatever the
-policy asks meanwhile. A check runs when
-no block runs, or when the policy changes what it holds (by more than ``hold_tol``) in
-a running block, and at most once per ``verify_ticks`` ticks; a rejected check leaves
-the running block running, and with none the backup's torque is applied
-(``fallback_used="backup"``, ``verified=False``). A policy that holds its action for
-``verify_ticks`` ticks (an action repeat) is checked once per action, at the action's
-first tick; one that changes its torque every tick is checked once per block and sees
-its torque at the block's first tick applied for the block: the cost is bounded, and
-the robot is at a block's end (where recovery was verified) whenever the backup takes
-over.
-
-Why this is safe on the models (the argument, and its limits):
-
-* Recursion. Suppose the backup alone recovers from the state ``x_t`` on every model
-  (lands the verified stones, certified). An accepted block ends in a state from which
-  it recovers (that is what was checked) and is never cut short (a block is
-  committed), and where no block runs the backup itself is applied, whose closed loop
-  from ``x_t`` is the recovering one: its controller is a function of the state (the
-  exact active-set QP has a unique solution; the rollouts start it cold). So the robot
-  is, on the models, always in a state from which the backup lands the verified
-  stones; the policy cannot take it out of that set. A touchdown ends a block: the
-  check verified the backup on the next stones from there, and the backup's planner
-  plans the new step over its own horizon (the guarantee carries on where that plan
-  scores >= 0). A policy's block can also be accepted where the backup alone would not
-  recover: a verified block is applied whatever the backup would have done.
-* The rows hold on every tick, as in the tube mode: the applied torque is the filter
-  QP's solution or the backup's, both checked for the footstep and contact rows with
-  the certified bounds (``certified``).
-* Why these rules, measured (``stepstone evaluate --agents random,bang-bang --filter
-  predictive --difficulty hard --episodes 50 --seed 1``): with ``accept="lands"`` over
-  two stones, random and bang-bang torques through the filter reached the last stone
-  in 0.52 of the episodes where the tube gave 0.68, as did the library alone: verified
-  blocks drove the models' landing margins to zero, which the true payload (between
-  the models) and the stones beyond two did not forgive. The default rule (the
-  ratchet over the planner's three stones) on the same episodes: 0.72.
-* Not guaranteed: the true robot is neither model. Its payload lies between the two
-  ends and the closed loop is not monotone in the payload, so "recovers at 0 and
-  15 kg" is evidence, not proof, for the payloads in between (the planner's own
-  caveat); MuJoCo's soft contacts and the observed state's mid-impact velocities
-  differ from the rigid model. The horizon is finite: after the verified stones the
-  backup's planner must find its next plan, which can fail (the paper's second
-  failure mode). The falsification campaign (``stepstone falsify --authority
-  predictive``) and the property test measure what is left.
+step not landed in time: ``FAILED``).
 
 Cost: one check runs the remaining step and ``verify_stones - 1`` more on each model,
 about 40 us a simulated tick with the certified bounds, the models in threads

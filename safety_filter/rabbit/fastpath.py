@@ -362,7 +362,7 @@ def filter_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi,
             the backup's torque).
         deviation: ``u_des`` is a deviation from the backup's torque.
         W: the objective's weights, (4,).
-        tube: ``(tube_torque, tube_level)``, N m and the CLF's unit.
+        tube: ``(torque, level)`` (``TubeConfig.packed``), N m and the CLF's unit.
 
     Returns:
         ``(backup, filter)``: the backup's code (as :func:`control_tick`) and the filter
@@ -662,7 +662,7 @@ def _closed_loop(q, qd, stance, t, step_start, foot_x, row, half_width, n_ticks,
         active_f: its warm start.
         u_des: the held desired torque (or deviation), (4,), N m.
         W: the filter objective's weights, (4,).
-        tube: ``(tube_torque, tube_level)`` of the filter's tube rows.
+        tube: ``(torque, level)`` (``TubeConfig.packed``) of the filter's tube rows.
 
     Returns:
         ``(code, certified, q, qd, stance, t, step_start, foot_x, landed, failure,
@@ -980,7 +980,7 @@ class CompiledFilterQP:
             window: :meth:`CompiledHZDController.window_tuple` of the target window.
             u_des: desired torque, (4,), N m (with ``deviation``: from the backup's).
             W: objective weights, (4,).
-            tube: ``(tube_torque, tube_level)``, (2,).
+            tube: ``(torque, level)`` (``TubeConfig.packed``), (2,).
             deviation: ``u_des`` is a deviation from the backup's torque of the tick.
 
         Returns:

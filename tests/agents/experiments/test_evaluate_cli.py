@@ -15,6 +15,7 @@ from agents.cli import main
 from agents.experiments import evaluation
 from agents.experiments.evaluation import EvaluationConfig, evaluate
 from agents.experiments.report import Evaluation
+from safety_filter.filter.authority import PredictiveConfig
 from safety_filter.filter.wrapper import FilterConfig
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -129,7 +130,7 @@ def test_two_options_on_one_path_and_resume_without_a_stream_are_refused(tmp_pat
 def test_a_predictive_rule_other_than_the_default_is_reported(monkeypatch):
     """The records carry the rule's label, not the filter mode: the report must sort by
     task (sorting by ``record["filter"]`` raised KeyError)."""
-    rule = FilterConfig(authority="predictive", accept="lands", verify_stones=2)
+    rule = FilterConfig(authority=PredictiveConfig(accept="lands", verify_stones=2))
     monkeypatch.setattr(evaluation, "filter_config", lambda task: rule)
     config = EvaluationConfig(("random", "hzd"), filter_modes=("predictive", "off"),
                               episodes=1, n_stones=2, max_seconds=0.05, seed=1)

@@ -29,6 +29,7 @@ from agents.factory import learned_spec, make_agent
 from agents.gait_library import GaitLibraryAgent
 from agents.hzd import HZDAgent
 from agents.training.loading import SHIPPED_POLICY, read_policy
+from safety_filter.filter.authority import PredictiveConfig, TubeConfig
 from safety_filter.filter.wrapper import FilterConfig
 
 EPISODE_KEYS = ("seed", "payload_kg", "start_window_m")
@@ -331,18 +332,21 @@ def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
                            max_seconds=1.0, policy=policy, authority=authority)
 
     residual = filter_config(task(f"ppo:{library_policy}", read_policy(f"ppo:{library_policy}")))
-    assert (residual.authority, residual.hold, residual.verify_ticks) == ("predictive",
-                                                                         "deviation", 10)
-    assert filter_config(task("ppo", read_policy("ppo"))).hold == "action"  # on one gait
-    assert filter_config(task("hzd-library")).hold == "deviation"
-    assert filter_config(task("random")).hold == "action"
-    assert filter_config(task("random-residual-library")).hold == "deviation"
-    assert filter_config(task("hzd-library", authority="tube")).authority == "tube"
+    assert residual.authority == PredictiveConfig(hold="deviation", verify_ticks=10)
+
+    def hold(t):
+        return filter_config(t).authority.hold
+
+    assert hold(task("ppo", read_policy("ppo"))) == "action"  # on one gait
+    assert hold(task("hzd-library")) == "deviation"
+    assert hold(task("random")) == "action"
+    assert hold(task("random-residual-library")) == "deviation"
+    assert filter_config(task("hzd-library", authority="tube")).authority == TubeConfig()
     assert [filter_label(c) for c in (None, FilterConfig(), residual)] == [
         "off", "on", "predictive"]
     # Another acceptance rule or horizon is another configuration, by name.
-    assert filter_label(FilterConfig(authority="predictive", accept="lands",
-                                     verify_stones=2)) == "predictive (lands, 2 stones)"
+    assert filter_label(FilterConfig(authority=PredictiveConfig(
+        accept="lands", verify_stones=2))) == "predictive (lands, 2 stones)"
     with pytest.raises(ValueError, match="authority"):
         task("hzd", authority="always")
 

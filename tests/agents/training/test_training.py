@@ -11,6 +11,7 @@ from agents.learned import LearnedAgent, compose_residual
 from agents.training.config import TrainConfig
 from agents.training.loading import SHIPPED_POLICY
 from agents.training.wrappers import ActionRepeat, Residual
+from safety_filter.filter.authority import PredictiveConfig, TubeConfig
 
 SEED = 3
 
@@ -229,15 +230,15 @@ def test_the_runs_filter_verifies_what_its_policy_holds():
     (the filter's backup) for a policy step; a direct policy or a residual on one gait
     holds its torque."""
     residual = TrainConfig(mode="residual", base="library", authority="predictive", repeat=5)
-    cfg = residual.filter_config()
-    assert (cfg.authority, cfg.hold, cfg.verify_ticks) == ("predictive", "deviation", 5)
+    rule = residual.filter_config().authority
+    assert rule == PredictiveConfig(hold="deviation", verify_ticks=5)
     for other in (TrainConfig(mode="direct", authority="predictive"),
                   TrainConfig(mode="residual", base="hzd", authority="predictive")):
-        assert other.filter_config().hold == "action"
-    assert (cfg.verify_stones, cfg.accept) == (None, "ratchet")
-    earlier = TrainConfig(authority="predictive", verify_stones=2, accept="lands")
-    assert (earlier.filter_config().verify_stones, earlier.filter_config().accept) == (2, "lands")
-    assert TrainConfig().filter_config().authority == "tube"
+        assert other.filter_config().authority.hold == "action"
+    assert (rule.verify_stones, rule.accept) == (None, "ratchet")
+    earlier = TrainConfig(authority="predictive", verify_stones=2, accept="lands").filter_config()
+    assert (earlier.authority.verify_stones, earlier.authority.accept) == (2, "lands")
+    assert TrainConfig().filter_config().authority == TubeConfig()
     assert TrainConfig.from_dict({"algo": "ppo"}).authority == "tube"  # older sidecars
     with pytest.raises(ValueError, match="authority"):
         TrainConfig(authority="sometimes")

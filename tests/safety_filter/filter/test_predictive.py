@@ -6,6 +6,7 @@ import pytest
 from agents.envs import make_env
 from agents.factory import make_agent
 from safety_filter import FilterConfig, RabbitSafetyFilter
+from safety_filter.filter.authority import PredictiveConfig
 from safety_filter.filter.predictive import OPEN_TUBE
 from safety_filter.rabbit import fastpath
 from safety_filter.rabbit.library import step_rollout
@@ -15,25 +16,28 @@ def predictive_env(payload_kg=None, difficulty="hard", hold="action", verify_tic
                    **kwargs):
     """A filtered hybrid env with predictive authority (payload fixed when given)."""
     extra = {"payload_range": (0.0, 15.0)} if payload_kg is None else {"payload_kg": payload_kg}
-    config = FilterConfig(authority="predictive", hold=hold, verify_ticks=verify_ticks)
+    config = FilterConfig(authority=PredictiveConfig(hold=hold, verify_ticks=verify_ticks))
     return make_env("hybrid", scenario="random", difficulty=difficulty, filter_on=True,
                     filter_config=config, **extra, **kwargs)
 
 
 @pytest.mark.parametrize("kwargs", [
-    {"authority": "predictive", "mode": "pointwise"},
     {"authority": "predictive", "compiled": False},
     {"authority": "predictive", "bounds": "calibrated"},
     {"authority": "predictive", "fallback": "hzd"},
     {"authority": "sometimes"},
-    {"verify_ticks": 0},
-    {"verify_stones": 1.5},
-    {"hold": "torque"},
-    {"hold_tol": 0.0},
 ])
 def test_config_rejects_what_predictive_authority_cannot_run(kwargs):
     with pytest.raises(ValueError):
         FilterConfig(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"verify_ticks": 0}, {"verify_stones": 1.5}, {"hold": "torque"}, {"hold_tol": 0.0},
+])
+def test_predictive_config_rejects_bad_values(kwargs):
+    with pytest.raises(ValueError):
+        PredictiveConfig(**kwargs)
 
 
 def test_the_compiled_tick_adds_the_backups_torque_to_a_held_deviation():
@@ -44,7 +48,7 @@ def test_the_compiled_tick_adds_the_backups_torque_to_a_held_deviation():
     flt = env.filter
     flt.filter(obs, np.zeros(4))
     d = flt.layout.decode(obs)
-    ctrl, fast = flt.library.controller, flt._fast
+    ctrl, fast = flt.library.controller, flt.compiled_qp
     q, qd, stance = np.array(d.q, dtype=float), np.array(d.qd, dtype=float), int(d.stance)
     window, W = ctrl.window_tuple(d.window), np.ones(4)
     delta = np.array([8.0, -5.0, 3.0, -2.0])
@@ -69,7 +73,7 @@ def test_a_zero_deviation_block_scores_the_backups_own_closed_loop():
     flt = env.filter
     flt.filter(obs, np.zeros(4))  # the first tick plans step 0
     lib, d = flt.library, flt.layout.decode(obs)
-    verifier = flt._verifier
+    verifier = flt.authority.verifier
     W = np.ones(4)
     score = verifier.score(d.q, d.qd, d.stance, d.tau, flt.stones, np.zeros(4), True, 10, W)
     gait, gait2 = lib.active, verifier.next_gait()
@@ -105,7 +109,7 @@ def test_a_rejected_block_is_not_an_error_with_fallback_raise():
     own (optimal) torque replaces a rejected block."""
     env = predictive_env(n_stones=6, verify_ticks=100)
     obs, _ = env.reset(seed=4)
-    flt = RabbitSafetyFilter(FilterConfig(authority="predictive", verify_ticks=100,
+    flt = RabbitSafetyFilter(FilterConfig(authority=PredictiveConfig(verify_ticks=100),
                                           fallback="raise"))
     flt.reset(env.unwrapped.stones)
     res = flt.filter(obs, np.ones(4))
@@ -115,17 +119,17 @@ def test_a_rejected_block_is_not_an_error_with_fallback_raise():
 def test_blocks_are_committed_and_checks_bounded():
     """One check per verify_ticks ticks at most; a verified block runs its ticks with
     the verified deviation even where the policy changes its own."""
-    flt = RabbitSafetyFilter(FilterConfig(authority="predictive", verify_ticks=5,
-                                          hold="deviation", accept="lands"))
+    flt = RabbitSafetyFilter(FilterConfig(authority=PredictiveConfig(
+        verify_ticks=5, hold="deviation", accept="lands")))
     env = make_env("hybrid", scenario="static", payload_kg=0.0, n_stones=4)
     obs, _ = env.reset(seed=0)
     flt.reset(env.unwrapped.stones)
     base = make_agent("hzd-library", preview=env.unwrapped.layout.preview)  # the backup's torque
     base.reset()
     calls = []  # the blocks' checks (not the backup's own score, n_ticks = 0)
-    score = flt._verifier.score
-    flt._verifier.score = lambda *a, **k: (a[7] > 0 and calls.append(len(calls))) or score(
-        *a, **k)
+    score = flt.authority.verifier.score
+    flt.authority.verifier.score = lambda *a, **k: (
+        k["n_ticks"] > 0 and calls.append(len(calls))) or score(*a, **k)
     results = []
     for k in range(15):
         u_base, _ = base.predict(obs)
@@ -142,7 +146,7 @@ def test_the_library_through_predictive_authority_walks_as_through_the_tube():
     """The library agent is the backup: its zero deviation is verified or backed up, and
     either way the torque applied is its own (the baseline is the same under both)."""
     torques = []
-    for config in (FilterConfig(), FilterConfig(authority="predictive", hold="deviation")):
+    for config in (FilterConfig(), FilterConfig(authority=PredictiveConfig(hold="deviation"))):
         env = make_env("hybrid", scenario="random", difficulty="medium", n_stones=3,
                        filter_on=True, filter_config=config)
         agent = make_agent("hzd-library", preview=env.unwrapped.layout.preview)

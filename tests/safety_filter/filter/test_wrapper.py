@@ -1,7 +1,5 @@
 """The RABBIT safety-filter wrapper (safety_filter.filter.wrapper) on RabbitStones-v1."""
 
-import math
-
 import gymnasium
 import numpy as np
 import pytest
@@ -16,7 +14,7 @@ from safety_filter import (
 )
 from safety_filter.core.robust_qp import FilterStatus
 from safety_filter.exceptions import CertificateMismatchError, SolverError
-from safety_filter.filter.wrapper import ROW_NAMES
+from safety_filter.filter.authority import ROW_NAMES, PointwiseConfig, TubeConfig
 from safety_filter.rabbit.rows import ConstraintSettings, io_map
 from stepstone_gym.model import GRAVITY, RabbitModel
 from stepstone_gym.stones import static_stones
@@ -61,23 +59,23 @@ def test_config_defaults_follow_the_constraint_settings():
     assert (cfg.gamma1, cfg.gamma, cfg.R1, cfg.R2, cfg.k_f) == (s.gamma1, s.gamma, s.R1, s.R2,
                                                                  s.k_f)
     assert cfg.weights == (1.0, 1.0, 1.0, 1.0) and cfg.u_max == 150.0
-    assert (cfg.mode, cfg.bounds, cfg.declared_payload_kg) == ("invariant", "certified",
-                                                               (0.0, 15.0))
-    assert (cfg.stability, cfg.robust, cfg.footstep, cfg.contact, cfg.torque) == (
-        "off", True, True, True, True)
-    assert (cfg.infeasible_policy, cfg.fallback) == ("relax", "backup")
-    assert (cfg.tube_level, cfg.tube_torque) == (0.5, 150.0)
+    assert (cfg.authority, cfg.bounds, cfg.declared_payload_kg) == (TubeConfig(), "certified",
+                                                                    (0.0, 15.0))
+    assert (cfg.robust, cfg.footstep, cfg.contact, cfg.torque) == (True, True, True, True)
+    assert cfg.fallback == "backup"
+    assert (PointwiseConfig().stability, PointwiseConfig().infeasible_policy) == ("off", "relax")
+    assert (cfg.authority.level, cfg.authority.torque) == (0.5, 150.0)
     assert FilterConfig(weights=np.array([1, 2, 3, 4])).weights == (1.0, 2.0, 3.0, 4.0)
 
 
 @pytest.mark.parametrize("kwargs", [
     {"weights": (1.0, 1.0, 1.0)}, {"weights": (1.0, 0.0, 1.0, 1.0)},
-    {"weights": (1.0, np.nan, 1.0, 1.0)}, {"stability": "hard"}, {"fallback": "zero"},
-    {"infeasible_policy": "ignore"}, {"u_max": 200.0}, {"u_max": -1.0}, {"gamma": 0.0},
-    {"delta_N_ratio": 1.5}, {"robust": 1}, {"clf_penalty": math.inf}, {"mode": "strict"},
-    {"bounds": "guessed"}, {"tube_level": 0.0}, {"tube_torque": -1.0},
+    {"weights": (1.0, np.nan, 1.0, 1.0)}, {"fallback": "zero"},
+    {"u_max": 200.0}, {"u_max": -1.0}, {"gamma": 0.0},
+    {"delta_N_ratio": 1.5}, {"robust": 1}, {"authority": "strict"}, {"authority": 0.5},
+    {"bounds": "guessed"},
     {"declared_payload_kg": (5.0, 1.0)}, {"declared_payload_kg": (-1.0, 1.0)},
-    {"stability": "soft"}, {"footstep": False}, {"on_mismatch": "ignore"},
+    {"footstep": False}, {"on_mismatch": "ignore"},
 ])
 def test_config_validation(kwargs):
     with pytest.raises(ValueError):
@@ -96,7 +94,8 @@ def test_delta_N_uses_the_heaviest_declared_robot(default_filter):
 
 def test_safe_u_des_passes_unchanged(nominal_env):
     """Pointwise mode, the nominal gait with generous windows: its own torque passes."""
-    flt = RabbitSafetyFilter(FilterConfig(mode="pointwise"), layout=nominal_env.unwrapped.layout)
+    flt = RabbitSafetyFilter(FilterConfig(authority="pointwise"),
+                             layout=nominal_env.unwrapped.layout)
     obs, _ = nominal_env.reset(seed=0)
     flt.reset()
     for _ in range(300):
@@ -168,7 +167,7 @@ class _BrokenBackend:
 
 @pytest.mark.parametrize("fallback", ["hzd", "passthrough", "raise"])
 def test_pointwise_fallback_when_the_qp_fails(nominal_env, fallback):
-    flt = RabbitSafetyFilter(FilterConfig(mode="pointwise", fallback=fallback))
+    flt = RabbitSafetyFilter(FilterConfig(authority="pointwise", fallback=fallback))
     flt.qp._backend = _BrokenBackend()
     obs, _ = nominal_env.reset(seed=0)
     u_des = np.array([2.0, -0.5, 0.3, -3.0])  # beyond the actuators on two joints
@@ -206,7 +205,7 @@ def _filtered_results(compiled, seed, ticks, difficulty, policy):
     50 ticks, ``"uniform"`` draws every tick in [-1, 1]."""
     env = SafetyFilterWrapper(make_env(scenario="random", difficulty=difficulty),
                               FilterConfig(compiled=compiled))
-    assert (env.filter._fast is not None) is compiled
+    assert (env.filter.compiled_qp is not None) is compiled
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     results = []
@@ -321,7 +320,7 @@ def _trace(env, seed, ticks):
 
 @pytest.mark.parametrize(("config", "ticks"), [
     (FilterConfig(), 400), (FilterConfig(authority="predictive"), 150),
-    (FilterConfig(mode="pointwise"), 400),
+    (FilterConfig(authority="pointwise"), 400),
 ], ids=["tube", "predictive", "pointwise"])
 def test_an_episode_after_others_is_a_fresh_filters_to_the_bit(config, ticks):
     """reset() leaves nothing of the earlier episodes (warm starts, plans, blocks).
@@ -397,8 +396,9 @@ def test_an_uncovered_env_runs_uncertified_when_told_and_is_filtered_the_same():
 
 def test_filters_without_a_certificate_say_why_and_refuse_nothing():
     env = make_env(friction=0.6)
-    for config, reason in [(FilterConfig(mode="pointwise", robust=False), "robust=False"),
-                           (FilterConfig(mode="pointwise", bounds="calibrated"), "calibrated")]:
+    for config, reason in [
+            (FilterConfig(authority="pointwise", robust=False), "robust=False"),
+            (FilterConfig(authority="pointwise", bounds="calibrated"), "calibrated")]:
         wrapped = SafetyFilterWrapper(env, config)
         wrapped.reset(seed=0)
         info = wrapped.step(np.zeros(4))[-1]["filter"]
