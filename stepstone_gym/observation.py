@@ -183,19 +183,9 @@ class ObservationLayout:
         preview: K, the next stones previewed (>= 0; 0: no preview block).
 
     Attributes:
-        joint_angles: slice of the field (the module docstring gives its unit).
-        joint_velocities: slice of the field (the module docstring gives its unit).
-        pitch: slice of the field (the module docstring gives its unit).
-        pitch_rate: slice of the field (the module docstring gives its unit).
-        hip_height: slice of the field (the module docstring gives its unit).
-        hip_velocity: slice of the field (the module docstring gives its unit).
-        stance: slice of the field (the module docstring gives its unit).
-        tau: slice of the field (the module docstring gives its unit).
-        phase: slice of the field (the module docstring gives its unit).
-        swing_foot: slice of the field (the module docstring gives its unit).
-        window: slice of the field (the module docstring gives its unit).
-        window_rate: slice of the field (the module docstring gives its unit).
-        window_accel: slice of the field (the module docstring gives its unit).
+        joint_angles, joint_velocities, pitch, pitch_rate, hip_height, hip_velocity,
+            stance, tau, phase, swing_foot, window, window_rate, window_accel: slices of
+            those fields (the module docstring gives their units).
         payload: slice of the payload entry, or None when it is hidden.
         preview_block: slice of the whole preview (empty for K = 0).
         stone_profile: per stone 0..K, the slice of its profile row.

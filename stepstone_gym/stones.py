@@ -131,6 +131,13 @@ def _is_scalar(tau: Any) -> bool:
     return isinstance(tau, (float, int))
 
 
+def _constant(tau: Tau, c: float) -> Tau:
+    """``c`` at every ``tau``: a scalar for a scalar ``tau``, else an array of its shape."""
+    if _is_scalar(tau):
+        return c
+    return np.full(np.shape(tau), c)
+
+
 @dataclass(frozen=True)
 class ConstantProfile:
     """Constant landing distance ``l(tau) = level``.
@@ -151,15 +158,11 @@ class ConstantProfile:
 
     def value(self, tau: Tau) -> Tau:
         """Landing distance at ``tau`` (s), meters; same shape as ``tau``."""
-        if _is_scalar(tau):
-            return self.level
-        return np.full(np.shape(tau), self.level)
+        return _constant(tau, self.level)
 
     def rate(self, tau: Tau) -> Tau:
         """d/dtau of :meth:`value`, m/s: zero."""
-        if _is_scalar(tau):
-            return 0.0
-        return np.zeros(np.shape(tau))
+        return _constant(tau, 0.0)
 
     def accel(self, tau: Tau) -> Tau:
         """d2/dtau2 of :meth:`value`, m/s^2: zero."""
@@ -200,15 +203,11 @@ class LinearProfile:
 
     def rate(self, tau: Tau) -> Tau:
         """d/dtau of :meth:`value`, m/s: ``slope``."""
-        if _is_scalar(tau):
-            return self.slope
-        return np.full(np.shape(tau), self.slope)
+        return _constant(tau, self.slope)
 
     def accel(self, tau: Tau) -> Tau:
         """d2/dtau2 of :meth:`value`, m/s^2: zero."""
-        if _is_scalar(tau):
-            return 0.0
-        return np.zeros(np.shape(tau))
+        return _constant(tau, 0.0)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict with ``"kind": "linear"``, ``"offset"`` and ``"slope"``."""
@@ -351,9 +350,7 @@ class RampProfile:
 
     def accel(self, tau: Tau) -> Tau:
         """d2/dtau2 of :meth:`value`, m/s^2: 0 everywhere (kinks are not smoothed)."""
-        if _is_scalar(tau):
-            return 0.0
-        return np.zeros(np.shape(tau))
+        return _constant(tau, 0.0)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict ``{"kind": "ramp", "knots": [[tau, value], ...]}``."""

@@ -29,6 +29,10 @@ from stepstone_gym.rendering import RENDER_MODES, SceneRenderer, annotate
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import RandomStoneConfig, StoneSequence
 
+#: The :class:`EnvConfig` fields read every tick, which the env copies onto itself.
+_TICK_FIELDS = ("physics", "scenario", "n_stones", "payload_range", "payload_offset_range",
+                "observe_payload", "weights", "reset_noise_scale", "friction", "control_dt",
+                "min_step_time", "render_mode", "width", "height", "render_overlay")
 
 class RabbitStonesEnv(gymnasium.Env, EzPickle):
     """RABBIT, the five-link planar biped, walking on moving stepping stones with a hidden payload.
@@ -287,20 +291,8 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         EzPickle.__init__(self, **config.kwargs())
         self.config = config
         # The fields read every tick, as plain attributes.
-        self.physics = config.physics
-        self.scenario = config.scenario
-        self.n_stones = config.n_stones
-        self.payload_range = config.payload_range
-        self.payload_offset_range = config.payload_offset_range
-        self.observe_payload = config.observe_payload
-        self.weights = config.weights
-        self.reset_noise_scale = config.reset_noise_scale
-        self.friction = config.friction
-        self.control_dt = config.control_dt
-        self.min_step_time = config.min_step_time
-        self.render_mode = config.render_mode
-        self.width, self.height = config.width, config.height
-        self.render_overlay = config.render_overlay
+        for name in _TICK_FIELDS:
+            setattr(self, name, getattr(config, name))
         self._unbounded = config.unbounded
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
         self._soft_contact = self.physics == "mujoco"
