@@ -88,15 +88,9 @@ def bootstrap_interval(values: Sequence[float], statistic: Callable[[np.ndarray]
                        seed: int = 0) -> tuple[float, float]:
     """Percentile bootstrap interval of ``statistic`` over a sample.
 
-    Args:
-        values: (n,) the sample, n >= 1.
-        statistic: a function of a (n,) array.
-        n_boot: resamples.
-        confidence: the interval's level, in (0, 1).
-        seed: seeds the resampling.
-
-    Returns:
-        (low, high): the (1 - c)/2 and (1 + c)/2 quantiles of the resampled statistic.
+    The one-task case of :func:`stratified_bootstrap_interval`: ``values`` is the (n,)
+    sample, n >= 1, ``statistic`` a function of a (n,) array; the other arguments and
+    the returned (low, high) are those of :func:`stratified_bootstrap_interval`.
     """
     x = np.asarray(values, dtype=float)
     if x.ndim != 1 or x.size == 0:

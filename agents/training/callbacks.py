@@ -110,7 +110,43 @@ class Progress(BaseCallback):
         self._clear()
 
 
-class Evaluation(BaseCallback):
+class _Periodic(BaseCallback):
+    """Calls :meth:`fire` whenever the step count passes the next multiple of ``every``.
+
+    The first firing is the first multiple past the steps at the start of training, so
+    a resumed run keeps the original schedule.
+
+    Args:
+        run: the run's folder.
+        config: the run's configuration.
+        progress: the run's :class:`Progress`.
+        every: policy steps between firings.
+    """
+
+    def __init__(self, run: RunDir, config: TrainConfig, progress: Progress,
+                 every: int) -> None:
+        super().__init__()
+        self.run = run
+        self.config = config
+        self.progress = progress
+        self.every = every
+        self._next = 0
+
+    def _on_training_start(self) -> None:
+        self._next = (self.num_timesteps // self.every + 1) * self.every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self.fire()
+            self._next += self.every
+        return True
+
+    def fire(self) -> None:
+        """The periodic work."""
+        raise NotImplementedError
+
+
+class Evaluation(_Periodic):
     """Every ``config.eval_every`` policy steps: the deterministic policy, filter on.
 
     Runs ``config.eval_episodes`` episodes reset with seeds :data:`EVAL_SEED` + j (the
@@ -126,23 +162,13 @@ class Evaluation(BaseCallback):
 
     def __init__(self, run: RunDir, config: TrainConfig, progress: Progress,
                  make_env: Callable[[], gymnasium.Env]) -> None:
-        super().__init__()
-        self.run = run
-        self.config = config
-        self.progress = progress
+        super().__init__(run, config, progress, config.eval_every)
         self.make_env = make_env
         self.env: gymnasium.Env | None = None
-        self._next = 0
 
-    def _on_training_start(self) -> None:
-        every = self.config.eval_every
-        self._next = (self.num_timesteps // every + 1) * every
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps >= self._next:
-            self.evaluate()
-            self._next += self.config.eval_every
-        return True
+    def fire(self) -> None:
+        """Evaluate (the schedule's work)."""
+        self.evaluate()
 
     def _on_training_end(self) -> None:
         if self.env is not None:
@@ -196,7 +222,7 @@ def evaluate_policy(model: Any, env: gymnasium.Env, episodes: int,
             **_episode_means(success, interventions, ticks, rewards, stones, filter_on)}
 
 
-class Checkpoints(BaseCallback):
+class Checkpoints(_Periodic):
     """A checkpoint every ``config.checkpoint_every`` policy steps and at the end.
 
     Args:
@@ -206,22 +232,12 @@ class Checkpoints(BaseCallback):
     """
 
     def __init__(self, run: RunDir, config: TrainConfig, progress: Progress) -> None:
-        super().__init__()
-        self.run = run
-        self.config = config
-        self.progress = progress
-        self._next = 0
+        super().__init__(run, config, progress, config.checkpoint_every)
         self._saved = -1
 
-    def _on_training_start(self) -> None:
-        every = self.config.checkpoint_every
-        self._next = (self.num_timesteps // every + 1) * every
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps >= self._next:
-            self.save()
-            self._next += self.config.checkpoint_every
-        return True
+    def fire(self) -> None:
+        """Save (the schedule's work)."""
+        self.save()
 
     def _on_training_end(self) -> None:
         if self._saved != self.num_timesteps:
