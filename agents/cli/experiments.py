@@ -329,6 +329,20 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_walk_outputs(parser: argparse.ArgumentParser, json_help: str, figures: str,
+                      figures_help: str) -> None:
+    """``--backend``, ``--json``, the figure folder option ``figures`` and ``--quiet``.
+
+    The options that walk and reproduce end with; only the help of the two outputs and
+    the figure option's name differ.
+    """
+    parser.add_argument("--backend", choices=installed_backends(), default=DEFAULT_BACKEND,
+                        help="QP backend")
+    parser.add_argument("--json", default=None, help=json_help)
+    parser.add_argument(figures, default=None, help=figures_help)
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def add_subcommands(sub: argparse._SubParsersAction) -> None:
     """Add the experiment subcommands to the ``stepstone`` parser."""
     from agents.cli.outputs import add_stream_arguments
@@ -340,11 +354,7 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--physics", choices=PHYSICS, default="hybrid", help="physics backend")
     p.add_argument("--gait", type=existing_file, default=None,
                    help="gait JSON (default: the shipped gait)")
-    p.add_argument("--backend", choices=installed_backends(), default=DEFAULT_BACKEND,
-                   help="QP backend")
-    p.add_argument("--json", default=None, help="write the results here")
-    p.add_argument("--plots", default=None, help="write plots into this folder")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_walk_outputs(p, "write the results here", "--plots", "write plots into this folder")
     p.set_defaults(func=cmd_walk)
 
     r = sub.add_parser("reproduce", help="the paper's Section 6 experiment",
@@ -366,11 +376,8 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                    help="walk on the shipped gait alone (the paper's setup) instead of "
                         "switching among the shipped gaits by rollouts at each step start")
     r.add_argument("--physics", choices=PHYSICS, default="hybrid", help="physics backend")
-    r.add_argument("--backend", choices=installed_backends(), default=DEFAULT_BACKEND,
-                   help="QP backend")
-    r.add_argument("--json", default=None, help="write the report here")
-    r.add_argument("--figures", default=None, help="write Fig. 3 / Fig. 4 into this folder")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_walk_outputs(r, "write the report here", "--figures",
+                      "write Fig. 3 / Fig. 4 into this folder")
     r.set_defaults(func=cmd_reproduce)
 
     w = sub.add_parser("sweep", help="reproduce over payloads, controllers and physics",
