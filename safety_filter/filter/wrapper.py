@@ -81,6 +81,9 @@ from stepstone_gym.stones import StoneSequence
 from stepstone_gym.validation import check_payload_range
 
 ON_MISMATCH = ("raise", "uncertified")
+#: Why no tick is certified on MuJoCo: the certificate is a property of the rigid model.
+SOFT_CONTACT = ("physics 'mujoco': the rows are certified on the rigid model (pinned stance "
+                "foot, plastic impact); MuJoCo's soft contact is measured, not certified")
 FALLBACKS = ("backup", "hzd", "passthrough", "raise")
 #: The rows whose holding makes a tick certified (the tube and the CLF are devices).
 SAFETY_GROUPS = ("footstep", "contact")
@@ -321,7 +324,8 @@ class RabbitSafetyFilter:
         k_f`` (no slip only on ground whose friction is at least ``k_f``), and are
         applied, and the backup's plans simulated, at the planning models' control
         period. MuJoCo's soft contacts are outside the rigid model too, but not a gap
-        here (the module docstring's limits).
+        that refuses the environment: there the filter runs uncertified
+        (:data:`SOFT_CONTACT`, :meth:`attach`).
 
         Args:
             env: the environment's settings (``env.unwrapped.config``).
@@ -357,6 +361,8 @@ class RabbitSafetyFilter:
                 f"the filter's certificate does not cover this environment: "
                 f"{'; '.join(gaps)} (FilterConfig(on_mismatch='uncertified') runs it "
                 f"uncertified)")
+        if env.physics == "mujoco":
+            gaps = (*gaps, SOFT_CONTACT)
         self.uncertified_reason = "; ".join(gaps) or None
 
     def reset(self, stones: StoneSequence | None = None) -> None:

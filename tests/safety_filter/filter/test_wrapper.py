@@ -356,10 +356,9 @@ def test_the_wrapper_refuses_an_env_its_certificate_does_not_cover(env_kwargs, g
 
 
 def test_an_env_inside_the_certificate_is_certified():
-    """Narrower payloads, more friction, MuJoCo or a matching declared set are covered."""
+    """Narrower payloads, more friction or a matching declared set are covered."""
     for env, config in [
         (make_env(payload_range=(2.0, 3.0), friction=1.0), FilterConfig()),
-        (gymnasium.make(stepstone_gym.ENV_ID, physics="mujoco"), FilterConfig()),
         (make_env(payload_range=(16.0, 20.0)), FilterConfig(declared_payload_kg=(0.0, 20.0))),
     ]:
         wrapped = SafetyFilterWrapper(env, config)
@@ -368,6 +367,17 @@ def test_an_env_inside_the_certificate_is_certified():
         wrapped.reset(seed=0)
         info = wrapped.step(np.zeros(4))[-1]["filter"]
         assert info["certified"] and info["uncertified_reason"] is None
+
+
+def test_on_mujoco_no_tick_is_certified_and_the_filter_says_why():
+    """MuJoCo's default env is filtered (not refused), but its soft contact is uncertified."""
+    env = gymnasium.make(stepstone_gym.ENV_ID, physics="mujoco")
+    wrapped = SafetyFilterWrapper(env)
+    assert wrapped.filter.certificate_gaps(env.unwrapped.config) == ()
+    wrapped.reset(seed=0)
+    for _ in range(20):
+        info = wrapped.step(np.zeros(4))[-1]["filter"]
+        assert not info["certified"] and "soft contact" in info["uncertified_reason"]
 
 
 def test_an_uncovered_env_runs_uncertified_when_told_and_is_filtered_the_same():
