@@ -47,6 +47,7 @@ class Result:
         note: what the table shows, one or two sentences (the page and the README).
         exit_codes: the command's exit codes that mean it ran (a falsification
             campaign that finds an exceedance exits 1: that is its result).
+        reader: how to read the file (None: as JSON).
     """
 
     name: str
@@ -57,10 +58,12 @@ class Result:
     readme: Callable[[Any], str] | None = None
     note: str = ""
     exit_codes: tuple[int, ...] = (0,)
+    reader: Callable[[Path], Any] | None = None
 
     def load(self) -> Any:
-        """The JSON the command wrote."""
-        return json.loads((ROOT / self.path).read_text())
+        """What the command wrote: its JSON, or ``reader``'s object of the file."""
+        path = ROOT / self.path
+        return json.loads(path.read_text()) if self.reader is None else self.reader(path)
 
 
 def _sweep(data: list[dict]) -> str:
@@ -76,6 +79,41 @@ def _sweep_readme(data: list[dict]) -> str:
     keep = [i for i in range(len(table[0].split("|"))) if i not in gaits]
     return "\n".join("|".join(cell for i, cell in enumerate(line.split("|")) if i in keep)
                      for line in table)
+
+
+def _evaluation(path: Path) -> Any:
+    from agents.experiments.report import Evaluation
+
+    return Evaluation.read_json(path)
+
+
+def _evaluation_full(ev: Any) -> str:
+    parts = [ev.format_table(markdown=True)]
+    if ev.paired:
+        parts += ["", "Paired with the reference, episode by episode:", "",
+                  ev.format_paired(markdown=True)]
+    return "\n".join(parts)
+
+
+def _evaluation_readme(ev: Any) -> str:
+    """Per configuration: success, violating ticks and the filter's interventions."""
+    from agents.experiments.report import short_name
+    from agents.experiments.summary import ALL_BANDS
+
+    lines = ["| agent | filter | physics | episodes | success [95 % Wilson] | "
+             "violating ticks / 1000 | torque changed (ticks) |",
+             "|---|---|---|---|---|---|---|"]
+    for row in (r for r in ev.table if r["payload_band"] == ALL_BANDS):
+        lo, hi = row["success_ci95"]
+
+        def mean(key: str, fmt: str, row: dict = row) -> str:
+            return "-" if row.get(key) is None else format(row[key], fmt)
+
+        lines.append(f"| {short_name(row['agent'])} | {row['filter']} | {row['physics']} | "
+                     f"{row['episodes']} | {row['success_rate']:.2f} [{lo:.2f}, {hi:.2f}] | "
+                     f"{mean('violations_per_1000_ticks', '.3f')} | "
+                     f"{mean('intervention_rate', '.3f')} |")
+    return "\n".join(lines)
 
 
 def _bounds(report: dict) -> str:
