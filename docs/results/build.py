@@ -188,6 +188,20 @@ RESULTS = (
         full=_sweep,
         note="As above, the shipped gait alone (as in the paper)."),
     Result(
+        name="filter",
+        title="Any policy through the safety filter, on both physics",
+        command="stepstone evaluate --agents random,bang-bang,ppo-residual-library "
+                "--filter on --scenario paper --episodes 20 --payload-range 0:15 --seed 1 "
+                "--physics hybrid,mujoco --workers 2 "
+                "--json docs/results/data/filter_paper.json",
+        path="docs/results/data/filter_paper.json",
+        full=_evaluation_full, readme=_evaluation_readme, reader=_evaluation,
+        note="Uniform random torques, bang-bang torques (each joint +-1, held 20-100 ms) "
+             "and the shipped learned policy (a PPO residual on the gait library) through "
+             "the default filter, on the paper's ten moving stones with a hidden payload "
+             "drawn in 0-15 kg per episode. The rigid hybrid model is what the rows "
+             "certify; MuJoCo's soft contact is measured."),
+    Result(
         name="check_bounds",
         title="Falsification of the certified bounds",
         command="stepstone check-bounds --samples 20000 "
