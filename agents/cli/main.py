@@ -13,7 +13,9 @@ QP solvers or torch load.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 
 import stepstone_gym
 from agents.cli import experiments, gait, scenarios, training
@@ -38,22 +40,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum: int, frame: object) -> None:
+    """SIGTERM as Ctrl-C: the same clean stop (workers ended, finished records kept)."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``stepstone`` command: 0 done, 1 ran and failed, 2 bad input.
 
     Bad values are caught by the argument types (argparse's one-line error, exit 2); a
     value that only the library can judge (a malformed stones file, an infeasible
     setting) is reported the same way, in one line, without a traceback. Ctrl-C ends
-    any command with one line saying what it kept (exit 130).
+    any command with one line saying what it kept (exit 130), and so does SIGTERM (a
+    ``timeout`` or a job scheduler), so that a process pool's workers are stopped with
+    it rather than left running.
     """
     parser = build_parser()
     args = parser.parse_args(argv)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
         return int(args.func(args) or 0)
     except (ValueError, OSError) as err:
         parser.exit(2, f"{parser.prog} {args.command}: error: {err}\n")
     except KeyboardInterrupt as stop:
         return interrupted(args.command, stop)
+    finally:
+        if main_thread:  # a caller's own handler is back once the command ends
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

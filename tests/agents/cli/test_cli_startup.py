@@ -139,3 +139,33 @@ def test_the_backend_choices_are_the_registry():
 
     assert tuple(BACKENDS) == tuple(QP_BACKENDS)
     assert installed_backends() == available_backends()
+
+
+def test_sigterm_stops_a_command_as_ctrl_c_does_and_the_handler_is_restored(monkeypatch):
+    import argparse
+    import importlib
+    import signal
+
+    cli = importlib.import_module("agents.cli.main")  # the module (agents.cli.main is
+    # also the name of the function the package exports)
+
+    seen = []
+
+    def command(args):
+        seen.append(signal.getsignal(signal.SIGTERM))
+        cli._terminate(signal.SIGTERM, None)  # what a SIGTERM now does inside a command
+
+    parser = argparse.ArgumentParser()
+    parser.set_defaults(func=command, command="fake")
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+
+    def handler(signum, frame):
+        raise AssertionError("the caller's handler")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        assert cli.main([]) == 130  # the interrupted exit code, one line on stderr
+        assert seen == [cli._terminate]
+        assert signal.getsignal(signal.SIGTERM) is handler
+    finally:
+        signal.signal(signal.SIGTERM, previous)
