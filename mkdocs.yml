@@ -1,6 +1,9 @@
 site_name: stepstone-gym
 site_description: RABBIT on moving stepping stones - a Gymnasium environment, a robust CBF-CLF-QP safety filter, HZD and learned agents.
 docs_dir: docs
+# The generated tables are included into pages (snippets), not pages of their own.
+exclude_docs: |
+  results/*.md
 site_dir: build/site
 theme:
   name: material

@@ -177,15 +177,17 @@ class DecodedObservation:
 class ObservationLayout:
     """Named slices of the observation vector, its bounds and its decoder.
 
+    Each field ``joint_angles``, ``joint_velocities``, ``pitch``, ``pitch_rate``,
+    ``hip_height``, ``hip_velocity``, ``stance``, ``tau``, ``phase``, ``swing_foot``,
+    ``window``, ``window_rate`` and ``window_accel`` is an attribute of the same name:
+    the slice of that field (the module docstring gives their units).
+
     Args:
         observe_payload: append the payload mass (kg) after the base entries.
         payload_range: (low, high) payload bounds in kg, used for that entry's bounds.
         preview: K, the next stones previewed (>= 0; 0: no preview block).
 
     Attributes:
-        joint_angles, joint_velocities, pitch, pitch_rate, hip_height, hip_velocity,
-            stance, tau, phase, swing_foot, window, window_rate, window_accel: slices of
-            those fields (the module docstring gives their units).
         payload: slice of the payload entry, or None when it is hidden.
         preview_block: slice of the whole preview (empty for K = 0).
         stone_profile: per stone 0..K, the slice of its profile row.
