@@ -243,12 +243,7 @@ class HZDController:
                      window: StoneWindow | None = None) -> HZDOutput:
         """:meth:`control` from the model query of :meth:`query` (shared with a filter).
 
-        Args:
-            sd: nominal stance dynamics at (q, qd).
-            response: the payload response at (q, qd) (certified bounds), else None.
-            q: qpos, (7,).
-            qd: qvel, (7,).
-            window: the target stone's landing window now (needed with ``footstep``).
+        The arguments are :meth:`tick_data`'s; the phase is computed from ``q``.
         """
         phase = self.gait.phase(float(self._phase_rows[sd.stance] @ q))
         tick = self.tick_data(sd, response, q, qd, window, phase)
