@@ -202,6 +202,21 @@ RESULTS = (
              "drawn in 0-15 kg per episode. The rigid hybrid model is what the rows "
              "certify; MuJoCo's soft contact is measured."),
     Result(
+        name="medium",
+        title="Baselines and the learned gait, with and without the filter",
+        command="stepstone evaluate --agents hzd,hzd-library,ppo-residual-library "
+                "--filter on,off --scenario random --difficulty medium --episodes 8 "
+                "--payload-range 0:15 --seed 0 --workers 1 "
+                "--json docs/results/data/medium.json",
+        path="docs/results/data/medium.json",
+        full=_evaluation_full, readme=_evaluation_readme, reader=_evaluation,
+        note="The paper's robust controller on one gait (`hzd`) and over the gait library "
+             "(`hzd-library`), and the shipped learned residual on the library, on the "
+             "same seeded random medium stones (hybrid model, payloads 0-15 kg), each "
+             "with and without the filter; the full table pairs every configuration "
+             "with the library through the filter, episode by episode. `make evaluate` "
+             "runs the larger grid."),
+    Result(
         name="check_bounds",
         title="Falsification of the certified bounds",
         command="stepstone check-bounds --samples 20000 "
