@@ -66,7 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as stop:
         return interrupted(args.command, stop)
     finally:
-        if main_thread:  # a caller's own handler is back once the command ends
+        # A caller's own handler is back once the command ends (None: one set outside
+        # Python, which cannot be put back from here).
+        if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
 
