@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 from agents.gait_library import GaitLibraryAgent, LibraryGait
 from agents.hzd import HZDAgent, HZDConfig
+from safety_filter.rabbit.contact import RIGID, contact_model
 from safety_filter.rabbit.rows import RabbitUncertainty
 from stepstone_gym.gait import Gait
 from stepstone_gym.observation import DEFAULT_PREVIEW
@@ -22,7 +23,8 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
               backend: str | None = None, gait: Gait | None = None,
               library: Sequence[LibraryGait] | None = None,
               bounds: str | None = None, compiled: bool = True,
-              preview: int = DEFAULT_PREVIEW) -> HZDAgent | GaitLibraryAgent:
+              preview: int = DEFAULT_PREVIEW, physics: str = "hybrid"
+              ) -> HZDAgent | GaitLibraryAgent:
     """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not.
 
     Args:
@@ -39,13 +41,18 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
             results) where the configuration has them.
         preview: the environment's stone preview (the observations' length; the library
             agent plans on the stones it shows).
+        physics: the environment's physics: its contact model writes the rows
+            (:func:`~safety_filter.rabbit.contact.contact_model`; calibrated bounds keep
+            the rigid rows they were sampled on).
 
     Raises:
         ValueError: for a library with calibrated bounds that lacks some gait's bounds.
     """
     bounds = bounds or ("calibrated" if uncertainty is not None else "certified")
-    config = HZDConfig.paper(controller, backend, bounds)
-    calibrated = config.robust and bounds == "calibrated"
+    calibrated = controller == "robust" and bounds == "calibrated"
+    # Calibrated boxes were sampled on the rigid model's rows: they run with those.
+    config = HZDConfig.paper(controller, backend, bounds,
+                             RIGID if calibrated else contact_model(physics))
     if library is None:
         if calibrated and uncertainty is None:
             uncertainty = RabbitUncertainty.load()

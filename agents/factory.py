@@ -17,6 +17,8 @@ Specs (``stepstone evaluate --agents``, :func:`make_agent`):
   not a different composition: a residual runs only on its own base);
 * ``"random"``: uniformly random torques; ``"bang-bang"``: each joint at +-1, switching
   at random every 20-100 ms (:class:`RandomPolicy`; the safety filter's stress tests);
+* ``"swing-push"``, ``"negate"``, ``"sinusoid"``: the adversaries of
+  :mod:`agents.adversaries` (the falsification campaigns' attackers);
 * ``"random-residual-library"``: a uniformly random residual on the gait library, held
   for 10 ticks, at the training runs' residual scale (:data:`RANDOM_RESIDUAL`: an
   untrained residual policy, the control of what a learned residual adds).
@@ -32,6 +34,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from agents.adversaries import ADVERSARIES, Adversary
 from agents.gait_library import GaitLibraryAgent
 from agents.hzd import HZDAgent
 from agents.learned import LearnedAgent
@@ -118,16 +121,17 @@ def is_learned(spec: str) -> bool:
 
 def check_agent_spec(spec: str) -> None:
     """Raise ValueError unless ``spec`` names an agent (see the module docstring)."""
-    if (spec not in HZD_SPECS and spec not in RANDOM_SPECS and spec != RANDOM_RESIDUAL
-            and not is_learned(spec)):
+    if (spec not in HZD_SPECS and spec not in RANDOM_SPECS and spec not in ADVERSARIES
+            and spec != RANDOM_RESIDUAL and not is_learned(spec)):
         raise ValueError(f"unknown agent {spec!r}: expected one of "
-                         f"{sorted(HZD_SPECS) + sorted(RANDOM_SPECS)}, 'ppo', 'ppo:PATH', "
+                         f"{sorted(HZD_SPECS) + sorted(RANDOM_SPECS) + sorted(ADVERSARIES)}, "
+                         f"'ppo', 'ppo:PATH', "
                          f"'sac:PATH' or 'ppo{LIBRARY_SUFFIX}[:PATH]'")
 
 
 def make_agent(spec: str, seed: int | None = None, policy: PolicyFiles | None = None,
-               preview: int = DEFAULT_PREVIEW
-               ) -> HZDAgent | GaitLibraryAgent | LearnedAgent | RandomPolicy:
+               preview: int = DEFAULT_PREVIEW, physics: str = "hybrid"
+               ) -> HZDAgent | GaitLibraryAgent | LearnedAgent | RandomPolicy | Adversary:
     """The agent of a spec (see the module docstring).
 
     Args:
@@ -137,6 +141,8 @@ def make_agent(spec: str, seed: int | None = None, policy: PolicyFiles | None = 
             worker does not look for a path of its own.
         preview: the environment's stone preview (the HZD agents' observation length;
             a learned agent reads the prefix of its own).
+        physics: the environment's physics: the HZD agents write their rows for its
+            contact (:func:`~safety_filter.rabbit.contact.contact_model`).
 
     Raises:
         ValueError: for an unknown spec, or a ``-residual-library`` spec whose policy
@@ -145,9 +151,11 @@ def make_agent(spec: str, seed: int | None = None, policy: PolicyFiles | None = 
     check_agent_spec(spec)
     if spec in HZD_SPECS:
         controller, base = HZD_SPECS[spec]
-        return make_base(base, controller, preview)
+        return make_base(base, controller, preview, physics)
     if spec in RANDOM_SPECS:
         return RandomPolicy(RANDOM_SPECS[spec], seed)
+    if spec in ADVERSARIES:
+        return ADVERSARIES[spec](seed)
     if spec == RANDOM_RESIDUAL:
         return LearnedAgent(RandomPolicy("uniform", seed),
                             replace(RANDOM_RESIDUAL_CONFIG, preview=preview))

@@ -253,6 +253,13 @@ class RabbitModel:
         rotor_inertia: add the reflected rotor inertia (0.83 kg m^2) to each actuated
             joint as armature.
         xml_path: MJCF file, default the packaged ``rabbit.xml``.
+        contact_rate: the stance contact's settling rate kappa, 1/s, of
+            :meth:`stance_dynamics` and :meth:`stance_and_payload`: 0 (the default, the
+            rigid model) pins the stance foot; kappa > 0 lets a foot that is still
+            moving vertically settle as ``p_z'' = -kappa p_z'`` (a soft contact's slow
+            mode, :func:`stepstone_gym.envs.world.contact_time_constant`). A foot at
+            rest reads the same dynamics either way; :meth:`acceleration`, the flows and
+            the impact are the rigid model's whatever kappa.
 
     """
 
@@ -262,7 +269,12 @@ class RabbitModel:
         payload_pos: Sequence[float] = (0.0, robot.TORSO_COM_HEIGHT),
         rotor_inertia: bool = False,
         xml_path: str | None = None,
+        contact_rate: float = 0.0,
     ) -> None:
+        contact_rate = float(contact_rate)
+        if not (np.isfinite(contact_rate) and contact_rate >= 0.0):
+            raise ValueError(f"contact_rate must be finite and >= 0 1/s, got {contact_rate}")
+        self.contact_rate = contact_rate
         self.mj_model = mujoco.MjModel.from_xml_path(xml_path or robot.XML_PATH)
         m = self.mj_model
         # The model layer evaluates rigid-body terms only: no contacts, no constraints.
@@ -323,7 +335,7 @@ class RabbitModel:
     def _load(self, tree: planar.PlanarTree) -> None:
         self._tree = tree
         self.mass = float(np.sum(self.mj_model.body_mass))
-        self._ip, self._fp = tree.pack(self.B, self._sites)
+        self._ip, self._fp = tree.pack(self.B, self._sites, self.contact_rate)
         self._g_tilde = np.array((0.0, -tree.gravity))
         self._g_tilde.setflags(write=False)
 

@@ -117,7 +117,8 @@ class PlanarTree:
         """
         return replace(self, **_parameters(m))
 
-    def pack(self, B: np.ndarray, sites: tuple[tuple[int, np.ndarray], ...]):
+    def pack(self, B: np.ndarray, sites: tuple[tuple[int, np.ndarray], ...],
+             contact_rate: float = 0.0):
         """Everything the entry kernels read, as one int and one float array.
 
         Calling a numba function from Python costs about 0.2 us per array argument, so
@@ -129,12 +130,15 @@ class PlanarTree:
             sites: (body index, position (x, z) in the body frame) of each point the
                 kernels address by number (here: the feet, in Leg order, then the
                 payload).
+            contact_rate: the stance contact's settling rate kappa, 1/s (the last
+                float; :func:`stance_dynamics`): 0 pins the foot (the rigid model).
         """
         nb = self.parent.shape[0]
         ip = np.concatenate([[nb, self.nv, B.shape[1], len(sites)], self.parent,
                              self.jnt_type.ravel(), self.jnt_dof.ravel(),
                              [b for b, _ in sites]]).astype(np.int64)
-        fp = np.concatenate([np.ravel(x) for x in self._float_fields(B, sites).values()])
+        fields = self._float_fields(B, sites, contact_rate)
+        fp = np.concatenate([np.ravel(x) for x in fields.values()])
         return ip, fp
 
     def float_slices(self, B: np.ndarray, sites: tuple[tuple[int, np.ndarray], ...]
@@ -150,13 +154,15 @@ class PlanarTree:
             start += np.size(x)
         return slices
 
-    def _float_fields(self, B: np.ndarray, sites: tuple[tuple[int, np.ndarray], ...]) -> dict:
+    def _float_fields(self, B: np.ndarray, sites: tuple[tuple[int, np.ndarray], ...],
+                      contact_rate: float = 0.0) -> dict:
         """The float fields in packing order (the order :func:`_unpack` reads)."""
         return {
             "gravity": [self.gravity], "body_pos": self.body_pos, "jnt_axis": self.jnt_axis,
             "mass": self.mass, "com": self.com, "inertia": self.inertia,
             "armature": self.armature, "B": np.asarray(B, float),
             "site_pos": np.concatenate([np.asarray(p, float) for _, p in sites]),
+            "contact_rate": [float(contact_rate)],
         }
 
 
@@ -416,6 +422,25 @@ def _model(q, qd, ip, fp):
     return B, site_body, site_pos, M, bias, kin
 
 
+@njit(cache=True, inline="always")
+def _settling(fp, J_st, jd_st, qd):
+    """The stance constraint's right-hand side: ``J_st qdd = -(jd_st + kappa (0, v_z))``.
+
+    ``kappa = fp[-1]`` (:meth:`PlanarTree.pack`'s ``contact_rate``) and ``v_z = (J_st
+    qd)_z``, the stance foot's vertical speed. kappa = 0 (the rigid model) pins the
+    foot: ``J_st qdd + jd_st = 0``. A soft contact that has not settled lets the foot
+    move: its vertical acceleration then follows the contact law's slow mode,
+    ``p_z'' = -kappa p_z'`` (see :func:`stepstone_gym.envs.world.contact_time_constant`),
+    which shifts the contact force by ``(J M^-1 J')^-1 (0, -kappa v_z)``.
+    """
+    kappa = fp[fp.shape[0] - 1]
+    if kappa == 0.0:
+        return jd_st
+    out = jd_st.copy()
+    out[1] += kappa * mat_vec(J_st, qd)[1]
+    return out
+
+
 # Inlined: a numba call that returns six arrays costs stance_dynamics 0.2 us a tick.
 @njit(cache=True, inline="always")
 def _pinned(M, bias, G, J_st, jd_st, J_rel, jd_rel):
@@ -475,7 +500,8 @@ def stance_dynamics(q, qd, stance, swing, ip, fp):
     p_st, J_st, jd_st = point(site_body[stance], site_pos[stance], o, phi, Jo, Jphi, om, ao)
     p_sw, J_sw, jd_sw = point(site_body[swing], site_pos[swing], o, phi, Jo, Jphi, om, ao)
     J_rel = J_sw - J_st
-    a, b, c, d, e, E = _pinned(M, bias, B, J_st, jd_st, J_rel, jd_sw - jd_st)
+    a, b, c, d, e, E = _pinned(M, bias, B, J_st, _settling(fp, J_st, jd_st, qd), J_rel,
+                               jd_sw - jd_st)
     return M, bias, a, b, c, d, p_sw - p_st, mat_vec(J_rel, qd), e, E
 
 
@@ -547,7 +573,8 @@ def payload_response(q, qd, stance, swing, payload, ip, fp):
     G[:, :nu] = B
     G[:, nu:] = Jp.T
     J_rel = J_sw - J_st
-    a, bG, c, dG, e, EG = _pinned(M, bias, G, J_st, jd_st, J_rel, jd_sw - jd_st)
+    a, bG, c, dG, e, EG = _pinned(M, bias, G, J_st, _settling(fp, J_st, jd_st, qd), J_rel,
+                                  jd_sw - jd_st)
     # Contiguous copies: the same layouts as stance_dynamics' outputs.
     b, R_qdd = np.ascontiguousarray(bG[:, :nu]), np.ascontiguousarray(bG[:, nu:])
     d, Gamma = np.ascontiguousarray(dG[:, :nu]), np.ascontiguousarray(dG[:, nu:])

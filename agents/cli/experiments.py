@@ -19,7 +19,12 @@ from agents.cli.common import (
     payload_range,
     write_json,
 )
-from agents.experiments.options import DEFAULT_REFERENCE, FILTER_MODES
+from agents.experiments.options import (
+    DEFAULT_ATTACKERS,
+    DEFAULT_REFERENCE,
+    FALSIFY_STONES,
+    FILTER_MODES,
+)
 from agents.experiments.tables import format_table
 from safety_filter.options import CONTROLLERS, DEFAULT_BACKEND, installed_backends
 from stepstone_gym.options import PHYSICS
@@ -138,7 +143,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                                                    or args.uncertainty))
     unc = RabbitUncertainty.load(args.uncertainty) if args.uncertainty else None
     gait = load_gait(args.gait) if args.gait else None
-    agent = settings_agent(settings, unc, backend=args.backend, gait=gait)
+    agent = settings_agent(settings, unc, backend=args.backend, gait=gait,
+                           physics=args.physics)
     result, report = reproduce(settings, stones, agent, physics=args.physics,
                                progress=not args.quiet)
     rows = [dict(st, l_min=st["window_m"][0], l_max=st["window_m"][1]) for st in report["steps"]]
@@ -199,6 +205,13 @@ default the --json path with .jsonl, removed once the report is written), so tha
 finished episode is lost: Ctrl-C stops the workers at once, says in one line how many
 episodes finished (exit code 130), and the same command with --resume runs only the
 episodes the stream lacks and writes the report of the whole run."""
+FALSIFY_DESCRIPTION = """\
+Runs attacker policies through the default safety filter on each physics and stone
+family (payload drawn per episode in the declared 0-15 kg), on the same seeded
+episodes for every attacker, and judges each configuration: on the rigid hybrid model
+(what the rows certify) no violating tick, no failure, every episode reaching the last
+stone; on MuJoCo (measured, not certified) at most 0.1 % violating ticks, no failure.
+Exit code 1: some configuration missed a target (the table says which and how)."""
 #: The file options of the evaluation report (evaluate, report); --plots is a folder.
 REPORT_FILES = ("json", "csv", "markdown")
 
@@ -251,6 +264,38 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         return code
     except KeyboardInterrupt as stop:
         return interrupted("evaluate", stop)
+
+
+def cmd_falsify(args: argparse.Namespace) -> int:
+    """Attack the safety filter; print the verdicts; exit 1 when a target is missed."""
+    from agents.cli.outputs import check_outputs, drop_default_stream, interrupted
+
+    records = check_outputs(args, files=("json", "markdown"), stream=True)
+    try:
+        from agents.experiments.falsify import FalsifyConfig, falsify, family_stream
+
+        config = FalsifyConfig(
+            agents=tuple(a.strip() for a in args.agents.split(",") if a.strip()),
+            physics=args.physics, stones=args.stones, episodes=args.episodes,
+            payloads=args.payload_range, seed=args.seed, n_stones=args.n_stones,
+            max_seconds=args.max_seconds)
+        result = falsify(config, workers=args.workers, progress=not args.quiet,
+                         records=records, resume=args.resume)
+    except KeyboardInterrupt as stop:
+        return interrupted("falsify", stop)
+    print(result.format_table())
+    print("(violating ticks: share of all ticks, the project's one definition; touchdown "
+          "transient: within the soft contact's settling time of a touchdown; failures: "
+          "episode ends other than the last stone or the time limit)")
+    if args.markdown:
+        md = Path(args.markdown)
+        md.parent.mkdir(parents=True, exist_ok=True)
+        md.write_text(result.format_table(markdown=True) + "\n")
+        print(f"wrote {md}")
+    write_json(args.json, result.to_json())
+    for stones in config.stones:
+        drop_default_stream(args, family_stream(records, stones))
+    return 1 if result.broken else 0
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -467,6 +512,31 @@ def _add_evaluation_commands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     add_reference_arguments(e)
     e.set_defaults(func=cmd_evaluate)
+
+    f = sub.add_parser("falsify", help="attack the safety filter, judge it per physics",
+                       formatter_class=Formatter, description=FALSIFY_DESCRIPTION)
+    f.add_argument("--agents", default=",".join(DEFAULT_ATTACKERS),
+                   help="comma-separated attackers: random, bang-bang, swing-push (the "
+                        "swing leg pushed forward late in each step), negate (its last "
+                        "torque negated each tick), sinusoid, or any agent spec of evaluate")
+    f.add_argument("--physics", type=choice_list(PHYSICS), default=("hybrid", "mujoco"),
+                   metavar="hybrid,mujoco", help="physics backends")
+    f.add_argument("--stones", type=choice_list(FALSIFY_STONES), default=("paper", "medium"),
+                   metavar=",".join(FALSIFY_STONES), help="stone families")
+    f.add_argument("--episodes", type=integer(1), default=100,
+                   help="episodes per attacker, physics and stones")
+    f.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
+                   metavar="LO:HI", help="hidden payload range, kg (sampled per episode)")
+    f.add_argument("--seed", type=int, default=0, help="master seed of the episode seeds")
+    f.add_argument("--n-stones", type=integer(1), default=10, help="stones per episode")
+    f.add_argument("--max-seconds", type=number(0.0, strict=True), default=20.0,
+                   help="episode time limit, simulated s")
+    f.add_argument("--workers", type=integer(1), default=1, help="parallel episodes")
+    f.add_argument("--json", default=None, help="write the verdicts and the records here")
+    f.add_argument("--markdown", default=None, help="write the verdict table here")
+    add_stream_arguments(f, "episode")
+    f.add_argument("--quiet", action="store_true", help="no progress bar")
+    f.set_defaults(func=cmd_falsify)
 
     r = sub.add_parser("report", help="one report over evaluations' JSON files",
                        formatter_class=Formatter,

@@ -24,6 +24,11 @@ success, landing and violation definitions are the environment's,
   barriers of ``info["barriers"]`` (m, paper eq. 40; >= 0 inside the safe set);
 * ``violation_ticks``: the sum of ``info["cost"]`` (1 per tick with any constraint
   violated: normal force, friction, torque, footstep), ``violations_per_1000_ticks``;
+  ``violation_ticks_touchdown_transient``: those within
+  :data:`~stepstone_gym.envs.world.TOUCHDOWN_TRANSIENT_S` of a touchdown (the touchdown's
+  own tick included; :meth:`~agents.experiments.runner.RunLog.since_touchdown`);
+  ``violation_ticks_certified``: those whose tick read ``info["filter"]["certified"]``
+  (filter on; None off);
 * ``intervention_rate``: filter interventions per environment step (tick):
   ticks where ``info["filter"]["intervened"]`` / ticks (filter on; None off);
   ``certified_rate``, ``backup_rate`` likewise from ``info["filter"]``;
@@ -90,6 +95,7 @@ from safety_filter.filter.authority import PredictiveConfig
 from safety_filter.filter.wrapper import FilterConfig
 from safety_filter.options import AUTHORITIES
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
+from stepstone_gym.envs.world import TOUCHDOWN_TRANSIENT_S
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.observation import JOINT_SLICE
 from stepstone_gym.validation import check_choice, check_int, check_payload_range
@@ -211,7 +217,7 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
                    filter_config=config, **env_kwargs)
     base = env.unwrapped
     agent = make_agent(task.agent, seed=task.seed, policy=task.policy,
-                       preview=base.layout.preview)
+                       preview=base.layout.preview, physics=task.physics)
     forward_weight = base.weights["forward_reward_weight"]
     totals = {"cost": 0.0, "distance": 0.0, "interventions": 0, "backup": 0,
               "barrier": math.inf}
@@ -244,6 +250,8 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         l_min, l_max = log.windows[log.step_index == td.index][-1]
         errors.append(float(0.5 * (l_max - l_min) - td.margin))
     filtered = task.filter_on and ticks > 0
+    violating = log.violating()
+    transient = log.since_touchdown(dt) <= TOUCHDOWN_TRANSIENT_S
     return {
         "agent": task.agent, "filter": filter_label(config),
         "physics": task.physics, "scenario": task.scenario,
@@ -259,6 +267,9 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         "violation_ticks": totals["cost"],
         "violations_per_1000_ticks": 1000.0 * totals["cost"] / ticks if ticks else 0.0,
         "cost_breakdown_ticks": breakdown,
+        "violation_ticks_touchdown_transient": int((violating & transient).sum()),
+        "violation_ticks_certified": int((violating & log.certified).sum()) if filtered
+        else None,
         "filter_interventions": totals["interventions"] if task.filter_on else None,
         "intervention_rate": totals["interventions"] / ticks if filtered else None,
         "certified_rate": float(log.certified.mean()) if filtered else None,

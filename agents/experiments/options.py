@@ -9,3 +9,10 @@ evaluation and its report import them from here.
 FILTER_MODES = ("on", "off", "predictive")
 #: The reference configuration of the CLI's comparisons: (agent spec, filter label).
 DEFAULT_REFERENCE = ("hzd-library", "on")
+#: Stone families of a falsification campaign: name -> (scenario, difficulty).
+FALSIFY_STONES = {"paper": ("paper", None), "paper-jitter": ("paper-jitter", None),
+                  "easy": ("random", "easy"), "medium": ("random", "medium"),
+                  "hard": ("random", "hard")}
+#: The attackers of a default falsification campaign.
+DEFAULT_ATTACKERS = ("random", "bang-bang", "swing-push", "negate", "sinusoid",
+                     "ppo-residual-library", "hzd-library")

@@ -59,19 +59,20 @@ class ReproduceSettings:
 
 def settings_agent(settings: ReproduceSettings,
                    uncertainty: RabbitUncertainty | None = None, backend: str | None = None,
-                   gait: Gait | None = None, compiled: bool = True
+                   gait: Gait | None = None, compiled: bool = True, physics: str = "hybrid"
                    ) -> HZDAgent | GaitLibraryAgent:
     """The agent :func:`reproduce` runs for ``settings``.
 
     The shipped gait library, or one gait when ``settings.gait_library`` is False; the
-    other arguments as for :func:`agents.controllers.hzd_agent`.
+    other arguments as for :func:`agents.controllers.hzd_agent` (``physics``: the rows
+    are written for its contact).
     """
     calibrated = settings.controller == "robust" and settings.bounds == "calibrated"
     library = shipped_library(robust=calibrated) if settings.gait_library else None
     return hzd_agent(settings.controller, uncertainty, backend=backend, gait=gait,
                      library=library,
                      bounds="calibrated" if uncertainty is not None else settings.bounds,
-                     compiled=compiled)
+                     compiled=compiled, physics=physics)
 
 
 def reproduce(
@@ -96,7 +97,7 @@ def reproduce(
         raise ValueError(f"{settings.steps} steps need as many stones, got {len(stones)}")
     stones = StoneSequence(steps=stones.steps[: settings.steps],
                            half_widths=stones.half_widths[: settings.steps])
-    agent = agent or settings_agent(settings)
+    agent = agent or settings_agent(settings, physics=physics)
     if isinstance(agent, GaitLibraryAgent):
         agent.reset()
     # The episode starts on the controller's own gait orbit.

@@ -77,6 +77,28 @@ class RunLog:
         """Violating ticks per constraint (the one definition of a violation)."""
         return {name: int(v.sum()) for name, v in self.violations.items()}
 
+    def violating(self) -> np.ndarray:
+        """(n,) bool: the tick violates some constraint."""
+        out = np.zeros(len(self.t), dtype=bool)
+        for v in self.violations.values():
+            out |= v
+        return out
+
+    def since_touchdown(self, dt: float) -> np.ndarray:
+        """(n,) s from the latest touchdown to each tick's end (inf before the first).
+
+        The touchdown's own tick reads 0: on MuJoCo the impact and the double support
+        happen inside it.
+
+        Args:
+            dt: the control period, s.
+        """
+        ends = self.t + dt
+        times = np.array([td.t for td in self.touchdowns])
+        k = np.searchsorted(times, ends + 1e-9, side="right") - 1
+        return np.where(k >= 0, ends - times[np.maximum(k, 0)] if len(times) else np.inf,
+                        np.inf)
+
     def slack_summary(self) -> dict[str, float]:
         """The largest slack of each group over the episode (0.0: never relaxed)."""
         return {name: float(v.max(initial=0.0)) for name, v in self.slacks.items()}

@@ -16,8 +16,8 @@ from agents.training.config import BASES
 from stepstone_gym.observation import DEFAULT_PREVIEW
 
 
-def make_base(base: str, hzd: str = "robust",
-              preview: int = DEFAULT_PREVIEW) -> HZDAgent | GaitLibraryAgent:
+def make_base(base: str, hzd: str = "robust", preview: int = DEFAULT_PREVIEW,
+              physics: str = "hybrid") -> HZDAgent | GaitLibraryAgent:
     """A fresh base agent for one episode.
 
     Args:
@@ -26,6 +26,7 @@ def make_base(base: str, hzd: str = "robust",
         hzd: the QP, "robust" or "nominal".
         preview: the observation's stone preview (the library agent plans on the
             stones it shows: at least the planner's look-ahead).
+        physics: the environment's physics (its contact model writes the rows).
 
     Raises:
         ValueError: for an unknown base or QP kind.
@@ -33,5 +34,6 @@ def make_base(base: str, hzd: str = "robust",
     if base not in BASES:
         raise ValueError(f"base must be one of {BASES}, got {base!r}")
     if base == "hzd":
-        return hzd_agent(hzd, preview=preview)
-    return hzd_agent(hzd, library=shipped_library(robust=False), preview=preview)
+        return hzd_agent(hzd, preview=preview, physics=physics)
+    return hzd_agent(hzd, library=shipped_library(robust=False), preview=preview,
+                     physics=physics)

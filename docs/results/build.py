@@ -116,6 +116,13 @@ def _evaluation_readme(ev: Any) -> str:
     return "\n".join(lines)
 
 
+def _falsify(data: dict) -> str:
+    from agents.experiments.falsify import Falsification
+
+    return Falsification(settings=data["settings"], records={},
+                         rows=tuple(data["rows"])).format_table(markdown=True)
+
+
 def _bounds(report: dict) -> str:
     from agents.cli.gait import bounds_table
 

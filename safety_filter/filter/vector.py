@@ -70,6 +70,7 @@ class SafetyFilterVectorWrapper(VectorWrapper):
         if mode == AutoresetMode.DISABLED:
             raise ValueError("SafetyFilterVectorWrapper needs next-step or same-step autoreset")
         self._same_step = mode == AutoresetMode.SAME_STEP
+        config = (config or FilterConfig()).for_physics(base.config.physics)
         self.filters = [RabbitSafetyFilter(config, uncertainty, layout=layout)
                         for _ in range(self.num_envs)]
         for filt in self.filters:

@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import gymnasium
@@ -59,6 +59,7 @@ from safety_filter.filter.authority import (
     FilterResult,
     TubeConfig,
 )
+from safety_filter.rabbit.contact import RIGID, ContactModel, contact_model
 from safety_filter.rabbit.controller import HZDConfig
 from safety_filter.rabbit.fastpath import CompiledFilterQP, CompiledHZDController
 from safety_filter.rabbit.library import (
@@ -83,7 +84,9 @@ from stepstone_gym.validation import check_payload_range
 ON_MISMATCH = ("raise", "uncertified")
 #: Why no tick is certified on MuJoCo: the certificate is a property of the rigid model.
 SOFT_CONTACT = ("physics 'mujoco': the rows are certified on the rigid model (pinned stance "
-                "foot, plastic impact); MuJoCo's soft contact is measured, not certified")
+                "foot, plastic impact); on MuJoCo they are written for its soft contact "
+                "(safety_filter.rabbit.contact) and what they do is measured (stepstone "
+                "falsify), not certified")
 FALLBACKS = ("backup", "hzd", "passthrough", "raise")
 #: The rows whose holding makes a tick certified (the tube and the CLF are devices).
 SAFETY_GROUPS = ("footstep", "contact")
@@ -135,7 +138,12 @@ class FilterConfig:
             ``m_max`` the HEAVIEST declared robot (nominal 32 kg + the payload set's upper
             end), so that ``N >= delta_N`` implies ``N >= delta_N_ratio m_true g`` for the
             true, unknown mass (the paper's and the environment's ``0.1 m g``).
-        k_f: friction coefficient bound ``|F/N| <= k_f``.
+        k_f: friction coefficient bound ``|F/N| <= k_f`` (times the contact model's
+            friction scale).
+        contact_model: the stance contact the rows are written for
+            (:mod:`safety_filter.rabbit.contact`); None (the default): the
+            environment's physics' own, chosen by :class:`SafetyFilterWrapper` (the rigid
+            model on the hybrid backend, MuJoCo's soft contact on MuJoCo).
         backend: QP backend name (:func:`safety_filter.core.qp.available_backends`).
         fallback: what to apply when no QP solution is usable: ``"backup"`` (the default:
             the backup controller's action, possibly relaxed), ``"hzd"`` the gait's
@@ -176,6 +184,7 @@ class FilterConfig:
     R2: float = ConstraintSettings.R2
     delta_N_ratio: float = 0.1
     k_f: float = ConstraintSettings.k_f
+    contact_model: ContactModel | None = None
     backend: str = DEFAULT_BACKEND
     fallback: Literal["backup", "hzd", "passthrough", "raise"] = "backup"
     planner: RolloutPlanner | None = None
@@ -219,6 +228,9 @@ class FilterConfig:
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         object.__setattr__(self, "declared_payload_kg",
                            check_payload_range(self.declared_payload_kg, "declared_payload_kg"))
+        if self.contact_model is not None and not isinstance(self.contact_model, ContactModel):
+            raise ValueError(f"contact_model must be a ContactModel or None, got "
+                             f"{self.contact_model!r}")
         if self.planner is not None and not isinstance(self.planner, RolloutPlanner):
             raise ValueError(f"planner must be a RolloutPlanner, got {self.planner!r}")
         self.authority.check(self)
@@ -230,7 +242,13 @@ class FilterConfig:
             contact=self.contact, torque=self.torque, robust=self.robust, bounds=self.bounds,
             declared_payload_kg=self.declared_payload_kg, gamma1=self.gamma1, gamma=self.gamma,
             R1=self.R1, R2=self.R2, delta_N_ratio=self.delta_N_ratio, k_f=self.k_f,
-            backend=self.backend)
+            contact_model=self.contact_model or RIGID, backend=self.backend)
+
+    def for_physics(self, physics: str) -> FilterConfig:
+        """This config with the contact model of ``physics`` where it names none."""
+        if self.contact_model is not None:
+            return self
+        return replace(self, contact_model=contact_model(physics))
 
 
 class RabbitSafetyFilter:
@@ -339,8 +357,9 @@ class RabbitSafetyFilter:
         if env.payload_offset_range != (0.0, 0.0):
             gaps.append(f"payload_offset_range {env.payload_offset_range} m: the certified "
                         f"bounds hold for a payload at the torso's centre of mass")
-        if cfg.contact and env.friction < cfg.k_f:
-            gaps.append(f"friction {env.friction} is below the contact rows' k_f {cfg.k_f}")
+        k_f = self.library.controllers[0].config.friction_bound
+        if cfg.contact and env.friction < k_f:
+            gaps.append(f"friction {env.friction} is below the contact rows' k_f {k_f}")
         dt = self.library.simulators[0].config.dt
         if not math.isclose(env.control_dt, dt, rel_tol=1e-9):
             gaps.append(f"control_dt {env.control_dt} s is not the filter's {dt} s")
@@ -429,7 +448,9 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
     ``env.unwrapped.layout``; the stones the backup plans on are the episode's
     (``env.unwrapped.stones``: the task, not the hidden payload).
 
-    The environment's settings (``env.unwrapped.config``) are checked against the
+    The rows are written for the environment's physics' contact
+    (:meth:`FilterConfig.for_physics`, unless the config names a contact model), and
+    the environment's settings (``env.unwrapped.config``) are checked against the
     certificate at construction (:meth:`RabbitSafetyFilter.certificate_gaps`): one it
     does not cover is refused, or run uncertified with ``on_mismatch="uncertified"``.
     An episode is a function of its reset seed: :meth:`reset` returns the filter to a
@@ -462,7 +483,9 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
         if env.observation_space.shape != (layout.size,):
             raise ValueError(f"the observation space {env.observation_space.shape} does not "
                              f"match the layout's ({layout.size},)")
-        self.filter = RabbitSafetyFilter(config, uncertainty, layout=layout)
+        physics = env.unwrapped.config.physics
+        self.filter = RabbitSafetyFilter((config or FilterConfig()).for_physics(physics),
+                                         uncertainty, layout=layout)
         self.filter.attach(env.unwrapped.config)
         self.last_result: FilterResult | None = None
         self.filter_time_s = 0.0

@@ -31,6 +31,7 @@ import numpy as np
 from safety_filter.core.clf import RESCLF
 from safety_filter.core.robust_qp import QPResult
 from safety_filter.options import CONTROLLERS, DEFAULT_BACKEND
+from safety_filter.rabbit.contact import RIGID, ContactModel
 from safety_filter.rabbit.rows import (
     BOUNDS,
     ConstraintSettings,
@@ -70,6 +71,9 @@ class HZDConfig:
         R1, R2: two-circle radii, m.
         delta_N_ratio: N >= delta_N_ratio * m_max * g.
         k_f: friction coefficient of the contact constraint.
+        contact_model: the stance contact the rows are written for
+            (:mod:`safety_filter.rabbit.contact`): :data:`RIGID` (the paper's) or MuJoCo's
+            soft contact; its friction scale multiplies ``k_f``.
         backend: QP backend name.
         infeasible_policy: "relax" or "raise" (see safety_filter.core.robust_qp).
     """
@@ -90,23 +94,31 @@ class HZDConfig:
     R2: float = R2_DEFAULT
     delta_N_ratio: float = 0.1
     k_f: float = 0.8
+    contact_model: ContactModel = RIGID
     backend: str = DEFAULT_BACKEND
     infeasible_policy: str = "relax"
 
     @classmethod
     def paper(cls, controller: str = "robust", backend: str | None = None,
-              bounds: str = "certified") -> HZDConfig:
+              bounds: str = "certified", contact_model: ContactModel = RIGID) -> HZDConfig:
         """The paper's unified QP: CLF, footstep ECBFs, contact, torque; robust or not.
 
         Args:
             controller: "robust" (worst case over the uncertainty bounds) or "nominal".
             backend: QP backend name; default DAQP.
             bounds: "certified" or "calibrated" (see the class attributes).
+            contact_model: the stance contact of the rows (the physics' own:
+                :func:`~safety_filter.rabbit.contact.contact_model`).
         """
         check_choice("controller", controller, CONTROLLERS)
         kw = {} if backend is None else {"backend": backend}
         return cls(footstep=True, contact=True, robust=controller == "robust", bounds=bounds,
-                   **kw)
+                   contact_model=contact_model, **kw)
+
+    @property
+    def friction_bound(self) -> float:
+        """The friction rows' coefficient: ``k_f`` times the contact model's scale."""
+        return self.k_f * self.contact_model.friction_scale
 
     def __post_init__(self) -> None:
         for name in ("epsilon", "clf_penalty", "u_max", "gamma1", "gamma", "k_f"):
@@ -116,6 +128,8 @@ class HZDConfig:
         if not 0.0 <= self.delta_N_ratio < 1.0:
             raise ValueError("delta_N_ratio must be in [0, 1)")
         check_choice("bounds", self.bounds, BOUNDS)
+        if not isinstance(self.contact_model, ContactModel):
+            raise ValueError(f"contact_model must be a ContactModel, got {self.contact_model!r}")
         object.__setattr__(self, "declared_payload_kg",
                            check_payload_range(self.declared_payload_kg, "declared_payload_kg"))
 
@@ -153,7 +167,8 @@ class HZDController:
     Args:
         config: controller settings.
         gait: the periodic gait; default the packaged one.
-        model: the controller's nominal model; default RABBIT without payload.
+        model: the controller's nominal model; default RABBIT without payload, with the
+            config's contact model's settling rate.
         uncertainty: calibrated bounds (needed when ``config.robust`` with
             ``bounds="calibrated"``). The declared payload set (the calibration's or
             ``config.declared_payload_kg``) also sets delta_N (heaviest declared robot).
@@ -168,7 +183,7 @@ class HZDController:
     ) -> None:
         self.config = cfg = config or HZDConfig()
         self.gait = gait or load_gait()
-        self.model = model or RabbitModel()
+        self.model = model or RabbitModel(contact_rate=cfg.contact_model.rate)
         self.clf = RESCLF(robot.NU, cfg.epsilon)
         self.uncertainty = uncertainty
         bounds = None
@@ -184,7 +199,7 @@ class HZDController:
         self.delta_N = cfg.delta_N_ratio * (self.model.mass + payload_max) * GRAVITY
         self.constraints = RabbitConstraints(
             ConstraintSettings(gamma1=cfg.gamma1, gamma=cfg.gamma, R1=cfg.R1, R2=cfg.R2,
-                               delta_N=self.delta_N, k_f=cfg.k_f),
+                               delta_N=self.delta_N, k_f=cfg.friction_bound),
             bounds,
         )
         self.qp = rabbit_qp(bounds, footstep=cfg.footstep, contact=cfg.contact,

@@ -719,7 +719,8 @@ class CompiledHZDController(HZDController):
     Args:
         config: controller settings (default :class:`HZDConfig`).
         gait: the periodic gait; default the packaged one.
-        model: the controller's nominal model; default RABBIT without payload.
+        model: the controller's nominal model; default RABBIT without payload, with the
+            config's contact model's settling rate.
         uncertainty: as for HZDController (its payload range sets delta_N).
     """
 

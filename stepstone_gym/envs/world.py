@@ -50,6 +50,33 @@ model said 200 N). Stiffer from 1 mm deep (dmax 0.95)."""
 FOOT_CONDIM = 3
 """Normal force plus planar friction (no torsional or rolling friction: point feet)."""
 
+
+def contact_time_constant(solref: tuple[float, float] = FOOT_SOLREF,
+                          solimp: tuple[float, ...] = FOOT_SOLIMP) -> float:
+    """The foot contact's slowest time constant, s: how long a penetration takes to settle.
+
+    MuJoCo's contact drives its penetration r by ``r'' = -b r' - k r`` with
+    ``b = 2 / (d_max T)`` and ``k = d / (d_max^2 T^2 zeta^2)`` (``T``, ``zeta`` =
+    ``solref``; ``d`` the impedance, ``d_min`` at the surface). Overdamped (zeta = 2),
+    the slow root sets how long the impact's penetration (0.1-0.4 mm on the shipped
+    gaits) takes to recover, while the foot's contact force differs from the rigid
+    model's: about 7.9 ms as shipped.
+    """
+    T, zeta = solref
+    d_min, d_max = solimp[0], solimp[1]
+    b = 2.0 / (d_max * T)
+    k = d_min / (d_max**2 * T**2 * zeta**2)
+    disc = b * b - 4.0 * k
+    slow = 0.5 * (b - np.sqrt(disc)) if disc >= 0.0 else 0.5 * b
+    return float(1.0 / slow)
+
+
+TOUCHDOWN_TRANSIENT_S = 4.0 * contact_time_constant()
+"""s: the touchdown transient, the time after a touchdown in which the soft contact has
+not settled (four slow time constants: e^-4, under 2 % of the impact's penetration
+left; about 32 ms). The falsification reports count the violations inside it apart."""
+
+
 CONE = mujoco.mjtCone.mjCONE_ELLIPTIC
 """Elliptic friction cones: the friction force is bounded by exactly mu N (a pyramidal
 cone approximates it). Noslip iterations were tried and changed nothing measurable

@@ -192,3 +192,71 @@ def test_gait_extrapolates_linearly_outside_the_step():
     h0, dh0, _ = gait.desired(gait.theta_plus)
     h, _, _ = gait.desired(gait.theta_plus - 0.05)
     np.testing.assert_allclose(h, h0 - 0.05 * dh0, atol=1e-12)
+
+
+def _settling_kkt(q, qd, u, stance, kappa):
+    """(qdd, (F, N)) from MuJoCo's own dynamics under ``J qdd + Jdot qd = (0, -kappa v_z)``.
+
+    The stance constraint of a contact settling on its slow mode, solved as one KKT
+    system with MuJoCo's mass matrix, Jacobian and ``Jdot`` (not the planar kernels).
+    """
+    m = mujoco.MjModel.from_xml_path(robot.XML_PATH)
+    m.opt.disableflags |= (mujoco.mjtDisableBit.mjDSBL_CONTACT
+                           | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = q, qd, u
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.FOOT_SITE[stance])
+    jac = np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jac, None, site)
+    J = jac[[0, 2]].copy()
+    mujoco.mj_jacDot(m, d, jac, None, d.site_xpos[site], m.site_bodyid[site])
+    jd = jac[[0, 2]] @ qd
+    a_c = np.array([0.0, -kappa * (J @ qd)[1]])
+    K = np.block([[M, -J.T], [J, np.zeros((2, 2))]])
+    sol = np.linalg.solve(K, np.concatenate([d.qfrc_smooth, a_c - jd]))
+    return sol[:m.nv], sol[m.nv:]
+
+
+@pytest.mark.parametrize("stance", list(Leg))
+def test_settling_contact_matches_mujoco_kkt(model, stance):
+    """With a foot still moving, the rows' dynamics are the settling contact's."""
+    q, qd = _state(model, stance, seed=3)
+    qd = qd.copy()
+    qd[robot.ROOT_Z] += 0.05  # the whole robot, stance foot included, rises at 5 cm/s
+    u = np.array([40.0, -25.0, 60.0, 10.0])
+    kappa = 126.0
+    soft = RabbitModel(contact_rate=kappa)
+    for m, k in ((model, 0.0), (soft, kappa)):
+        qdd_ref, lam_ref = _settling_kkt(q, qd, u, stance, k)
+        sd = m.stance_dynamics(q, qd, stance)
+        np.testing.assert_allclose(sd.c + sd.d @ u, lam_ref, rtol=1e-9, atol=1e-7)
+        np.testing.assert_allclose(sd.a + sd.b @ u, qdd_ref, rtol=1e-9, atol=1e-7)
+        # The certified bounds' query writes the same stance constraint.
+        sp, _ = m.stance_and_payload(q, qd, stance)
+        np.testing.assert_allclose(sp.c + sp.d @ u, lam_ref, rtol=1e-9, atol=1e-7)
+    # A foot decelerating upward is pushed less than one held at rest.
+    rigid, settling = (m.stance_dynamics(q, qd, stance) for m in (model, soft))
+    assert (rigid.c + rigid.d @ u)[1] - (settling.c + settling.d @ u)[1] > 20.0
+
+
+def test_settling_contact_is_the_rigid_one_for_a_foot_at_rest(model):
+    q, qd = _state(model, Leg.RIGHT, seed=4)  # pinned: the stance foot at rest
+    rigid = model.stance_dynamics(q, qd, Leg.RIGHT)
+    soft = RabbitModel(contact_rate=126.0).stance_dynamics(q, qd, Leg.RIGHT)
+    for name in ("a", "b", "c", "d", "e", "E"):
+        np.testing.assert_allclose(getattr(soft, name), getattr(rigid, name), atol=1e-9)
+    # The flows and the impact stay the rigid model's whatever the rate.
+    u = np.array([10.0, 0.0, -5.0, 3.0])
+    soft_model = RabbitModel(contact_rate=126.0)
+    for rigid_out, soft_out in zip(model.acceleration(q, qd, u, Leg.RIGHT),
+                                   soft_model.acceleration(q, qd, u, Leg.RIGHT), strict=True):
+        np.testing.assert_array_equal(soft_out, rigid_out)
+
+
+@pytest.mark.parametrize("bad", [-1.0, np.nan, np.inf])
+def test_bad_contact_rate(bad):
+    with pytest.raises(ValueError, match="contact_rate"):
+        RabbitModel(contact_rate=bad)
