@@ -287,6 +287,9 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     print("(violating ticks: share of all ticks, the project's one definition; touchdown "
           "transient: within the soft contact's settling time of a touchdown; failures: "
           "episode ends other than the last stone or the time limit)")
+    if result.broken:
+        print("\ncounterexamples (the worst episodes, each replayed alone by its command):")
+        print(result.format_counterexamples())
     if args.markdown:
         md = Path(args.markdown)
         md.parent.mkdir(parents=True, exist_ok=True)

@@ -39,6 +39,8 @@ from agents.experiments.tables import format_table
 from agents.factory import check_agent_spec
 from stepstone_gym.validation import check_int, check_payload_range
 
+#: Counterexamples kept per configuration (the worst episodes).
+MAX_COUNTEREXAMPLES = 5
 #: Episode ends that are neither success nor the time limit.
 _REACHED, _TIMEOUT = "success", "timeout"
 COLUMNS = (
@@ -47,6 +49,7 @@ COLUMNS = (
     ("violating_share", "violating ticks", ".4%"),
     ("transient_share", "of them in touchdown transient", ".0%"),
     ("certified_violations", "violating certified", "d"),
+    ("intervention_rate", "torque changed", ".3f"),
     ("failures_text", "failures", "s"), ("verdict", "verdict", "s"),
 )
 
@@ -166,7 +169,17 @@ def campaign_rows(records_by_stones: dict[str, Sequence[dict[str, Any]]],
                                         for r in group) / violating) if violating else None,
                 "certified_violations": None if None in certified else sum(certified),
                 "certified_rate": sum(r["certified_rate"] or 0.0 for r in group) / len(group),
+                "intervention_rate": sum(r["intervention_rate"] or 0.0 for r in group)
+                / len(group),
             }
+            # The episodes that broke something, worst first: what to replay.
+            bad = [r for r in group if r["violation_ticks"] > 0
+                   or r["termination"] not in (_REACHED,)]
+            bad.sort(key=lambda r: (r["termination"] == _REACHED, -r["violation_ticks"]))
+            row["counterexamples"] = [
+                {"episode": r["episode"], "seed": r["seed"], "payload_kg": r["payload_kg"],
+                 "termination": r["termination"], "violation_ticks": r["violation_ticks"]}
+                for r in bad[:MAX_COUNTEREXAMPLES]]
             missed = targets.misses(row)
             row["missed"] = missed
             row["verdict"] = "holds" if not missed else "broken: " + "; ".join(missed)
@@ -182,6 +195,14 @@ class Falsification:
     records: dict[str, tuple[dict[str, Any], ...]]
     rows: tuple[dict[str, Any], ...]
 
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Falsification:
+        """A campaign from :meth:`to_json`, its rows recomputed from the records."""
+        targets = Targets(**data["settings"]["targets"])
+        records = {k: tuple(v) for k, v in data["records"].items()}
+        return cls(settings=data["settings"], records=records,
+                   rows=tuple(campaign_rows(records, targets)))
+
     @property
     def broken(self) -> bool:
         """Whether some configuration missed a target."""
@@ -190,6 +211,28 @@ class Falsification:
     def format_table(self, markdown: bool = False) -> str:
         """The verdict rows as a table."""
         return format_table(self.rows, COLUMNS, markdown=markdown)
+
+    def replay_command(self, row: dict[str, Any], example: dict[str, Any]) -> str:
+        """The ``stepstone evaluate`` command that runs one counterexample alone."""
+        s = self.settings
+        scenario, difficulty = FALSIFY_STONES[row["stones"]]
+        extra = f" --difficulty {difficulty}" if difficulty else ""
+        lo, hi = s["payloads"]
+        return (f"stepstone evaluate --agents {row['agent']} --filter on --physics "
+                f"{row['physics']} --scenario {scenario}{extra} --payload-range {lo:g}:{hi:g} "
+                f"--n-stones {s['n_stones']} --max-seconds {s['max_seconds']:g} "
+                f"--seed {s['seed']} --episodes 1 --first-episode {example['episode']}")
+
+    def format_counterexamples(self, per_row: int = 2) -> str:
+        """The worst episodes of each broken configuration, with their replay commands."""
+        lines = []
+        for row in (r for r in self.rows if r["missed"]):
+            for ex in row["counterexamples"][:per_row]:
+                lines.append(f"{row['agent']} on {row['physics']}, {row['stones']} stones: "
+                             f"episode {ex['episode']} ({ex['payload_kg']:.1f} kg, "
+                             f"{ex['termination']}, {ex['violation_ticks']:g} violating "
+                             f"ticks): {self.replay_command(row, ex)}")
+        return "\n".join(lines)
 
     def to_json(self) -> dict[str, Any]:
         """Everything, JSON-ready."""

@@ -1,22 +1,36 @@
 """Falsification campaigns: the verdicts, the records they read, the command."""
 
 import json
+from dataclasses import asdict
 
 import numpy as np
 import pytest
 
-from agents.cli import main
-from agents.experiments.falsify import FalsifyConfig, Targets, campaign_rows, falsify
+from agents.cli import build_parser, main
+from agents.experiments.falsify import (
+    Falsification,
+    FalsifyConfig,
+    Targets,
+    campaign_rows,
+    falsify,
+)
 from agents.experiments.runner import RunLog, Touchdown
 from stepstone_gym.envs.world import TOUCHDOWN_TRANSIENT_S
 
 
 def _record(agent="random", physics="mujoco", termination="success", ticks=1000,
-            violating=0, transient=0, certified=0):
+            violating=0, transient=0, certified=0, episode=0):
     return {"agent": agent, "physics": physics, "termination": termination, "ticks": ticks,
+            "episode": episode, "seed": 1000 + episode, "payload_kg": 7.5,
             "violation_ticks": float(violating),
             "violation_ticks_touchdown_transient": transient,
-            "violation_ticks_certified": certified, "certified_rate": 0.0}
+            "violation_ticks_certified": certified, "certified_rate": 0.0,
+            "intervention_rate": 0.5}
+
+
+def result_rows(data):
+    """The rows of a campaign's JSON as tuples of JSON values (as they read back)."""
+    return tuple(json.loads(json.dumps(row)) for row in data["rows"])
 
 
 def test_verdicts_name_every_target_missed():
@@ -37,6 +51,25 @@ def test_verdicts_name_every_target_missed():
     # A timeout is not a failure, but the episode did not reach the last stone.
     (slow,) = campaign_rows({"paper": [_record(termination="timeout")]}, targets)
     assert slow["failures"] == {} and slow["missed"] == ["reached 0/1"]
+
+
+def test_counterexamples_are_the_worst_episodes_with_a_replay_command():
+    records = [_record(episode=0, violating=1), _record(episode=1),
+               _record(episode=2, termination="slip", violating=2),
+               _record(episode=3, violating=9)]
+    config = FalsifyConfig(agents=("random",), physics=("mujoco",), stones=("medium",),
+                           episodes=4, seed=5)
+    result = Falsification(settings=asdict(config), records={"medium": tuple(records)},
+                           rows=tuple(campaign_rows({"medium": records}, config.targets)))
+    (row,) = result.rows
+    assert [ex["episode"] for ex in row["counterexamples"]] == [2, 3, 0]
+    command = result.replay_command(row, row["counterexamples"][0])
+    assert command == ("stepstone evaluate --agents random --filter on --physics mujoco "
+                       "--scenario random --difficulty medium --payload-range 0:15 "
+                       "--n-stones 10 --max-seconds 20 --seed 5 --episodes 1 "
+                       "--first-episode 2")
+    assert build_parser().parse_args(command.split()[1:]).first_episode == 2
+    assert result.format_counterexamples().count("\n") == 1  # two per broken row
 
 
 def test_config_refuses_bad_settings():
@@ -85,5 +118,7 @@ def test_a_campaign_on_both_physics_keeps_its_promises(tmp_path, capsys):
     printed = capsys.readouterr().out
     data = json.loads(out.read_text())
     assert code == (1 if data["rows"][0]["missed"] else 0)
+    again = Falsification.from_json(data)
+    assert again.rows == result_rows(data) and again.format_table().count("\n") == 2
     assert "verdict" in printed and len(data["records"]["paper"]) == 1
     assert not (tmp_path / "falsify.paper.jsonl").exists()  # the default stream is dropped

@@ -121,3 +121,15 @@ def test_torque_saturation_counts_ticks_at_the_limit_and_where_they_fall():
     assert torque_saturation(log, late_s=5e-3) == {
         "saturated_ticks": 2, "saturated_share": 0.2, "saturated_late_share": 1.0}
     assert torque_saturation(log, late_s=3e-3)["saturated_late_share"] == 0.0
+
+
+@pytest.mark.slow
+def test_the_rows_of_the_soft_contact_carry_5kg_on_mujoco():
+    """The robust library on MuJoCo with 5 kg: with the rigid rows the new stance foot
+    slid after the second touchdown (a slip in step 3, 14 violating ticks); with the rows
+    of the soft contact (its settling after touchdowns, friction at its impedance) every
+    stone is landed with no violating tick."""
+    _, rep = reproduce(ReproduceSettings(controller="robust", payload_kg=5.0),
+                       physics="mujoco")
+    assert rep["steps_completed"] == 10 and rep["failure"] is None
+    assert rep["landings_inside"] == 10 and rep["violating_ticks"] == 0
