@@ -119,8 +119,7 @@ def _evaluation_readme(ev: Any) -> str:
 def _falsify(data: dict) -> str:
     from agents.experiments.falsify import Falsification
 
-    return Falsification(settings=data["settings"], records={},
-                         rows=tuple(data["rows"])).format_table(markdown=True)
+    return Falsification.from_json(data).format_table(markdown=True)
 
 
 def _bounds(report: dict) -> str:
@@ -195,19 +194,21 @@ RESULTS = (
         full=_sweep,
         note="As above, the shipped gait alone (as in the paper)."),
     Result(
-        name="filter",
+        name="falsify_paper",
         title="Any policy through the safety filter, on both physics",
-        command="stepstone evaluate --agents random,bang-bang,ppo-residual-library "
-                "--filter on --scenario paper --episodes 20 --payload-range 0:15 --seed 1 "
-                "--physics hybrid,mujoco --workers 2 "
-                "--json docs/results/data/filter_paper.json",
-        path="docs/results/data/filter_paper.json",
-        full=_evaluation_full, readme=_evaluation_readme, reader=_evaluation,
+        command="stepstone falsify --agents random,bang-bang,ppo-residual-library "
+                "--physics hybrid,mujoco --stones paper --episodes 100 --seed 1 --workers 2 "
+                "--json docs/results/data/falsify_paper.json",
+        path="docs/results/data/falsify_paper.json",
+        full=_falsify, readme=_falsify, exit_codes=(0, 1),
         note="Uniform random torques, bang-bang torques (each joint +-1, held 20-100 ms) "
              "and the shipped learned policy (a PPO residual on the gait library) through "
              "the default filter, on the paper's ten moving stones with a hidden payload "
-             "drawn in 0-15 kg per episode. The rigid hybrid model is what the rows "
-             "certify; MuJoCo's soft contact is measured."),
+             "drawn in 0-15 kg per episode, judged per physics: on the rigid hybrid "
+             "model (what the rows certify) no violating tick and every episode to the "
+             "last stone; on MuJoCo (measured) at most 0.1 % violating ticks and no "
+             "failure. The touchdown transient is the soft contact's settling time after "
+             "a touchdown."),
     Result(
         name="medium",
         title="Baselines and the learned gait, with and without the filter",
