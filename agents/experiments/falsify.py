@@ -41,7 +41,7 @@ from stepstone_gym.validation import check_int, check_payload_range
 
 #: Counterexamples kept per configuration (the worst episodes).
 MAX_COUNTEREXAMPLES = 5
-#: Episode ends that are neither success nor the time limit.
+#: The two episode ends that are not failures: the last stone reached, the time limit.
 _REACHED, _TIMEOUT = "success", "timeout"
 COLUMNS = (
     ("agent", "attacker", "s"), ("physics", "physics", "s"), ("stones", "stones", "s"),
@@ -173,8 +173,8 @@ def campaign_rows(records_by_stones: dict[str, Sequence[dict[str, Any]]],
                 / len(group),
             }
             # The episodes that broke something, worst first: what to replay.
-            bad = [r for r in group if r["violation_ticks"] > 0
-                   or r["termination"] not in (_REACHED,)]
+            bad = [r for r in group
+                   if r["violation_ticks"] > 0 or r["termination"] != _REACHED]
             bad.sort(key=lambda r: (r["termination"] == _REACHED, -r["violation_ticks"]))
             row["counterexamples"] = [
                 {"episode": r["episode"], "seed": r["seed"], "payload_kg": r["payload_kg"],
