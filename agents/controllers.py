@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from agents.gait_library import GaitLibraryAgent, LibraryGait
+from agents.gait_library import GaitLibraryAgent, LibraryGait, RolloutPlanner
 from agents.hzd import HZDAgent, HZDConfig
 from safety_filter.rabbit.contact import RIGID, contact_model
 from safety_filter.rabbit.rows import RabbitUncertainty
@@ -23,8 +23,8 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
               backend: str | None = None, gait: Gait | None = None,
               library: Sequence[LibraryGait] | None = None,
               bounds: str | None = None, compiled: bool = True,
-              preview: int = DEFAULT_PREVIEW, physics: str = "hybrid"
-              ) -> HZDAgent | GaitLibraryAgent:
+              preview: int = DEFAULT_PREVIEW, physics: str = "hybrid",
+              planner: RolloutPlanner | None = None) -> HZDAgent | GaitLibraryAgent:
     """The paper's unified QP (CLF, footstep ECBFs, contact, torque), robust or not.
 
     Args:
@@ -44,6 +44,7 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
         physics: the environment's physics: its contact model writes the rows
             (:func:`~safety_filter.rabbit.contact.contact_model`; calibrated bounds keep
             the rigid rows they were sampled on).
+        planner: the library's rollout settings (default :class:`RolloutPlanner`'s).
 
     Raises:
         ValueError: for a library with calibrated bounds that lacks some gait's bounds.
@@ -61,4 +62,5 @@ def hzd_agent(controller: str = "robust", uncertainty: RabbitUncertainty | None 
     if calibrated and any(e.uncertainty is None for e in library):
         raise ValueError("a gait library with calibrated bounds needs them for every gait")
     entries = library if calibrated else [LibraryGait(e.gait, None) for e in library]
-    return GaitLibraryAgent(entries, config, compiled=compiled, preview=preview)
+    return GaitLibraryAgent(entries, config, planner=planner, compiled=compiled,
+                            preview=preview)

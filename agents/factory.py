@@ -7,6 +7,9 @@ Specs (``stepstone evaluate --agents``, :func:`make_agent`):
 * ``"hzd-library"``: the robust QP over the shipped gait library, switching gaits by
   rollouts at step starts (:class:`GaitLibraryAgent`, certified bounds);
   ``"hzd-library-nominal"``: the same without the uncertainty bounds;
+* ``"hzd-family"``: the robust QP over the gait family's members
+  (:func:`~safety_filter.rabbit.library.family_library`), the three nearest each
+  window rolled out at step starts;
 * ``"ppo"``: the shipped residual policy; ``"ppo:PATH"`` / ``"sac:PATH"``: a policy
   saved by ``stepstone train`` (:class:`~agents.learned.LearnedAgent`), its residual
   composed on the base it was trained on (its configuration's ``base``: one gait or the
@@ -47,7 +50,8 @@ from stepstone_gym.observation import DEFAULT_PREVIEW
 #: Spec -> (the paper controller, the base: one gait or the gait library) it names.
 HZD_SPECS = {"hzd": ("robust", "hzd"), "hzd-nominal": ("nominal", "hzd"),
              "hzd-library": ("robust", "library"),
-             "hzd-library-nominal": ("nominal", "library")}
+             "hzd-library-nominal": ("nominal", "library"),
+             "hzd-family": ("robust", "family")}
 #: A learned spec's algorithm with this suffix names a residual on the library.
 LIBRARY_SUFFIX = "-residual-library"
 #: Spec -> the kind of :class:`RandomPolicy` it names.

@@ -20,6 +20,7 @@ from agents.envs import make_env
 from agents.experiments.reproduce import ReproduceSettings, reproduce, settings_agent
 from agents.gait_design.verify import start_state, walk
 from agents.hzd import HZDController
+from agents.training.base import make_base
 from benchmarks.speed import (
     measure_env_speed,
     measure_filtered_speed,
@@ -207,7 +208,7 @@ def bench_reproduce_realtime(steps: int, library: bool = True, compiled: bool = 
     return float(log.t[-1] / (time.perf_counter() - t0))
 
 
-def bench_planner(steps: int, concurrent: bool = True) -> dict:
+def bench_planner(steps: int, concurrent: bool = True, gaits: str = "library") -> dict:
     """Wall time of the gait library's planning at each step start, ms per step.
 
     The compiled rollouts of ``stepstone reproduce`` (paper stones, 15 kg, hybrid):
@@ -218,9 +219,11 @@ def bench_planner(steps: int, concurrent: bool = True) -> dict:
         steps: stones walked.
         concurrent: the two planning models' rollouts in threads (else one after the
             other; the same plans).
+        gaits: "library" (the shipped three gaits) or "family" (the gait family's
+            members, the nearest three to each window rolled out).
     """
     settings = ReproduceSettings(payload_kg=15.0, steps=steps)
-    agent = settings_agent(settings)
+    agent = settings_agent(settings) if gaits == "library" else make_base("family")
     library = agent.library
     library.concurrent = concurrent and library.concurrent
     plan = library.start_step
@@ -309,6 +312,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, False)
     results["planner_ms_per_step"] = bench_planner(n)
     results["planner_sequential_ms_per_step"] = bench_planner(n, concurrent=False)
+    results["planner_family_ms_per_step"] = bench_planner(n, gaits="family")
     results["cold_start_s"] = bench_cold_start()
     results.update(bench_env(1.0 if quick else 3.0))
     results.update(measure_filtered_speed(seconds=1.0 if quick else 3.0))

@@ -16,6 +16,8 @@ CONTROLLERS = ("robust", "nominal")
 BOUNDS = ("certified", "calibrated")
 #: The filter's policy authority (:class:`~safety_filter.filter.wrapper.FilterConfig`).
 AUTHORITIES = ("tube", "predictive")
+#: The backup's gaits (``FilterConfig.gaits``): the shipped library or the gait family.
+BACKUP_GAITS = ("library", "family")
 #: Predictive authority's acceptance rules of a verified block.
 ACCEPT_RULES = ("ratchet", "lands")
 #: The QP backends of :data:`safety_filter.core.qp.BACKENDS`, in registry order, each with the

@@ -8,7 +8,7 @@ The modules that implement the options import them from here.
 #: The physics backends: MuJoCo, or the paper's rigid hybrid model.
 PHYSICS = ("mujoco", "hybrid")
 #: The stone scenarios (:mod:`stepstone_gym.scenarios`).
-SCENARIOS = ("paper", "paper-jitter", "random", "static")
+SCENARIOS = ("paper", "paper-jitter", "random", "static", "wide", "wide-static")
 #: The envelopes of the "random" scenario.
 DIFFICULTIES = ("easy", "medium", "hard")
 #: The environment's default number of previewed next stones.

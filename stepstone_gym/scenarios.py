@@ -10,6 +10,9 @@ unbounded sequence). The families:
 * ``"random"``: :func:`~stepstone_gym.stones.random_stones` in the envelope of a
   difficulty (:func:`difficulty_config`), centred on the environment gait's step length.
 * ``"static"``: motionless stones at the gait's step length (half width 0.025 m).
+* ``"wide"``, ``"wide-static"``: stones whose step lengths span the gait family's range
+  (:func:`wide_stones`), moving (the medium difficulty's motion about each centre) or
+  still.
 
 How the difficulties are set (not tuned on any agent's success; the numbers follow from
 the library's gaits and the paper's stones). The gait library
@@ -42,6 +45,18 @@ of the gait's; in "hard" their labels persist (``short_persistence`` 0.5 at a sh
 envelope over :data:`LANDING_WINDOW`, the library's step durations widened by
 :data:`TIMING_SLOP` on each side.
 
+Wide stones (:func:`wide_stones`). The centres walk over :data:`WIDE_RANGE`, the shipped
+gait family's step lengths (0.25-0.60 m) less a half width at each end, so every window
+holds a member's step; consecutive centres differ by at most :data:`WIDE_MAX_CHANGE`
+(0.15 m), less than consecutive hard stones can differ (0.16 m between two draws within
++/- 0.08 m of one centre, 0.225 m between a short and a long one), so a wide sequence
+asks no larger change from one step to the next than a hard one does, over a broader
+range (0.30 m of centres against hard's 0.28-0.505 m). The first centre is drawn within
+that change of the gait's step length (the robot starts on the gait's orbit). A moving
+stone moves about its centre as a medium stone does about the gait's step (+/- 0.025 m,
+up to 0.35 m/s over :data:`LANDING_WINDOW`). An unbounded sequence grows in chunks that
+each start from the gait's step length again.
+
 Paper-jitter bounds (each drawn uniformly, independently per parameter):
 offsets, levels and ramp knot values +/- :data:`JITTER_DISTANCE` (0.02 m, less than a
 half width); slopes, amplitudes and angular frequencies times ``1 +/-``
@@ -72,7 +87,8 @@ from stepstone_gym.stones import (
 from stepstone_gym.validation import check_choice, check_int, check_number
 
 __all__ = ["DIFFICULTIES", "SCENARIOS", "TouchdownSummary", "difficulty_config",
-           "jitter_profile", "make_stones", "paper_jitter_stones", "touchdown_summary"]
+           "jitter_profile", "make_stones", "paper_jitter_stones", "touchdown_summary",
+           "wide_stones"]
 
 HALF_WIDTH = 0.025  # m, the paper's stones' and every generated stone's
 SHORT_STEP = 0.360  # m, the library's shortest gait (gait_l036.json)
@@ -85,6 +101,8 @@ JITTER_RELATIVE = 0.2
 JITTER_PHASE = 0.2  # rad
 JITTER_TAU = 0.02  # s
 KNOT_GAP_SHARE = 0.45  # a ramp knot moves by at most this share of a neighbouring gap
+WIDE_RANGE = (0.275, 0.575)  # m, the family's 0.25-0.60 m less a half width at each end
+WIDE_MAX_CHANGE = 0.15  # m, between consecutive centres (under hard's 2 x 0.08 m)
 
 # difficulty -> (max_deviation m, max_rate m/s, short_share, short_persistence).
 _LEVELS = {
@@ -174,6 +192,33 @@ def paper_jitter_stones(rng: np.random.Generator, n: int) -> StoneSequence:
                          half_widths=paper.half_widths[:n])
 
 
+def wide_stones(rng: np.random.Generator, n: int, step_length: float,
+                moving: bool = True) -> StoneSequence:
+    """Stones whose step lengths span the gait family's range (module docstring).
+
+    Args:
+        rng: the random generator.
+        n: number of stones, >= 1.
+        step_length: the environment gait's step length, m (the first centre is drawn
+            within :data:`WIDE_MAX_CHANGE` of it).
+        moving: the medium difficulty's motion about each centre (else still stones).
+    """
+    n = check_int("n", n, minimum=1)
+    lo, hi = WIDE_RANGE
+    centre = float(np.clip(step_length, lo, hi))
+    deviation, rate = _LEVELS["medium"][:2]
+    steps: list[Profile] = []
+    for _ in range(n):
+        centre = rng.uniform(max(lo, centre - WIDE_MAX_CHANGE), min(hi, centre + WIDE_MAX_CHANGE))
+        if moving:
+            steps.extend(random_stones(rng, 1, RandomStoneConfig(
+                nominal=centre, landing_window=LANDING_WINDOW, max_deviation=deviation,
+                max_rate=rate, half_width=HALF_WIDTH)).steps)
+        else:
+            steps.append(ConstantProfile(centre))
+    return StoneSequence(steps=tuple(steps), half_widths=(HALF_WIDTH,) * n)
+
+
 def make_stones(scenario: str, rng: np.random.Generator, n: int, *, step_length: float,
                 difficulty: str = "medium",
                 random_config: RandomStoneConfig | None = None) -> StoneSequence:
@@ -203,6 +248,8 @@ def make_stones(scenario: str, rng: np.random.Generator, n: int, *, step_length:
     n = check_int("n", n, minimum=1)
     if scenario == "static":
         return static_stones(n, step_length, HALF_WIDTH)
+    if scenario in ("wide", "wide-static"):
+        return wide_stones(rng, n, step_length, moving=scenario == "wide")
     config = random_config or difficulty_config(difficulty, step_length)
     return random_stones(rng, n, config)
 

@@ -26,7 +26,7 @@ from agents.experiments.options import (
     FILTER_MODES,
 )
 from agents.experiments.tables import format_table
-from safety_filter.options import CONTROLLERS, DEFAULT_BACKEND, installed_backends
+from safety_filter.options import BACKUP_GAITS, CONTROLLERS, DEFAULT_BACKEND, installed_backends
 from stepstone_gym.options import PHYSICS
 
 STEP_COLUMNS = [
@@ -278,7 +278,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
             agents=tuple(a.strip() for a in args.agents.split(",") if a.strip()),
             physics=args.physics, stones=args.stones, episodes=args.episodes,
             payloads=args.payload_range, seed=args.seed, n_stones=args.n_stones,
-            max_seconds=args.max_seconds)
+            max_seconds=args.max_seconds, backup=args.backup)
         result = falsify(config, workers=args.workers, progress=not args.quiet,
                          records=records, resume=args.resume)
     except KeyboardInterrupt as stop:
@@ -473,7 +473,8 @@ def _add_evaluation_commands(sub: argparse._SubParsersAction) -> None:
                        formatter_class=Formatter, description=EVALUATE_DESCRIPTION)
     e.add_argument("--agents", default="hzd,hzd-nominal",
                    help="comma-separated: hzd, hzd-nominal (one gait), hzd-library, "
-                        "hzd-library-nominal (the gait library), random, bang-bang, ppo "
+                        "hzd-library-nominal (the gait library), hzd-family (the gait "
+                        "family), random, bang-bang, swing-push, negate, sinusoid, ppo "
                         "(the shipped policy), ppo:PATH, sac:PATH, ppo-residual-library"
                         "[:PATH] (the residual composed on the gait library), "
                         "random-residual-library (an untrained, random residual on it)")
@@ -486,9 +487,10 @@ def _add_evaluation_commands(sub: argparse._SubParsersAction) -> None:
                    help="compact: one row per configuration; full: every figure per "
                         "configuration and payload band (the JSON/CSV always have all)")
     e.add_argument("--filter", type=choice_list(FILTER_MODES), default=("on", "off"),
-                   metavar="on,off,predictive",
+                   metavar="on,off,predictive,family",
                    help="with the safety filter (on: tube authority; predictive: blocks "
-                        "verified on the backup's planning models) and/or without")
+                        "verified on the backup's planning models; family: tube authority "
+                        "over the gait family's backup) and/or without")
     e.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
                    metavar="LO:HI", help="payload range, kg (sampled per episode)")
     e.add_argument("--episodes", type=integer(1), default=10, help="episodes per agent")
@@ -534,6 +536,8 @@ def _add_evaluation_commands(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--n-stones", type=integer(1), default=10, help="stones per episode")
     f.add_argument("--max-seconds", type=number(0.0, strict=True), default=20.0,
                    help="episode time limit, simulated s")
+    f.add_argument("--backup", choices=BACKUP_GAITS, default="library",
+                   help="the filter's backup gaits: the shipped library or the gait family")
     f.add_argument("--workers", type=integer(1), default=1, help="parallel episodes")
     f.add_argument("--json", default=None, help="write the verdicts and the records here")
     f.add_argument("--markdown", default=None, help="write the verdict table here")

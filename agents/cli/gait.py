@@ -57,6 +57,33 @@ def cmd_gait_optimize(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_gait_family(args: argparse.Namespace) -> int:
+    """Design (or resume) the gait family by continuation and save it, or check it."""
+    from agents.gait_design.family import FamilySpec, check_family, design_family
+    from safety_filter.rabbit.library import shipped_library
+
+    if args.check:
+        from stepstone_gym.family import load_family
+
+        rows = check_family(load_family(args.family), per_interval=args.per_interval,
+                            log=lambda line: print(line, flush=True))
+        write_json(args.json, rows)
+        bad = [r["parameter_m"] for r in rows if not r["within_limits"]]
+        print(f"{len(rows) - len(bad)}/{len(rows)} interpolated gaits within the paper's "
+              f"limits, {sum(r['within_design'] for r in rows)} within the design margins")
+        return 1 if bad else 0
+    seeds = [entry.gait for entry in shipped_library(robust=False)]
+    family = design_family(FamilySpec(), seeds, args.work_dir,
+                           log=lambda line: print(line, flush=True))
+    family.save(args.out)
+    lo, hi = family.range
+    print(f"wrote {args.out}: {len(family.members)} members, {lo:.3f}-{hi:.3f} m")
+    missing = family.info["not_designed"]
+    if missing:
+        print(f"not designed: {', '.join(f'{L:.3f}' for L in missing)} m")
+    return 0
+
+
 def _print_verify(report: dict) -> None:
     keys = ["fixed_point_residual", "hzd_fixed_point_residual", "poincare_eig_max",
             "step_length_m", "speed_mps", "step_duration_s", "peak_torque_Nm",
@@ -162,6 +189,19 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                    help="gait JSON whose decision vector starts the optimization")
     o.add_argument("--quiet", action="store_true", help="no optimizer output")
     o.set_defaults(func=cmd_gait_optimize)
+    f = gsub.add_parser("family", help="design the gait family (continuation, resumable)",
+                        formatter_class=Formatter)
+    f.add_argument("--work-dir", default="gait_family", help="one JSON per member, reused")
+    f.add_argument("--out", default="gait_family.json", help="family JSON to write")
+    f.add_argument("--check", action="store_true",
+                   help="check the interpolated gaits between the members instead "
+                        "(exit code 1: one misses the paper's limits)")
+    f.add_argument("--family", type=existing_file, default=None,
+                   help="family JSON to check (default: the shipped one)")
+    f.add_argument("--per-interval", type=integer(1), default=1,
+                   help="interpolated gaits checked between neighbouring members")
+    f.add_argument("--json", default=None, help="write the check's rows here")
+    f.set_defaults(func=cmd_gait_family)
     v = gsub.add_parser("verify", help="closed-loop verification of a gait",
                         formatter_class=Formatter,
                         description="Exit code 1: the closed-loop orbit is not stable.")

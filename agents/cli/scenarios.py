@@ -27,6 +27,8 @@ FAMILIES = {
     "random-medium": ("random", "medium"),
     "random-hard": ("random", "hard"),
     "static": ("static", "medium"),
+    "wide": ("wide", "medium"),
+    "wide-static": ("wide-static", "medium"),
 }
 PAYLOAD_RANGE = (0.0, 15.0)  # kg, the declared set of the library's bounds
 #: The per-episode values of a family (:func:`survey`).

@@ -30,7 +30,13 @@ success, landing and violation definitions are the environment's,
   ``violation_ticks_certified``: those whose tick read ``info["filter"]["certified"]``
   (filter on; None off);
 * ``intervention_rate``: filter interventions per environment step (tick):
-  ticks where ``info["filter"]["intervened"]`` / ticks (filter on; None off);
+  ticks where ``info["filter"]["intervened"]`` / ticks (filter on; None off); its
+  complement is the filter-inactive share (the policy's torque left unchanged);
+* ``plan_unverified_ticks``: ticks of steps whose backup plan was not verified
+  (``info["filter"]["plan_verified"]`` False; filter on, None off);
+* ``torque_change_mean_Nm``, ``torque_change_max_Nm``: the mean and the largest
+  ``||u - u_des||`` over the episode's ticks (``info["filter"]["delta_u_norm"]``; filter
+  on, None off);
   ``certified_rate``, ``backup_rate`` likewise from ``info["filter"]``;
 * ``relaxed_ticks``: ticks whose applied QP needed slack (the filter's, else the HZD
   agent's);
@@ -93,7 +99,7 @@ from agents.training.config import TrainConfig
 from agents.training.loading import PolicyFiles, read_policy
 from safety_filter.filter.authority import PredictiveConfig
 from safety_filter.filter.wrapper import FilterConfig
-from safety_filter.options import AUTHORITIES
+from safety_filter.options import AUTHORITIES, BACKUP_GAITS
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.envs.world import TOUCHDOWN_TRANSIENT_S
 from stepstone_gym.model import GRAVITY
@@ -129,6 +135,8 @@ class EpisodeTask:
             or "reject" (redraw infeasible stones); :func:`agents.envs.make_env`.
         authority: the filter's policy authority, "tube" or "predictive"
             (:func:`filter_config`).
+        gaits: the filter's backup gaits, "library" or "family"
+            (``FilterConfig.gaits``).
     """
 
     agent: str
@@ -144,9 +152,11 @@ class EpisodeTask:
     difficulty: str | None = None
     feasibility: str | None = None
     authority: str = "tube"
+    gaits: str = "library"
 
     def __post_init__(self) -> None:
         check_agent_spec(self.agent)
+        check_choice("gaits", self.gaits, BACKUP_GAITS)
         if self.authority not in AUTHORITIES:
             raise ValueError(f"authority must be one of {AUTHORITIES}, got {self.authority!r}")
         if self.scenario not in SCENARIOS or self.physics not in PHYSICS:
@@ -177,7 +187,7 @@ def filter_config(task: EpisodeTask) -> FilterConfig:
     zero deviation); any other agent holds its torque for the filter's default block.
     """
     if task.authority == "tube":
-        return FilterConfig()
+        return FilterConfig(gaits=task.gaits)
     trained = (TrainConfig.from_dict(json.loads(task.policy.sidecar))
                if task.policy is not None else
                RANDOM_RESIDUAL_CONFIG if task.agent == RANDOM_RESIDUAL else None)
@@ -190,15 +200,16 @@ def filter_config(task: EpisodeTask) -> FilterConfig:
 def filter_label(config: FilterConfig | None) -> str:
     """The ``filter`` column of a configuration (None: no filter).
 
-    "off", "on" (tube authority) or "predictive" (its default acceptance and horizon);
-    another predictive rule is named, e.g. "predictive (lands, 2 stones)", so that
-    episodes verified under different rules are different configurations.
+    "off", "on" (tube authority), "family" (tube authority over the gait family's
+    backup) or "predictive" (its default acceptance and horizon); another predictive
+    rule is named, e.g. "predictive (lands, 2 stones)", so that episodes verified under
+    different rules are different configurations.
     """
     if config is None:
         return "off"
     rule = config.authority
     if not isinstance(rule, PredictiveConfig):
-        return "on"
+        return "family" if config.gaits == "family" else "on"
     default = PredictiveConfig()
     if (rule.accept, rule.verify_stones) == (default.accept, default.verify_stones):
         return "predictive"
@@ -220,7 +231,7 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
                        preview=base.layout.preview, physics=task.physics)
     forward_weight = base.weights["forward_reward_weight"]
     totals = {"cost": 0.0, "distance": 0.0, "interventions": 0, "backup": 0,
-              "barrier": math.inf}
+              "barrier": math.inf, "change": 0.0, "change_max": 0.0, "unverified": 0}
     first: dict[str, Any] = {"feasible": None}  # the tag rides on every info
     breakdown: dict[str, float] = {}
 
@@ -235,6 +246,9 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
             breakdown[key] = breakdown.get(key, 0.0) + value
         if task.filter_on:
             totals["interventions"] += info["filter"]["intervened"]
+            totals["change"] += info["filter"]["delta_u_norm"]
+            totals["unverified"] += info["filter"]["plan_verified"] is False
+            totals["change_max"] = max(totals["change_max"], info["filter"]["delta_u_norm"])
             totals["backup"] += info["filter"]["fallback_used"] == "backup"
 
     start = time.perf_counter()
@@ -272,6 +286,9 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         else None,
         "filter_interventions": totals["interventions"] if task.filter_on else None,
         "intervention_rate": totals["interventions"] / ticks if filtered else None,
+        "torque_change_mean_Nm": totals["change"] / ticks if filtered else None,
+        "torque_change_max_Nm": totals["change_max"] if filtered else None,
+        "plan_unverified_ticks": totals["unverified"] if filtered else None,
         "certified_rate": float(log.certified.mean()) if filtered else None,
         "backup_rate": totals["backup"] / ticks if filtered else None,
         "relaxed_ticks": int(log.relaxed.sum()),
@@ -300,8 +317,9 @@ class EvaluationConfig:
             "ppo" (the shipped policy), "ppo:PATH", "sac:PATH", "ppo-residual-library"
             [":PATH"] (the residual on the gait library); the groups' members are
             added after them, each spec once.
-        filter_modes: any of "on" (the filter, tube authority), "off" and
-            "predictive" (the filter with predictive authority).
+        filter_modes: any of "on" (the filter, tube authority), "off",
+            "predictive" (the filter with predictive authority) and "family" (tube
+            authority, the gait family as the backup).
         payloads: payload mass range, kg, sampled per episode.
         episodes: episodes per configuration.
         first_episode: run the master seed's episodes ``first_episode ..
@@ -404,7 +422,8 @@ def episode_tasks(config: EvaluationConfig, policies: Mapping[str, PolicyFiles]
         agent=a, filter_on=m != "off", episode=i, seed=s, scenario=config.scenario,
         physics=ph, payload_range=config.payloads, n_stones=config.n_stones,
         max_seconds=config.max_seconds, policy=policies.get(a), difficulty=config.difficulty,
-        feasibility=config.feasibility, authority="predictive" if m == "predictive" else "tube")
+        feasibility=config.feasibility, authority="predictive" if m == "predictive" else "tube",
+        gaits="family" if m == "family" else "library")
         for i, s in enumerate(seeds, start=config.first_episode)
         for a, m, ph in config.configurations()}
 

@@ -37,7 +37,8 @@ from agents.experiments.evaluation import EvaluationConfig, evaluate
 from agents.experiments.options import DEFAULT_ATTACKERS, FALSIFY_STONES
 from agents.experiments.tables import format_table
 from agents.factory import check_agent_spec
-from stepstone_gym.validation import check_int, check_payload_range
+from safety_filter.options import BACKUP_GAITS
+from stepstone_gym.validation import check_choice, check_int, check_payload_range
 
 #: Counterexamples kept per configuration (the worst episodes).
 MAX_COUNTEREXAMPLES = 5
@@ -102,6 +103,7 @@ class FalsifyConfig:
         n_stones: stones per episode.
         max_seconds: episode time limit, simulated s.
         targets: what each configuration is judged against.
+        backup: the filter's backup gaits, "library" or "family" (``FilterConfig.gaits``).
     """
 
     agents: tuple[str, ...] = DEFAULT_ATTACKERS
@@ -113,8 +115,10 @@ class FalsifyConfig:
     n_stones: int = 10
     max_seconds: float = 20.0
     targets: Targets = field(default_factory=Targets)
+    backup: str = "library"
 
     def __post_init__(self) -> None:
+        check_choice("backup", self.backup, BACKUP_GAITS)
         for name in ("agents", "physics", "stones"):
             value = getattr(self, name)
             object.__setattr__(self, name, (value,) if isinstance(value, str) else tuple(value))
@@ -128,11 +132,16 @@ class FalsifyConfig:
         check_int("episodes", self.episodes, minimum=1)
         object.__setattr__(self, "payloads", check_payload_range(self.payloads))
 
+    @property
+    def filter_mode(self) -> str:
+        """The evaluation's filter mode of the backup (:data:`FILTER_MODES`)."""
+        return "family" if self.backup == "family" else "on"
+
     def evaluation(self, stones: str) -> EvaluationConfig:
         """The evaluation of one stone family (every attacker with the filter on)."""
         scenario, difficulty = FALSIFY_STONES[stones]
         return EvaluationConfig(
-            agents=self.agents, filter_modes=("on",), payloads=self.payloads,
+            agents=self.agents, filter_modes=(self.filter_mode,), payloads=self.payloads,
             episodes=self.episodes, scenario=scenario, difficulty=difficulty,
             seed=self.seed, physics=self.physics, n_stones=self.n_stones,
             max_seconds=self.max_seconds)
@@ -218,7 +227,8 @@ class Falsification:
         scenario, difficulty = FALSIFY_STONES[row["stones"]]
         extra = f" --difficulty {difficulty}" if difficulty else ""
         lo, hi = s["payloads"]
-        return (f"stepstone evaluate --agents {row['agent']} --filter on --physics "
+        mode = "family" if s.get("backup") == "family" else "on"
+        return (f"stepstone evaluate --agents {row['agent']} --filter {mode} --physics "
                 f"{row['physics']} --scenario {scenario}{extra} --payload-range {lo:g}:{hi:g} "
                 f"--n-stones {s['n_stones']} --max-seconds {s['max_seconds']:g} "
                 f"--seed {s['seed']} --episodes 1 --first-episode {example['episode']}")

@@ -37,6 +37,8 @@ REPORTS = ("compact", "full")
 #: The compact table's metrics (the full table and the JSON/CSV have all).
 COMPACT_METRICS = ("steps_completed", "violation_ticks", "intervention_rate",
                    "relaxed_ticks", "cost_of_transport")
+#: The false-alarm column (:mod:`agents.experiments.summary`), where a row has one.
+FALSE_ALARM = ("false_alarm", "false alarm (eps)", "s")
 #: (key, header, format) of the landing and barrier columns (no interval).
 LANDING_COLUMNS = (
     ("landing_error_mean_m", "land err mean m", ".4f"),
@@ -193,10 +195,14 @@ class Evaluation:
             for band in bands:
                 b = by_band.get((config_of(row, keys), band))
                 cells[band] = None if b is None else f"{b['successes']}/{b['episodes']}"
+            if row["false_alarm_rate"] is not None:
+                cells["false_alarm"] = (f"{row['false_alarm_rate']:.3f} "
+                                        f"({row['false_alarm_episodes']})")
             rows.append({**cells, **_metric_cells(row, metrics)})
+        alarms = [FALSE_ALARM] if any("false_alarm" in r for r in rows) else []
         columns = [*config, ("episodes", "n", "d"), ("success", "success [95% Wilson]", "s"),
                    *((b, f"{b} kg", "s") for b in bands),
-                   *((k, h, "s") for k, h, _ in metrics),
+                   *((k, h, "s") for k, h, _ in metrics), *alarms,
                    *((k, h, "s") for k, h, _ in LANDING_COLUMNS[:1] + LANDING_COLUMNS[2:])]
         return format_table(rows, columns, markdown)
 

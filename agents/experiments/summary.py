@@ -6,7 +6,12 @@ scenario, and difficulty and feasibility when the records carry them) and payloa
 successes with the 95 % Wilson score interval, termination counts, the mean of each
 per-episode value with its 95 % Student-t half width (:mod:`agents.experiments.stats`),
 the mean and max foot-placement error over all landings, and the minimum barrier and
-landing margins. For a learned agent trained with several seeds (the ``groups`` of
+landing margins, and the authority figures: the largest torque change, and the
+*false-alarm share*, the mean ``intervention_rate`` of a filtered configuration over
+the episodes on which the same agent without the filter (same physics, stones and
+seed) succeeds with 0 violating ticks: how often the filter changes a policy that was
+already safe (None where the evaluation has no such unfiltered episode). For a
+learned agent trained with several seeds (the ``groups`` of
 :class:`~agents.experiments.evaluation.EvaluationConfig`), :func:`summarize_groups`
 aggregates the per-seed success rates by their interquartile mean with a stratified
 bootstrap interval (Agarwal et al. 2021: runs = the policies, tasks = the payload
@@ -41,6 +46,7 @@ METRICS = (
     ("violation_ticks", "viol ticks", ".2f"),
     ("violations_per_1000_ticks", "viol/1000 ticks", ".2f"),
     ("intervention_rate", "interv/tick", ".3f"),
+    ("torque_change_mean_Nm", "change N m", ".2f"),
     ("certified_rate", "certified", ".4f"),
     ("backup_rate", "backup", ".3f"),
     ("relaxed_ticks", "relaxed", ".2f"),
@@ -85,7 +91,26 @@ def config_of(record: dict[str, Any], keys: Sequence[str]) -> tuple[Any, ...]:
     return tuple(record.get(k) for k in keys)
 
 
-def _stats(eps: Sequence[dict[str, Any]]) -> dict[str, Any]:
+#: The fields that make an unfiltered episode the twin of a filtered one.
+TWIN_KEYS = ("agent", "physics", "scenario", "difficulty", "seed")
+
+
+def safe_alone(records: Sequence[dict[str, Any]]) -> set[tuple[Any, ...]]:
+    """The unfiltered episodes that succeed with 0 violating ticks, by :data:`TWIN_KEYS`."""
+    return {config_of(r, TWIN_KEYS) for r in records
+            if r["filter"] == "off" and r["success"] and r["violation_ticks"] == 0}
+
+
+def _false_alarms(eps: Sequence[dict[str, Any]], alone: set[tuple[Any, ...]]
+                  ) -> tuple[float | None, int]:
+    """The false-alarm share of filtered episodes (module docstring) and its episodes."""
+    rates = [r["intervention_rate"] for r in eps if r["filter"] != "off"
+             and r.get("intervention_rate") is not None and config_of(r, TWIN_KEYS) in alone]
+    return (float(np.mean(rates)) if rates else None), len(rates)
+
+
+def _stats(eps: Sequence[dict[str, Any]], alone: set[tuple[Any, ...]] = frozenset()
+           ) -> dict[str, Any]:
     """A report row's figures over some episodes (see the module docstring)."""
     n = len(eps)
     k = sum(bool(r["success"]) for r in eps)
@@ -105,6 +130,9 @@ def _stats(eps: Sequence[dict[str, Any]]) -> dict[str, Any]:
     for key in ("min_landing_margin_m", "min_barrier"):
         values = [r[key] for r in eps if r.get(key) is not None]
         row[key] = min(values) if values else None
+    changes = [r["torque_change_max_Nm"] for r in eps if r.get("torque_change_max_Nm") is not None]
+    row["torque_change_max_Nm"] = max(changes) if changes else None
+    row["false_alarm_rate"], row["false_alarm_episodes"] = _false_alarms(eps, alone)
     return row
 
 
@@ -119,6 +147,7 @@ def summarize(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         (:func:`config_keys`), ``payload_band`` and the figures of the module docstring.
     """
     keys = config_keys(records)
+    alone = safe_alone(records)
     rows = []
     for config in dict.fromkeys(config_of(r, keys) for r in records):
         eps = [r for r in records if config_of(r, keys) == config]
@@ -126,7 +155,7 @@ def summarize(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             sel = eps if band == ALL_BANDS else [r for r in eps
                                                  if payload_band(r["payload_kg"]) == band]
             rows.append({**dict(zip(keys, config, strict=True)), "payload_band": band,
-                         **_stats(sel)})
+                         **_stats(sel, alone)})
     return rows
 
 

@@ -32,12 +32,11 @@ import numpy as np
 from scipy.optimize import minimize
 
 from stepstone_gym import robot
+from stepstone_gym.family import DESIGN_STANCE, SWAP, impact_invariant_gait
 from stepstone_gym.gait import Gait
 from stepstone_gym.model import GRAVITY, RabbitModel
-from stepstone_gym.robot import Leg
 
-STANCE = Leg.LEFT
-SWAP = np.array([1, 0, 3, 2])  # relabeling of the stance-ordered outputs at impact
+STANCE = DESIGN_STANCE
 
 
 @dataclass(frozen=True)
@@ -102,37 +101,6 @@ class OrbitEvaluation:
     def speed(self) -> float:
         """Average walking speed, m/s."""
         return self.step_length / self.step_duration
-
-
-def assemble_gait(x: np.ndarray, degree: int, model: RabbitModel) -> Gait:
-    """Build an impact-invariant gait from the decision vector.
-
-    Args:
-        x: [theta_minus, alpha_M (4), alpha_(M-1) (4), alpha_2..alpha_(M-2) (4 (M-3))].
-        degree: Bezier degree M.
-        model: nominal model (for the impact map).
-    """
-    M = degree
-    theta_minus = float(x[0])
-    alpha = np.zeros((robot.NU, M + 1))
-    alpha[:, M] = x[1:5]
-    alpha[:, M - 1] = x[5:9]
-    alpha[:, 2 : M - 1] = np.reshape(x[9:], (robot.NU, M - 3), order="F")
-    # Pre-impact configuration: outputs alpha_M and phase theta_minus.
-    probe = Gait(alpha=alpha, theta_plus=theta_minus - 1.0, theta_minus=theta_minus)
-    q_minus = probe.configuration(theta_minus, STANCE)
-    theta_plus = float(robot.phase_row(STANCE.other) @ q_minus)
-    alpha[:, 0] = alpha[SWAP, M]
-    gait = Gait(alpha=alpha, theta_plus=theta_plus, theta_minus=theta_minus)
-    qd_minus = gait.velocity(theta_minus, 1.0, STANCE)
-    q_minus, qd_minus = model.pin(q_minus, qd_minus, STANCE, (0.0, 0.0))
-    imp = model.impact(q_minus, qd_minus, STANCE.other)
-    c_new = robot.phase_row(STANCE.other)
-    theta_dot_plus = float(c_new @ imp.qd_plus)
-    H_new = robot.output_matrix(STANCE.other)
-    slope = (H_new @ imp.qd_plus) / theta_dot_plus  # dh_d/dtheta just after impact
-    alpha[:, 1] = alpha[:, 0] + (theta_minus - theta_plus) / M * slope
-    return Gait(alpha=alpha, theta_plus=theta_plus, theta_minus=theta_minus)
 
 
 def evaluate_orbit(gait: Gait, model: RabbitModel, grid: int) -> OrbitEvaluation:
@@ -269,7 +237,7 @@ class _Memo:
         key = x.tobytes()
         if key != self._key:
             try:
-                gait = assemble_gait(x, self.spec.degree, self.model)
+                gait = impact_invariant_gait(x, self.spec.degree, self.model)
                 ev = evaluate_orbit(gait, self.model, self.spec.grid)
             except (ValueError, np.linalg.LinAlgError):
                 # A trial point without a gait (phase not monotone, singular outputs):
@@ -308,9 +276,12 @@ def optimize_gait(
     memo = _Memo(spec, model)
     x0 = (initial_guess(spec.degree, spec.initial_step_length) if x0 is None
           else np.asarray(x0, dtype=float))
-    # The effort of a poor start point can be 1e4 times the optimum's; scaled to 1 there,
-    # the objective no longer swamps the constraints in SLSQP's first line searches.
-    scale = memo(x0)[0]
+    # The objective is scaled to 1 at the hand-built start point, whichever point starts:
+    # its effort can be 1e4 times an optimum's, so scaled to 1 there the objective no
+    # longer swamps the constraints in SLSQP's first line searches; scaled to 1 at an
+    # optimum instead (a continuation start), its gradient makes the first quasi-Newton
+    # step (identity Hessian) leave the region where the orbit exists.
+    scale = memo(initial_guess(spec.degree, spec.initial_step_length))[0]
     start, iterations = x0, 0
     for _ in range(spec.restarts + 1):
         res = minimize(
@@ -332,7 +303,7 @@ def optimize_gait(
     x = res.x
     if not _feasible(memo(x)) and memo.best is not None:
         x = memo.best[1]  # SLSQP ended infeasible: keep the best feasible iterate
-    gait = assemble_gait(x, spec.degree, model)
+    gait = impact_invariant_gait(x, spec.degree, model)
     ev = evaluate_orbit(gait, model, spec.grid)
     ok = _feasible(memo(x))
     info = {

@@ -13,6 +13,7 @@ from agents.controllers import hzd_agent
 from agents.gait_library import GaitLibraryAgent, shipped_library
 from agents.hzd import HZDAgent
 from agents.training.config import BASES
+from safety_filter.rabbit.library import FAMILY_PLANNER, family_library
 from stepstone_gym.observation import DEFAULT_PREVIEW
 
 
@@ -21,8 +22,10 @@ def make_base(base: str, hzd: str = "robust", preview: int = DEFAULT_PREVIEW,
     """A fresh base agent for one episode.
 
     Args:
-        base: "hzd" (the paper's QP on the shipped gait) or "library" (the same QP over
-            the shipped gait library, switching gaits at step starts).
+        base: "hzd" (the paper's QP on the shipped gait), "library" (the same QP over
+            the shipped gait library, switching gaits at step starts) or "family" (over
+            the gait family's members, :func:`family_library`, planned on the members
+            nearest each window).
         hzd: the QP, "robust" or "nominal".
         preview: the observation's stone preview (the library agent plans on the
             stones it shows: at least the planner's look-ahead).
@@ -35,5 +38,8 @@ def make_base(base: str, hzd: str = "robust", preview: int = DEFAULT_PREVIEW,
         raise ValueError(f"base must be one of {BASES}, got {base!r}")
     if base == "hzd":
         return hzd_agent(hzd, preview=preview, physics=physics)
+    if base == "family":
+        return hzd_agent(hzd, library=family_library(), preview=preview, physics=physics,
+                         planner=FAMILY_PLANNER)
     return hzd_agent(hzd, library=shipped_library(robust=False), preview=preview,
                      physics=physics)

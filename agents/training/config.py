@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 ALGOS = ("ppo", "sac")
 MODES = ("residual", "direct")
 #: The agent a residual policy corrects: the HZD agent on one gait, or the gait library.
-BASES = ("hzd", "library")
+BASES = ("hzd", "library", "family")
 #: Fields a resumed run may change: only how long it runs.
 RESUMABLE_CHANGES = ("steps",)
 

@@ -96,13 +96,13 @@ def _evaluation_full(ev: Any) -> str:
 
 
 def _evaluation_readme(ev: Any) -> str:
-    """Per configuration: success, violating ticks and the filter's interventions."""
+    """Per configuration: success, violating ticks, the filter's interventions, false alarms."""
     from agents.experiments.report import short_name
     from agents.experiments.summary import ALL_BANDS
 
     lines = ["| agent | filter | physics | episodes | success [95 % Wilson] | "
-             "violating ticks / 1000 | torque changed (ticks) |",
-             "|---|---|---|---|---|---|---|"]
+             "violating ticks / 1000 | torque changed (ticks) | false alarms (episodes) |",
+             "|---|---|---|---|---|---|---|---|"]
     for row in (r for r in ev.table if r["payload_band"] == ALL_BANDS):
         lo, hi = row["success_ci95"]
 
@@ -112,7 +112,38 @@ def _evaluation_readme(ev: Any) -> str:
         lines.append(f"| {short_name(row['agent'])} | {row['filter']} | {row['physics']} | "
                      f"{row['episodes']} | {row['success_rate']:.2f} [{lo:.2f}, {hi:.2f}] | "
                      f"{mean('violations_per_1000_ticks', '.3f')} | "
-                     f"{mean('intervention_rate', '.3f')} |")
+                     f"{mean('intervention_rate', '.3f')} | " + (
+                         "-" if row["false_alarm_rate"] is None else
+                         f"{row['false_alarm_rate']:.3f} ({row['false_alarm_episodes']})")
+                     + " |")
+    return "\n".join(lines)
+
+
+def _success_readme(ev: Any) -> str:
+    """Per agent: success (per payload band), violating and relaxed ticks; the verdict."""
+    from agents.experiments.report import short_name
+    from agents.experiments.summary import ALL_BANDS
+
+    bands = [b for b in dict.fromkeys(r["payload_band"] for r in ev.table) if b != ALL_BANDS]
+    lines = ["| agent | stones | episodes | success [95 % Wilson] | "
+             + " | ".join(f"{b} kg" for b in bands)
+             + " | violating ticks / 1000 | relaxed ticks |",
+             "|" + "---|" * (6 + len(bands))]
+    for row in (r for r in ev.table if r["payload_band"] == ALL_BANDS):
+        lo, hi = row["success_ci95"]
+        per_band = {r["payload_band"]: f"{r['successes']}/{r['episodes']}" for r in ev.table
+                    if r["agent"] == row["agent"] and r["payload_band"] != ALL_BANDS}
+        stones = row["scenario"] + (f" {row['difficulty']}" if row.get("difficulty") else "")
+        lines.append(f"| {short_name(row['agent'])} | {stones} | {row['episodes']} | "
+                     f"{row['success_rate']:.2f} [{lo:.2f}, {hi:.2f}] | "
+                     + " | ".join(per_band.get(b, "-") for b in bands)
+                     + f" | {row['violations_per_1000_ticks']:.3f} | "
+                     f"{row['relaxed_ticks']:.1f} |")
+    for pair in ev.paired:
+        lo, hi = pair["success_diff_ci95"] or (float("nan"),) * 2
+        lines += ["", f"Paired with `{pair['reference']}` on the same episodes: success "
+                      f"{pair['success_diff']:+.3f} [{lo:+.3f}, {hi:+.3f}], McNemar p = "
+                      f"{pair['p_value']:.2g} ({pair['verdict']})."]
     return "\n".join(lines)
 
 

@@ -113,6 +113,11 @@ class FilterResult:
             of the last check; NaN otherwise.
         uncertified_reason: why no tick of this filter is certified
             (:attr:`RabbitSafetyFilter.uncertified_reason`), or None.
+        plan_verified: whether the backup's plan for this step, made at its start,
+            lands every previewed stone on every planning model without a relaxed tick
+            (:attr:`~safety_filter.rabbit.library.GaitLibrary.plan_verified`); None where
+            no plan was made. ``certified`` says the rows held; this says whether the
+            backup knew, at the step's start, a way to land what it previews.
     """
 
     action: np.ndarray
@@ -135,6 +140,7 @@ class FilterResult:
     verified: bool | None = None
     verify_score: float = math.nan
     uncertified_reason: str | None = None
+    plan_verified: bool | None = None
 
     def __post_init__(self) -> None:
         if self.action.shape != (robot.NU,) or self.u.shape != (robot.NU,):
@@ -252,6 +258,7 @@ class Authority(ABC):
             fallback_used=fallback, barriers=barriers,
             reference_gait=flt.library.active, V=V, verified=verified,
             verify_score=verify_score, uncertified_reason=flt.uncertified_reason,
+            plan_verified=flt.library.plan_verified,
         )
 
     def _solve(self, tick, u_des_nm: np.ndarray,

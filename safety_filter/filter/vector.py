@@ -26,7 +26,8 @@ from stepstone_gym.observation import ObservationLayout
 
 #: Per-robot entries of the batched ``info["filter"]`` (arrays over robots).
 FILTER_INFO = ("action", "intervened", "delta_u_norm", "status", "certified",
-               "fallback_used", "reference_gait", "V", "uncertified_reason", "solve_time_s")
+               "fallback_used", "reference_gait", "V", "uncertified_reason", "solve_time_s",
+               "plan_verified")
 
 
 class SafetyFilterVectorWrapper(VectorWrapper):
@@ -113,7 +114,7 @@ class SafetyFilterVectorWrapper(VectorWrapper):
             "status": np.full(n, None, object), "certified": np.zeros(n, bool),
             "fallback_used": np.full(n, None, object), "reference_gait": np.zeros(n, int),
             "V": np.full(n, np.nan), "uncertified_reason": np.full(n, None, object),
-            "solve_time_s": np.zeros(n)}
+            "solve_time_s": np.zeros(n), "plan_verified": np.full(n, None, object)}
         for k in np.flatnonzero(acted):
             filt = self.filters[k]
             filt.stones = stones[k]  # an unbounded sequence grows during the episode

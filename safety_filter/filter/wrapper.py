@@ -59,13 +59,16 @@ from safety_filter.filter.authority import (
     FilterResult,
     TubeConfig,
 )
+from safety_filter.options import BACKUP_GAITS
 from safety_filter.rabbit.contact import RIGID, ContactModel, contact_model
 from safety_filter.rabbit.controller import HZDConfig
 from safety_filter.rabbit.fastpath import CompiledFilterQP, CompiledHZDController
 from safety_filter.rabbit.library import (
+    FAMILY_PLANNER,
     GaitLibrary,
     LibraryGait,
     RolloutPlanner,
+    family_library,
     shipped_library,
 )
 from safety_filter.rabbit.rows import (
@@ -149,7 +152,12 @@ class FilterConfig:
             the backup controller's action, possibly relaxed), ``"hzd"`` the gait's
             torque ``u*`` saturated to ``u_max``, ``"passthrough"`` ``u_des`` clipped to
             ``u_max``, or ``"raise"``. Always reported (``FilterResult.fallback_used``).
-        planner: the backup's gait planner; default ``RolloutPlanner()``.
+        gaits: the backup's gaits: ``"library"`` (the shipped three,
+            :func:`~safety_filter.rabbit.library.shipped_library`) or ``"family"`` (the
+            gait family's members, :func:`~safety_filter.rabbit.library.family_library`;
+            certified bounds only).
+        planner: the backup's gait planner; default ``RolloutPlanner()`` for the
+            library, :data:`~safety_filter.rabbit.library.FAMILY_PLANNER` for the family.
         compiled: run the tick (the backup's and the filter's QPs) and the planner's
             rollouts as compiled calls (:mod:`safety_filter.rabbit.fastpath`) where the
             configuration has them (a rule with the backup, certified bounds, the
@@ -187,6 +195,7 @@ class FilterConfig:
     contact_model: ContactModel | None = None
     backend: str = DEFAULT_BACKEND
     fallback: Literal["backup", "hzd", "passthrough", "raise"] = "backup"
+    gaits: Literal["library", "family"] = "library"
     planner: RolloutPlanner | None = None
     compiled: bool = True
     on_mismatch: Literal["raise", "uncertified"] = "raise"
@@ -220,7 +229,7 @@ class FilterConfig:
         if not (isinstance(self.delta_N_ratio, (int, float)) and 0.0 <= self.delta_N_ratio < 1.0):
             raise ValueError(f"delta_N_ratio must be in [0, 1), got {self.delta_N_ratio!r}")
         for name, choices in (("fallback", FALLBACKS), ("bounds", BOUNDS),
-                              ("on_mismatch", ON_MISMATCH)):
+                              ("on_mismatch", ON_MISMATCH), ("gaits", BACKUP_GAITS)):
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         for name in ("robust", "footstep", "contact", "torque", "compiled"):
@@ -233,6 +242,9 @@ class FilterConfig:
                              f"{self.contact_model!r}")
         if self.planner is not None and not isinstance(self.planner, RolloutPlanner):
             raise ValueError(f"planner must be a RolloutPlanner, got {self.planner!r}")
+        if self.gaits == "family" and self.robust and self.bounds == "calibrated":
+            raise ValueError("the gait family's members have no calibrated bounds: "
+                             "gaits='family' needs bounds='certified'")
         self.authority.check(self)
 
     def controller_config(self) -> HZDConfig:
@@ -264,7 +276,8 @@ class RabbitSafetyFilter:
         layout: the environment's observation layout (payload observed or not); default
             ``ObservationLayout()`` (the default environment's 67 entries).
         gait: the pointwise rule's gait; default the shipped one.
-        library: the backup's gaits (a rule with the backup); default the shipped library.
+        library: the backup's gaits (a rule with the backup); default those
+            ``config.gaits`` names.
 
     Attributes:
         config, layout: as given.
@@ -296,14 +309,19 @@ class RabbitSafetyFilter:
         self.layout = ObservationLayout() if layout is None else layout
         calibrated = cfg.robust and cfg.bounds == "calibrated"
         with_backup = cfg.authority.backup
+        planner = cfg.planner
         if with_backup:
-            entries = tuple(library) if library is not None else shipped_library(calibrated)
+            entries = (tuple(library) if library is not None else
+                       family_library() if cfg.gaits == "family" else
+                       shipped_library(calibrated))
+            if cfg.gaits == "family" and planner is None:
+                planner = FAMILY_PLANNER
         else:
             if calibrated and uncertainty is None:
                 uncertainty = RabbitUncertainty.load()
             entries = (LibraryGait(load_gait() if gait is None else gait,
                                    uncertainty if calibrated else None),)
-        self.library = GaitLibrary(entries, cfg.controller_config(), cfg.planner,
+        self.library = GaitLibrary(entries, cfg.controller_config(), planner,
                                    compiled=cfg.compiled)
         backup = self.library.controllers[0]
         self.delta_N = backup.delta_N
@@ -441,7 +459,8 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
     (N m), ``status`` (a :class:`FilterStatus` value string), ``certified``, ``slacks``,
     ``active``, ``margins``, ``solve_time_s``, ``fallback_used``, ``reference_gait``,
     ``V``, ``verified``, ``verify_score``, ``uncertified_reason`` (None, or why no tick
-    is certified: :attr:`RabbitSafetyFilter.uncertified_reason`) and
+    is certified: :attr:`RabbitSafetyFilter.uncertified_reason`), ``plan_verified``
+    (whether the backup's plan for the step lands what it previews) and
     ``intervention_rate`` (the fraction of this episode's steps so far in which the
     filter intervened). The full result of the last step is :attr:`last_result`.
     The observation layout (payload observed or not) is read from
@@ -536,6 +555,7 @@ class SafetyFilterWrapper(gymnasium.Wrapper):
             "verified": result.verified,
             "verify_score": result.verify_score,
             "uncertified_reason": result.uncertified_reason,
+            "plan_verified": result.plan_verified,
             "intervention_rate": self._interventions / self._steps,
         }
         return obs, reward, terminated, truncated, info

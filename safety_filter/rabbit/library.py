@@ -54,7 +54,8 @@ from safety_filter.rabbit import fastpath
 from safety_filter.rabbit.controller import HZDConfig, HZDController
 from safety_filter.rabbit.fastpath import CompiledHZDController
 from safety_filter.rabbit.rows import RabbitUncertainty
-from stepstone_gym.gait import Gait
+from stepstone_gym.family import GaitFamily, load_family
+from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.hybrid import FAILURES, HybridSimulator
 from stepstone_gym.model import RabbitModel
 from stepstone_gym.robot import Leg
@@ -103,6 +104,21 @@ def shipped_library(robust: bool = True) -> tuple[LibraryGait, ...]:
     return tuple(entries)
 
 
+def family_library(family: GaitFamily | None = None) -> tuple[LibraryGait, ...]:
+    """The shipped gait, then the gait family's members, as library entries.
+
+    The entries carry no calibrated bounds: the certified bounds are per state and
+    cover every gait (no calibration per member). Plan it with
+    :data:`FAMILY_PLANNER`, which rolls out the members nearest each window.
+
+    Args:
+        family: the family (default: the shipped one, :func:`load_family`).
+    """
+    family = family or load_family()
+    return (LibraryGait(load_gait(), None),
+            *(LibraryGait(gait, None) for gait in family.members))
+
+
 @dataclass(frozen=True)
 class RolloutPlanner:
     """Settings of the rollout selection (:func:`plan_by_rollout`).
@@ -118,6 +134,12 @@ class RolloutPlanner:
             relaxed) scores below every step that landed without (by
             ``UNCERTIFIED_PENALTY``): the plan chosen is, where one exists, one the
             robust QP carries without relaxing any row, on every planning model.
+        candidates: how many entries are rolled out per step (None: every entry, the
+            first one first): the ones whose nominal step (the orbit's step length and
+            duration, :func:`nominal_misfit`) lands nearest the centre of the step's
+            window, nearest first, and for the rest of the horizon the ones nearest the
+            next step's window. A broad library (a gait family's members) is planned at
+            the cost of a few entries.
     """
 
     horizon: int = 3
@@ -125,14 +147,21 @@ class RolloutPlanner:
     max_step_time: float = 1.0
     keep_margin: float = 0.0
     certified: bool = True
+    candidates: int | None = None
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
             raise ValueError("horizon must be >= 1")
+        if self.candidates is not None and self.candidates < 1:
+            raise ValueError("candidates must be >= 1 (or None: every entry)")
         if self.payloads is not None and (not self.payloads or min(self.payloads) < 0.0):
             raise ValueError("payloads must be a non-empty set of masses >= 0")
         if not self.max_step_time > 0.0:
             raise ValueError("max_step_time must be > 0")
+
+
+#: The family library's planner: the three members nearest each window (nine plans).
+FAMILY_PLANNER = RolloutPlanner(candidates=3)
 
 
 def _rollout_step(ctrl: HZDController, sim: HybridSimulator, stones: StoneSequence,
@@ -217,10 +246,33 @@ def rollout_pool() -> ThreadPoolExecutor | None:
     return _POOL[1]
 
 
+def nominal_misfit(gaits: Sequence[Gait], stones: StoneSequence, step: int) -> np.ndarray:
+    """How far each gait's nominal step lands from the centre of a step's window, m.
+
+    A gait's nominal step is its verified orbit's (``info["verification"]``: step length
+    and duration); the window is the one at that duration, so a moving stone is met
+    where it will be.
+
+    Returns:
+        ``|step length - window centre|`` per gait, (len(gaits),) m.
+    """
+    misfit = np.empty(len(gaits))
+    for i, gait in enumerate(gaits):
+        try:
+            v = gait.info["verification"]
+            length, duration = float(v["step_length_m"]), float(v["step_duration_s"])
+        except KeyError as err:
+            raise ValueError("candidate selection needs verified gaits "
+                             f"(info['verification'] lacks {err})") from err
+        misfit[i] = abs(length - stones.window(step, duration).center)
+    return misfit
+
+
 def plan_by_rollout(
     controllers: Sequence[Sequence[HZDController]], sims: Sequence[HybridSimulator],
     stones: StoneSequence, step: int, q: np.ndarray, qd: np.ndarray, stance: Leg,
     planner: RolloutPlanner, pool: Executor | None = None,
+    candidates: tuple[Sequence[int], Sequence[int]] | None = None,
 ) -> tuple[int, np.ndarray]:
     """Gait for the step that starts, by closed-loop rollouts on the planning models.
 
@@ -252,6 +304,8 @@ def plan_by_rollout(
         planner: the settings.
         pool: runs the models' rollouts of a plan concurrently (compiled controllers,
             whose rollouts release the GIL); None: one model after the other.
+        candidates: the entries tried on this step (the first one is kept as the
+            first entry is) and on the rest of the horizon; None: every entry, both.
 
     Returns:
         The chosen entry and the scores of the simulated plans, (n, n) (NaN: not run;
@@ -310,15 +364,16 @@ def plan_by_rollout(
 
     # Branch and bound: a plan's score only falls as it is simulated further, so one
     # that drops below the best complete score cannot win and is abandoned there.
+    now, after = candidates or (range(n), range(n))
     score = np.full((n, n), np.nan)
     best = -np.inf
-    for g2 in range(n):
-        score[0, g2] = plan_score(0, g2, best)
-        if score[0, g2] >= planner.keep_margin:
-            return 0, score
-        best = max(best, score[0, g2])
-    for g in range(1, n):
-        for g2 in range(n):
+    for g2 in after:
+        score[now[0], g2] = plan_score(now[0], g2, best)
+        if score[now[0], g2] >= planner.keep_margin:
+            return now[0], score
+        best = max(best, score[now[0], g2])
+    for g in now[1:]:
+        for g2 in after:
             score[g, g2] = plan_score(g, g2, best)
             best = max(best, score[g, g2])
     return int(np.unravel_index(np.nanargmax(score), score.shape)[0]), score
@@ -445,6 +500,30 @@ class GaitLibrary:
         self.choices: list[int] = []
         self.scores: list[np.ndarray] = []
 
+    def _candidates(self, stones: StoneSequence, step: int
+                    ) -> tuple[list[int], list[int]] | None:
+        """The entries the planner tries on ``step`` and after it (None: all)."""
+        m = self.planner.candidates
+        if m is None or m >= len(self.entries):
+            return None
+        gaits = [e.gait for e in self.entries]
+        now = np.argsort(nominal_misfit(gaits, stones, step), kind="stable")[:m]
+        nxt = min(step + 1, len(stones) - 1)
+        after = np.argsort(nominal_misfit(gaits, stones, nxt), kind="stable")[:m]
+        return now.tolist(), after.tolist()
+
+    @property
+    def plan_verified(self) -> bool | None:
+        """Whether this step's plan lands every previewed stone on every planning model.
+
+        Its best score is >= 0: each model's rollouts landed every stone of the horizon
+        (with the planner's ``certified``, without a relaxed tick). None: no plan was
+        made this step (one gait, past the last stone, or before the first step).
+        """
+        if not self.scores or np.isnan(self.scores[-1]).all():
+            return None
+        return bool(np.nanmax(self.scores[-1]) >= 0.0)
+
     @property
     def simulators(self) -> tuple[HybridSimulator, ...]:
         """The planning models' simulators, one per payload of the planner."""
@@ -486,7 +565,8 @@ class GaitLibrary:
             if key is None or plan is None:
                 plan = plan_by_rollout(self._plan_controllers, self._sims, stones, k, q, qd,
                                        stance, self.planner,
-                                       rollout_pool() if self.concurrent else None)
+                                       rollout_pool() if self.concurrent else None,
+                                       self._candidates(stones, k))
                 if key is not None:
                     self.memo.put(key, *plan)
             self.active, score = plan

@@ -8,8 +8,12 @@ from agents.gait_design.verify import start_state
 from agents.gait_library import GaitLibraryAgent
 from safety_filter.rabbit.controller import HZDConfig, HZDController
 from safety_filter.rabbit.library import (
+    FAMILY_PLANNER,
     UNCERTIFIED_PENALTY,
+    GaitLibrary,
     RolloutPlanner,
+    family_library,
+    nominal_misfit,
     plan_by_rollout,
     shipped_library,
 )
@@ -106,6 +110,42 @@ def test_concurrent_planning_makes_the_sequential_plans(library):
     assert concurrent[0] == sequential[0]
     assert np.nanmax(concurrent[1]) == np.nanmax(sequential[1])
     np.testing.assert_array_equal(np.isnan(concurrent[1]), np.isnan(sequential[1]))
+
+
+def test_candidates_are_the_gaits_whose_nominal_step_meets_each_window(library):
+    """Stones at 0.36 m then 0.425 m: the short gait is nearest now, the shipped one after,
+    and the search scores plans among those candidates only."""
+    from stepstone_gym.stones import ConstantProfile
+
+    stones = StoneSequence(steps=(ConstantProfile(0.36), ConstantProfile(0.425),
+                                  ConstantProfile(0.425)), half_widths=(0.025,) * 3)
+    gaits = [e.gait for e in library]
+    misfit = nominal_misfit(gaits, stones, 0)
+    assert np.argmin(misfit) == 2 and misfit[2] < 2e-3
+    assert np.argmin(nominal_misfit(gaits, stones, 1)) == 0
+    lib = GaitLibrary([replace_bounds(e) for e in library], planner=RolloutPlanner(candidates=1))
+    q, qd, stance, _ = start_state(library[0].gait, RabbitModel())
+    choice = lib.start_step(stones, q, qd, stance)
+    score = lib.scores[-1]
+    assert choice == 2
+    assert np.isfinite(score[2, 0]) and np.isnan(np.delete(score.ravel(), 2 * 3)).all()
+    with pytest.raises(ValueError, match="candidates"):
+        RolloutPlanner(candidates=0)
+    with pytest.raises(ValueError, match="verified gaits"):
+        nominal_misfit([type(gaits[0])(alpha=gaits[0].alpha, theta_plus=gaits[0].theta_plus,
+                                       theta_minus=gaits[0].theta_minus)], stones, 0)
+
+
+def replace_bounds(entry):
+    """The entry with certified bounds (no calibration), as the default backup's."""
+    return type(entry)(entry.gait, None)
+
+
+def test_the_family_library_starts_on_the_shipped_gait_and_plans_few_candidates():
+    entries = family_library()
+    assert entries[0].gait.info == shipped_library(robust=False)[0].gait.info
+    assert len(entries) > 10 and all(e.uncertainty is None for e in entries)
+    assert FAMILY_PLANNER.candidates == 3
 
 
 def test_planner_settings_and_agent_arguments(library):

@@ -17,10 +17,13 @@ from stepstone_gym.scenarios import (
     LANDING_WINDOW,
     SCENARIOS,
     SHORT_STEP,
+    WIDE_MAX_CHANGE,
+    WIDE_RANGE,
     difficulty_config,
     make_stones,
     paper_jitter_stones,
     touchdown_summary,
+    wide_stones,
 )
 from stepstone_gym.stones import (
     ConstantProfile,
@@ -131,7 +134,7 @@ def test_same_seed_same_stones(scenario):
     b = make_stones(scenario, np.random.default_rng(11), 6, step_length=STEP, difficulty="hard")
     c = make_stones(scenario, np.random.default_rng(12), 6, step_length=STEP, difficulty="hard")
     assert a == b and len(a) == 6
-    assert (a != c) == (scenario in ("paper-jitter", "random"))
+    assert (a != c) == (scenario in ("paper-jitter", "random", "wide", "wide-static"))
 
 
 def test_paper_and_static_families():
@@ -248,3 +251,25 @@ def test_unbounded_random_stones_keep_growing_from_the_difficulty():
     grown = env.task.extended(env.np_random, env.stones)
     assert len(grown) == 2 * len(env.stones)
     assert all(math.isfinite(p.value(0.5)) for p in grown.steps)
+
+
+def test_wide_stones_walk_the_family_range_in_bounded_changes():
+    lo, hi = WIDE_RANGE
+    for seed in range(20):
+        still = wide_stones(np.random.default_rng(seed), 30, 0.425, moving=False)
+        c = np.array([p.value(0.0) for p in still.steps])
+        assert np.all((c >= lo) & (c <= hi))
+        assert abs(c[0] - 0.425) <= WIDE_MAX_CHANGE
+        assert np.all(np.abs(np.diff(c)) <= WIDE_MAX_CHANGE)
+        assert np.all(np.asarray(still.half_widths) == HALF_WIDTH)
+        moving = wide_stones(np.random.default_rng(seed), 30, 0.425)
+        tau = np.linspace(*LANDING_WINDOW, 15)
+        v = np.array([[p.value(t) for t in tau] for p in moving.steps])
+        r = np.array([[p.rate(t) for t in tau] for p in moving.steps])
+        assert np.all((v >= lo - 0.025 - 1e-9) & (v <= hi + 0.025 + 1e-9))
+        assert np.abs(r).max() <= 0.35 + 1e-9
+    # Over many draws the centres reach both ends of the range.
+    c = np.concatenate([[p.value(0.0) for p in wide_stones(np.random.default_rng(s), 30,
+                                                             0.425, moving=False).steps]
+                        for s in range(20)])
+    assert c.min() < lo + 0.02 and c.max() > hi - 0.02

@@ -202,6 +202,27 @@ def _paired_records(agent, wins, filter_="on", seeds=None):
             for s, w in zip(seeds, wins, strict=True)]
 
 
+def test_false_alarms_are_the_interventions_where_the_agent_alone_walks_safely():
+    """Seeds 0-2: alone, the agent succeeds cleanly on 0 and 1, violates on 2; the
+    filter's interventions count as false alarms on 0 and 1 only (and only per agent)."""
+    records = []
+    for seed, (ok, viol, rate) in enumerate([(True, 0.0, 0.2), (True, 0.0, 0.4),
+                                              (True, 3.0, 0.9)]):
+        records.append(_record(seed=seed, success=ok, violation_ticks=viol))
+        records.append(_record(seed=seed, filter="on", success=True, intervention_rate=rate,
+                               torque_change_max_Nm=10.0 * (seed + 1)))
+        records.append(_record(agent="b", seed=seed, filter="on", success=True,
+                               intervention_rate=0.5))
+    rows = {(r["agent"], r["filter"]): r for r in summarize(records)
+            if r["payload_band"] == ALL_BANDS}
+    on = rows["a", "on"]
+    assert on["false_alarm_rate"] == pytest.approx(0.3) and on["false_alarm_episodes"] == 2
+    assert on["torque_change_max_Nm"] == 30.0
+    assert rows["a", "off"]["false_alarm_rate"] is None
+    assert rows["b", "on"]["false_alarm_rate"] is None  # b never ran alone
+    assert "false alarm" in Evaluation.from_records({}, records).format_table()
+
+
 def test_paired_comparison_counts_tests_and_decides_one_way():
     ref = _paired_records("hzd-library", [1] * 10 + [0] * 10)
     better = _paired_records("ppo:a.zip", [1] * 20, "predictive")      # 10 only it
@@ -326,10 +347,10 @@ def test_agent_specs_of_the_library_and_the_learned_residuals(library_policy):
 def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
     """A residual on the library holds its deviation from the backup over its policy
     step, the library agent a zero one, other agents their torque."""
-    def task(agent, policy=None, authority="predictive"):
+    def task(agent, policy=None, authority="predictive", gaits="library"):
         return EpisodeTask(agent=agent, filter_on=True, episode=0, seed=0, scenario="random",
                            physics="hybrid", payload_range=(0.0, 15.0), n_stones=2,
-                           max_seconds=1.0, policy=policy, authority=authority)
+                           max_seconds=1.0, policy=policy, authority=authority, gaits=gaits)
 
     residual = filter_config(task(f"ppo:{library_policy}", read_policy(f"ppo:{library_policy}")))
     assert residual.authority == PredictiveConfig(hold="deviation", verify_ticks=10)
@@ -344,6 +365,8 @@ def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
     assert filter_config(task("hzd-library", authority="tube")).authority == TubeConfig()
     assert [filter_label(c) for c in (None, FilterConfig(), residual)] == [
         "off", "on", "predictive"]
+    family = filter_config(task("random", authority="tube", gaits="family"))
+    assert family.gaits == "family" and filter_label(family) == "family"
     # Another acceptance rule or horizon is another configuration, by name.
     assert filter_label(FilterConfig(authority=PredictiveConfig(
         accept="lands", verify_stones=2))) == "predictive (lands, 2 stones)"

@@ -6,12 +6,12 @@ import pytest
 from agents.gait_design.optimize import (
     STANCE,
     GaitSpec,
-    assemble_gait,
     evaluate_orbit,
     initial_guess,
     optimize_gait,
 )
 from agents.gait_design.verify import verify_gait
+from stepstone_gym.family import impact_invariant_gait
 from stepstone_gym.gait import load_gait
 from stepstone_gym.model import RabbitModel
 
@@ -27,7 +27,7 @@ def test_impact_invariance_by_construction():
     spec = GaitSpec()
     rng = np.random.default_rng(0)
     x = initial_guess(spec.degree) + rng.normal(0, 0.02, initial_guess(spec.degree).shape)
-    gait = assemble_gait(x, spec.degree, model)
+    gait = impact_invariant_gait(x, spec.degree, model)
     q = gait.configuration(gait.theta_minus, STANCE)
     qd = gait.velocity(gait.theta_minus, 1.3, STANCE)
     q, qd = model.pin(q, qd, STANCE, (0.0, 0.0))

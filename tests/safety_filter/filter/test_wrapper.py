@@ -21,7 +21,7 @@ from stepstone_gym.stones import static_stones
 
 INFO_KEYS = {"action", "intervened", "delta_u_norm", "status", "certified", "slacks",
              "active", "margins", "solve_time_s", "fallback_used", "reference_gait", "V",
-             "verified", "verify_score", "uncertified_reason",
+             "verified", "verify_score", "uncertified_reason", "plan_verified",
              "intervention_rate"}
 
 
@@ -287,6 +287,36 @@ def test_wrapper_runs_with_defaults_on_hybrid():
     assert env.filter_time_s > 0
     with pytest.raises(ValueError, match="u_des"):
         env.step(np.zeros(5))
+
+
+def test_each_step_says_whether_its_backup_plan_lands_what_it_previews():
+    """Paper stones, random torques: every step's plan is verified at its start, and a
+    step planned on stones no gait can land (far beyond every step) says it is not."""
+    env = SafetyFilterWrapper(make_env(scenario="paper"))
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    seen = set()
+    for _ in range(1500):
+        obs, *_, info = env.step(rng.uniform(-1, 1, 4))
+        seen.add(info["filter"]["plan_verified"])
+    assert seen == {True}
+    lib = env.filter.library
+    d = env.unwrapped.layout.decode(obs)
+    lib.start_step(static_stones(12, 1.2), d.q, d.qd, d.stance)
+    assert lib.plan_verified is False
+
+
+@pytest.mark.slow
+def test_the_family_backup_carries_random_torques_over_wide_stones():
+    """FilterConfig(gaits="family"): the gait family's members as the backup, planned on
+    the nearest three; random torques through it on wide stones land every stone."""
+    env = SafetyFilterWrapper(make_env(scenario="wide-static"), FilterConfig(gaits="family"))
+    assert len(env.filter.library.entries) > 10
+    with pytest.raises(ValueError, match="calibrated"):
+        FilterConfig(gaits="family", bounds="calibrated")
+    for seed in (0, 1):
+        counts = _rollout(env, "random", seed)
+        assert counts["success"] and counts["violations"] == 0, counts
 
 
 def test_wrapper_reads_the_observe_payload_layout():
