@@ -133,7 +133,9 @@ def _success_readme(ev: Any) -> str:
         lo, hi = row["success_ci95"]
         per_band = {r["payload_band"]: f"{r['successes']}/{r['episodes']}" for r in ev.table
                     if r["agent"] == row["agent"] and r["payload_band"] != ALL_BANDS}
-        stones = row["scenario"] + (f" {row['difficulty']}" if row.get("difficulty") else "")
+        # Only the random stones have a difficulty (the env reports its default for all).
+        stones = row["scenario"] + (f" {row['difficulty']}" if row["scenario"] == "random"
+                                    and row.get("difficulty") else "")
         lines.append(f"| {short_name(row['agent'])} | {stones} | {row['episodes']} | "
                      f"{row['success_rate']:.2f} [{lo:.2f}, {hi:.2f}] | "
                      + " | ".join(per_band.get(b, "-") for b in bands)
@@ -144,6 +146,21 @@ def _success_readme(ev: Any) -> str:
         lines += ["", f"Paired with `{pair['reference']}` on the same episodes: success "
                       f"{pair['success_diff']:+.3f} [{lo:+.3f}, {hi:+.3f}], McNemar p = "
                       f"{pair['p_value']:.2g} ({pair['verdict']})."]
+    return "\n".join(lines)
+
+
+def _family_check(rows: list) -> str:
+    """One row per interpolated gait of ``stepstone gait family --check``."""
+    lines = ["| parameter m | orbit step m | duration s | peak \\|u\\| N·m | min N/(m g) | "
+             "max \\|F/N\\| | closed-loop \\|eig\\| | paper's limits | design margins |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        eig = "-" if r["closed_loop_eig_max"] is None else f"{r['closed_loop_eig_max']:.3f}"
+        lines.append(f"| {r['parameter_m']:.4f} | {r['orbit_step_m']:.4f} | "
+                     f"{r['orbit_duration_s']:.3f} | {r['peak_torque_Nm']:.1f} | "
+                     f"{r['min_N_over_mg']:.3f} | {r['max_F_over_N']:.3f} | {eig} | "
+                     f"{'met' if r['within_limits'] else 'missed'} | "
+                     f"{'met' if r['within_design'] else 'missed'} |")
     return "\n".join(lines)
 
 
@@ -255,6 +272,53 @@ RESULTS = (
              "with and without the filter; the full table pairs every configuration "
              "with the library through the filter, episode by episode. `make evaluate` "
              "runs the larger grid."),
+    Result(
+        name="family_hard",
+        title="The gait family against the library, random hard stones",
+        command="stepstone evaluate --agents hzd-library,hzd-family --filter off "
+                "--scenario random --difficulty hard --episodes 100 --payload-range 0:15 "
+                "--seed 0 --workers 2 --reference hzd-library --reference-filter off "
+                "--json docs/results/data/family_hard.json",
+        path="docs/results/data/family_hard.json",
+        full=_evaluation_full, readme=_success_readme, reader=_evaluation,
+        note="The robust controller over the shipped three gaits (`hzd-library`) and over "
+             "the gait family's members (`hzd-family`), alone, on the same 100 seeded "
+             "random hard episodes (hybrid model, hidden payload 0-15 kg); the full table "
+             "pairs the family with the library episode by episode."),
+    Result(
+        name="family_wide",
+        title="The gait family on wide stones, moving",
+        command="stepstone evaluate --agents hzd-family --filter off --scenario wide "
+                "--episodes 100 --payload-range 0:15 --seed 0 --workers 2 "
+                "--json docs/results/data/family_wide.json",
+        path="docs/results/data/family_wide.json",
+        full=_evaluation_full, readme=_success_readme, reader=_evaluation,
+        note="Stones whose step lengths walk over 0.275-0.575 m (the `wide` family), "
+             "moving as medium stones do, 100 seeded episodes, hidden payload 0-15 kg, "
+             "hybrid model."),
+    Result(
+        name="family_wide_static",
+        title="The gait family on wide stones, still",
+        command="stepstone evaluate --agents hzd-family --filter off --scenario wide-static "
+                "--episodes 50 --payload-range 0:15 --seed 0 --workers 2 "
+                "--json docs/results/data/family_wide_static.json",
+        path="docs/results/data/family_wide_static.json",
+        full=_evaluation_full, reader=_evaluation,
+        note="The `wide-static` family: the same step lengths, motionless stones, 50 "
+             "seeded episodes."),
+    Result(
+        name="family_check",
+        title="The gait family's interpolation, checked between the members",
+        command="stepstone gait family --check --per-interval 1 "
+                "--json docs/results/data/family_check.json",
+        path="docs/results/data/family_check.json",
+        full=_family_check, exit_codes=(0, 1),
+        note="The gait interpolated half way between each pair of neighbouring members: "
+             "its hybrid-zero-dynamics orbit (step length and duration, peak torque, "
+             "contact forces) and its closed-loop Poincare map under the nominal HZD "
+             "controller, against the paper's limits (|u| <= 150 N m, N >= 0.1 m g, "
+             "|F/N| <= 0.8, a stable orbit) and the design's margins (95 N m, 0.25 m g, "
+             "0.55)."),
     Result(
         name="check_bounds",
         title="Falsification of the certified bounds",
