@@ -108,8 +108,6 @@ class GaitFamily:
             raise ValueError("two members have the same step length")
         self.members: tuple[Gait, ...] = tuple(members[i] for i in order)
         self.step_lengths: np.ndarray = L[order]  # (n,) m
-        self.step_durations: np.ndarray = np.array(
-            [float(g.info["verification"]["step_duration_s"]) for g in self.members])  # (n,) s
         self._X = X[order]
         self.degree: int = degrees.pop()
         self.info: dict = dict(info or {})

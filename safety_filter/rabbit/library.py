@@ -434,6 +434,10 @@ class GaitLibrary:
         concurrent: whether the planning models' rollouts run in threads (False where
             the rollouts are not compiled or there is one model); may be switched off.
         memo: the plans shared with other libraries (:meth:`share_plans`), or None.
+        plan_verified: whether this step's plan lands every previewed stone on every
+            planning model (its best score is >= 0: with the planner's ``certified``,
+            without a relaxed tick); None where no plan was made this step (one gait,
+            past the last stone, or before the first step).
     """
 
     def __init__(self, entries: Sequence[LibraryGait], config: HZDConfig | None = None,
@@ -499,6 +503,7 @@ class GaitLibrary:
         self.active = 0
         self.choices: list[int] = []
         self.scores: list[np.ndarray] = []
+        self.plan_verified: bool | None = None
 
     def _candidates(self, stones: StoneSequence, step: int
                     ) -> tuple[list[int], list[int]] | None:
@@ -511,18 +516,6 @@ class GaitLibrary:
         nxt = min(step + 1, len(stones) - 1)
         after = np.argsort(nominal_misfit(gaits, stones, nxt), kind="stable")[:m]
         return now.tolist(), after.tolist()
-
-    @property
-    def plan_verified(self) -> bool | None:
-        """Whether this step's plan lands every previewed stone on every planning model.
-
-        Its best score is >= 0: each model's rollouts landed every stone of the horizon
-        (with the planner's ``certified``, without a relaxed tick). None: no plan was
-        made this step (one gait, past the last stone, or before the first step).
-        """
-        if not self.scores or np.isnan(self.scores[-1]).all():
-            return None
-        return bool(np.nanmax(self.scores[-1]) >= 0.0)
 
     @property
     def simulators(self) -> tuple[HybridSimulator, ...]:
@@ -574,4 +567,7 @@ class GaitLibrary:
             self.active, score = 0, np.full((len(self.entries),) * 2, np.nan)
         self.choices.append(self.active)
         self.scores.append(score)
+        # Once per step, not per tick: the filter reports it on every tick of the step.
+        self.plan_verified = (None if np.isnan(score).all() else
+                              bool(np.nanmax(score) >= 0.0))
         return self.active
