@@ -140,6 +140,13 @@ class RolloutPlanner:
             window, nearest first, and for the rest of the horizon the ones nearest the
             next step's window. A broad library (a gait family's members) is planned at
             the cost of a few entries.
+        widen: where no plan among the ``candidates`` nearest entries lands every
+            previewed stone (the best score is below 0), the search is run again over
+            the ``widen`` nearest (None: no second search). The nominal rule ranks the
+            entries by the orbit's step alone; a step that starts off the orbit (faster,
+            slower, a heavier payload) lands elsewhere, so the entries a few positions
+            farther are tried before the step is declared unverified. It costs a
+            second search only on the steps the first one could not verify.
     """
 
     horizon: int = 3
@@ -148,20 +155,26 @@ class RolloutPlanner:
     keep_margin: float = 0.0
     certified: bool = True
     candidates: int | None = None
+    widen: int | None = None
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
             raise ValueError("horizon must be >= 1")
         if self.candidates is not None and self.candidates < 1:
             raise ValueError("candidates must be >= 1 (or None: every entry)")
+        if self.widen is not None and (self.candidates is None or self.widen <= self.candidates):
+            raise ValueError("widen must exceed candidates (a number of entries)")
         if self.payloads is not None and (not self.payloads or min(self.payloads) < 0.0):
             raise ValueError("payloads must be a non-empty set of masses >= 0")
         if not self.max_step_time > 0.0:
             raise ValueError("max_step_time must be > 0")
 
 
-#: The family library's planner: the three members nearest each window (nine plans).
-FAMILY_PLANNER = RolloutPlanner(candidates=3)
+#: The family library's planner: the three members nearest each window (nine plans),
+#: and where none of those plans is verified the six nearest (members are 2.5 cm
+#: apart: three on either side of the window's centre reach +-7.5 cm, the landing shift
+#: of a step that starts 0.15 m/s off the orbit's speed in its 0.5 s).
+FAMILY_PLANNER = RolloutPlanner(candidates=3, widen=6)
 
 
 def _rollout_step(ctrl: HZDController, sim: HybridSimulator, stones: StoneSequence,
@@ -505,10 +518,9 @@ class GaitLibrary:
         self.scores: list[np.ndarray] = []
         self.plan_verified: bool | None = None
 
-    def _candidates(self, stones: StoneSequence, step: int
+    def _candidates(self, stones: StoneSequence, step: int, m: int | None
                     ) -> tuple[list[int], list[int]] | None:
-        """The entries the planner tries on ``step`` and after it (None: all)."""
-        m = self.planner.candidates
+        """The ``m`` entries the planner tries on ``step`` and after it (None: all)."""
         if m is None or m >= len(self.entries):
             return None
         gaits = [e.gait for e in self.entries]
@@ -516,6 +528,19 @@ class GaitLibrary:
         nxt = min(step + 1, len(stones) - 1)
         after = np.argsort(nominal_misfit(gaits, stones, nxt), kind="stable")[:m]
         return now.tolist(), after.tolist()
+
+    def _plan(self, stones: StoneSequence, k: int, q: np.ndarray, qd: np.ndarray,
+              stance: Leg) -> tuple[int, np.ndarray]:
+        """Step ``k``'s plan: the nearest candidates, widened where none is verified."""
+        pool = rollout_pool() if self.concurrent else None
+        plan = plan_by_rollout(self._plan_controllers, self._sims, stones, k, q, qd, stance,
+                               self.planner, pool,
+                               self._candidates(stones, k, self.planner.candidates))
+        if self.planner.widen is not None and not np.nanmax(plan[1]) >= 0.0:
+            plan = plan_by_rollout(self._plan_controllers, self._sims, stones, k, q, qd,
+                                   stance, self.planner, pool,
+                                   self._candidates(stones, k, self.planner.widen))
+        return plan
 
     @property
     def simulators(self) -> tuple[HybridSimulator, ...]:
@@ -556,10 +581,7 @@ class GaitLibrary:
                        tuple((stones.steps[j].packed(), stones.half_widths[j]) for j in ahead))
                 plan = self.memo.get(key)
             if key is None or plan is None:
-                plan = plan_by_rollout(self._plan_controllers, self._sims, stones, k, q, qd,
-                                       stance, self.planner,
-                                       rollout_pool() if self.concurrent else None,
-                                       self._candidates(stones, k))
+                plan = self._plan(stones, k, q, qd, stance)
                 if key is not None:
                     self.memo.put(key, *plan)
             self.active, score = plan

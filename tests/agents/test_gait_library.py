@@ -136,6 +136,25 @@ def test_candidates_are_the_gaits_whose_nominal_step_meets_each_window(library):
                                        theta_minus=gaits[0].theta_minus)], stones, 0)
 
 
+def test_a_step_no_candidate_verifies_is_searched_again_over_more_entries(library):
+    """A stone out of every gait's reach: the one-candidate search finds no verified
+    plan, so the two nearest are searched before the step is declared unverified."""
+    from stepstone_gym.stones import ConstantProfile
+
+    stones = StoneSequence(steps=(ConstantProfile(0.80),) + (ConstantProfile(0.425),) * 2,
+                           half_widths=(0.025,) * 3)
+    lib = GaitLibrary([replace_bounds(e) for e in library],
+                      planner=RolloutPlanner(candidates=1, widen=2))
+    q, qd, stance, _ = start_state(library[0].gait, RabbitModel())
+    lib.start_step(stones, q, qd, stance)
+    tried = np.flatnonzero(~np.isnan(lib.scores[-1]).all(axis=1))
+    assert len(tried) == 2 and lib.plan_verified is False
+    with pytest.raises(ValueError, match="widen"):
+        RolloutPlanner(candidates=3, widen=3)
+    with pytest.raises(ValueError, match="widen"):
+        RolloutPlanner(widen=3)
+
+
 def replace_bounds(entry):
     """The entry with certified bounds (no calibration), as the default backup's."""
     return type(entry)(entry.gait, None)
@@ -145,7 +164,7 @@ def test_the_family_library_starts_on_the_shipped_gait_and_plans_few_candidates(
     entries = family_library()
     assert entries[0].gait.info == shipped_library(robust=False)[0].gait.info
     assert len(entries) > 10 and all(e.uncertainty is None for e in entries)
-    assert FAMILY_PLANNER.candidates == 3
+    assert FAMILY_PLANNER.candidates == 3 and FAMILY_PLANNER.widen == 6
 
 
 def test_planner_settings_and_agent_arguments(library):
