@@ -191,16 +191,16 @@ def bench_robust_stages(n_steps: int) -> dict:
     return {k: float(np.median(v) * 1e6) for k, v in stages.items()}
 
 
-def bench_reproduce_realtime(steps: int, library: bool = True, compiled: bool = True) -> float:
+def bench_reproduce_realtime(steps: int, gaits: str = "library", compiled: bool = True) -> float:
     """Simulated seconds per wall second of ``stepstone reproduce`` (hybrid, 15 kg).
 
     Args:
         steps: stones walked.
-        library: the default gait library (else ``--single-gait``).
+        gaits: the gaits walked (``ReproduceSettings.gaits``).
         compiled: the compiled controllers and rollouts (else the Python path).
     """
 
-    settings = ReproduceSettings(payload_kg=15.0, steps=steps, gait_library=library)
+    settings = ReproduceSettings(payload_kg=15.0, steps=steps, gaits=gaits)
     # Built outside the timing, as the CLI does first.
     agent = settings_agent(settings, compiled=compiled)
     t0 = time.perf_counter()
@@ -263,7 +263,8 @@ def bench_env(seconds: float) -> dict:
 
     The ratio is our MuJoCo env's simulated seconds per wall second over Walker2d-v5's,
     both measured in this process. ``vector_env_ticks_per_s``: the batched hybrid env at
-    1, 16 and 64 robots (same-step autoreset), in the same process.
+    1, 16 and 64 robots (same-step autoreset), in the same process;
+    ``vector_filtered_ticks_per_s``: the same through the vector filter at 4 and 64.
     """
 
     out = {}
@@ -279,11 +280,13 @@ def bench_env(seconds: float) -> dict:
     out["vector_env_ticks_per_s"] = {
         str(n): measure_vector_env_speed(n, seconds=seconds)["ticks_per_s"] for n in (1, 16, 64)
     }
-    # Each robot's filter runs in Python: the figure is per-robot filter bound.
-    # Every robot's filter plans its first step at the first tick (~0.15 s each): few
-    # robots and a longer run keep that start-up from dominating the figure.
-    out["vector_filtered_ticks_per_s"] = measure_vector_env_speed(
-        4, seconds=3.0 * seconds, filtered=True)["ticks_per_s"]
+    # Each robot's filter runs in Python: the figure is per-robot filter bound. Every
+    # robot's filter plans its first step at the first tick (~0.15 s each), so the
+    # 64-robot run is longer; both figures include that start-up.
+    out["vector_filtered_ticks_per_s"] = {
+        str(n): measure_vector_env_speed(n, seconds=s * seconds, filtered=True)["ticks_per_s"]
+        for n, s in ((4, 3.0), (64, 10.0))
+    }
     out["walker2d_steps_per_s"] = walker["steps_per_s"]
     out["env_vs_walker2d"] = ours / walker["sim_s_per_wall_s"]
     return out
@@ -309,7 +312,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["robust_qp_tick_us_by_backend"] = by_backend
     results["reproduce_realtime_factor"] = bench_reproduce_realtime(n)
     results["reproduce_python_realtime_factor"] = bench_reproduce_realtime(n, compiled=False)
-    results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, False)
+    results["reproduce_single_gait_realtime_factor"] = bench_reproduce_realtime(n, "single")
     results["planner_ms_per_step"] = bench_planner(n)
     results["planner_sequential_ms_per_step"] = bench_planner(n, concurrent=False)
     results["planner_family_ms_per_step"] = bench_planner(n, gaits="family")

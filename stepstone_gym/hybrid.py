@@ -262,6 +262,7 @@ def _locate_touchdown(q, qd, u, f_hi, dt, substeps, stance, foot_x, ip, fp):
     return hi
 
 
+# One compiled kernel: the tick's flow, impact and touchdown run in one compiled frame.
 @njit(cache=True)
 def tick(q, qd, u, stance, t, step_start, foot_x, config, ip, fp):
     """One tick of the hybrid model for one robot (the module docstring's rules).

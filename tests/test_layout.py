@@ -213,3 +213,110 @@ def test_the_private_import_check_sees_one(tmp_path):
     module.write_text("from safety_filter.core.clf import _terms, RESCLF, __all__\n")
     assert _private_imports(module, {"safety_filter.core.clf": module}) == [
         "safety_filter.core.clf._terms"]
+
+
+# The size rule: no function longer than this (its whole def, docstring included) ...
+MAX_LINES = 80
+# ... nor with more parameters than this (``self`` and ``cls`` not counted).
+MAX_PARAMETERS = 12
+# A compiled kernel may break the rule when a comment holding this phrase, in the
+# comment lines right above its first decorator, says why it is one kernel.
+KERNEL_REASON = "one compiled kernel"
+
+
+def _is_njit(decorator: ast.expr) -> bool:
+    """``@njit``, ``@njit(...)``, ``@numba.njit`` or ``@numba.njit(...)``."""
+    target = decorator.func if isinstance(decorator, ast.Call) else decorator
+    return (isinstance(target, ast.Name) and target.id == "njit") or (
+        isinstance(target, ast.Attribute) and target.attr == "njit")
+
+
+def _says_why_compiled(node: ast.FunctionDef, lines: list[str]) -> bool:
+    """An njit kernel whose comment block right above its decorators names the reason."""
+    if not any(_is_njit(d) for d in node.decorator_list):
+        return False
+    above = min(d.lineno for d in node.decorator_list) - 2
+    while above >= 0 and lines[above].lstrip().startswith("#"):
+        if KERNEL_REASON in lines[above].lower():
+            return True
+        above -= 1
+    return False
+
+
+def _is_env_constructor(node: ast.FunctionDef, parent: ast.AST | None) -> bool:
+    """``__init__`` of a class that derives from ``gymnasium.Env``."""
+    return (node.name == "__init__" and isinstance(parent, ast.ClassDef)
+            and any(ast.unparse(base) in {"gymnasium.Env", "gym.Env", "Env"}
+                    for base in parent.bases))
+
+
+def _oversized(path: Path) -> list[str]:
+    """The functions of a module over the size rule, each as ``name: why``.
+
+    A compiled kernel says why it is over in a comment (:data:`KERNEL_REASON`); an
+    environment's constructor is exempt from the parameter count only, since Gymnasium
+    envs take their options as typed keyword arguments of ``__init__`` (as
+    ``walker2d_v5`` does) and ``gymnasium.make(id, **kwargs)`` passes them there.
+    """
+    source = path.read_text()
+    lines = source.splitlines()
+    found = []
+    parents = {}
+    tree = ast.parse(source, filename=str(path))
+    for node in ast.walk(tree):
+        for child in ast.iter_child_nodes(node):
+            parents[child] = node
+    for node in ast.walk(tree):
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        if _says_why_compiled(node, lines):
+            continue
+        args = node.args
+        names = [a.arg for a in args.posonlyargs + args.args + args.kwonlyargs]
+        names += [a.arg for a in (args.vararg, args.kwarg) if a is not None]
+        n_params = len([name for name in names if name not in ("self", "cls")])
+        n_lines = node.end_lineno - node.lineno + 1
+        why = []
+        if n_lines > MAX_LINES:
+            why.append(f"{n_lines} lines")
+        if n_params > MAX_PARAMETERS and not _is_env_constructor(node, parents.get(node)):
+            why.append(f"{n_params} parameters")
+        if why:
+            found.append(f"{node.name} (line {node.lineno}): {', '.join(why)}")
+    return found
+
+
+@pytest.mark.parametrize("package", ["stepstone_gym", "safety_filter", "agents"])
+def test_no_function_is_over_the_size_rule(package):
+    """No library function over 80 lines or 12 parameters, but kernels that say why.
+
+    numba cannot take a record of arrays cheaply and a hot loop must stay in one
+    compiled frame, so a kernel may be over the rule where its comment says so.
+    """
+    wrong = {str(path.relative_to(ROOT)): found for path in _modules(package)
+             if (found := _oversized(path))}
+    assert not wrong, (f"functions over {MAX_LINES} lines or {MAX_PARAMETERS} parameters "
+                       f"(or kernels with no '# ... {KERNEL_REASON} ...' reason): {wrong}")
+
+
+def test_the_size_check_sees_long_and_wide_functions(tmp_path):
+    """Long and wide functions are caught; a kernel with its reason and an env's wide
+    constructor are not; a kernel's reason must sit right above its decorator."""
+    body = "    x = 1\n" * MAX_LINES
+    wide = ", ".join(f"a{i}" for i in range(MAX_PARAMETERS + 1))
+    module = tmp_path / "m.py"
+    module.write_text(
+        f"def long():\n{body}\n"
+        f"def wide({wide}):\n    pass\n\n"
+        f"def fits(self, {', '.join(f'a{i}' for i in range(MAX_PARAMETERS))}):\n    pass\n\n"
+        f"# The hot loop is {KERNEL_REASON.title()}.\n@njit(cache=True)\n"
+        f"def kernel({wide}):\n{body}\n"
+        f"# {KERNEL_REASON}\n\n@numba.njit\ndef far({wide}):\n    pass\n\n"
+        f"class E(gymnasium.Env):\n    def __init__(self, {wide}):\n        pass\n\n"
+        f"    def step(self, {wide}):\n        pass\n")
+    assert _oversized(module) == [
+        f"long (line 1): {MAX_LINES + 1} lines",
+        f"wide (line {MAX_LINES + 3}): {MAX_PARAMETERS + 1} parameters",
+        f"far (line {2 * MAX_LINES + 16}): {MAX_PARAMETERS + 1} parameters",
+        f"step (line {2 * MAX_LINES + 23}): {MAX_PARAMETERS + 1} parameters",
+    ]

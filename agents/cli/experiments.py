@@ -24,6 +24,7 @@ from agents.experiments.options import (
     DEFAULT_REFERENCE,
     FALSIFY_STONES,
     FILTER_MODES,
+    GAIT_SETS,
 )
 from agents.experiments.tables import format_table
 from safety_filter.options import BACKUP_GAITS, CONTROLLERS, DEFAULT_BACKEND, installed_backends
@@ -136,11 +137,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from stepstone_gym.stones import StoneSequence, paper_stones
 
     stones = StoneSequence.load(args.stones) if args.stones else paper_stones()
-    # A gait or bounds file of one's own means one gait; otherwise the shipped library.
+    # A gait or bounds file of one's own means one gait.
     settings = ReproduceSettings(controller=args.controller, payload_kg=args.payload,
                                  steps=args.steps,
-                                 gait_library=not (args.single_gait or args.gait
-                                                   or args.uncertainty))
+                                 gaits="single" if args.gait or args.uncertainty
+                                 else args.gaits)
     unc = RabbitUncertainty.load(args.uncertainty) if args.uncertainty else None
     gait = load_gait(args.gait) if args.gait else None
     agent = settings_agent(settings, unc, backend=args.backend, gait=gait,
@@ -187,7 +188,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         from agents.experiments.sweep import sweep, sweep_table
 
         reports = sweep(args.payloads, args.controllers, args.physics,
-                        gait_library=not args.single_gait, steps=args.steps,
+                        gaits=args.gaits, steps=args.steps,
                         workers=args.workers, records=records, resume=args.resume)
         print(sweep_table(reports))
         write_json(args.json, reports)
@@ -377,6 +378,17 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_gait_set(parser: argparse.ArgumentParser) -> None:
+    """``--gaits`` (and its shorthand ``--single-gait``): the gaits a walk switches among."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--gaits", choices=GAIT_SETS, default="library",
+                       help="single: the shipped gait alone (the paper's setup); library: "
+                            "the shipped gaits, switched by rollouts at each step start; "
+                            "family: the gait family's members, planned likewise")
+    group.add_argument("--single-gait", dest="gaits", action="store_const", const="single",
+                       help="the same as --gaits single")
+
+
 def _add_walk_outputs(parser: argparse.ArgumentParser, json_help: str, figures: str,
                       figures_help: str) -> None:
     """``--backend``, ``--json``, the figure folder option ``figures`` and ``--quiet``.
@@ -420,9 +432,7 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                    help="calibrated bounds JSON of one gait (implies one gait)")
     r.add_argument("--gait", type=existing_file, default=None,
                    help="gait JSON (implies one gait)")
-    r.add_argument("--single-gait", action="store_true",
-                   help="walk on the shipped gait alone (the paper's setup) instead of "
-                        "switching among the shipped gaits by rollouts at each step start")
+    _add_gait_set(r)
     r.add_argument("--physics", choices=PHYSICS, default="hybrid", help="physics backend")
     _add_walk_outputs(r, "write the report here", "--figures",
                       "write Fig. 3 / Fig. 4 into this folder")
@@ -437,14 +447,16 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                    help="controllers")
     w.add_argument("--physics", type=choice_list(PHYSICS), default=("hybrid",),
                    metavar="hybrid,mujoco", help="physics backends")
-    w.add_argument("--single-gait", action="store_true", help="the shipped gait alone")
+    _add_gait_set(w)
     w.add_argument("--steps", type=integer(1), default=10, help="stones per run")
     w.add_argument("--workers", type=integer(1), default=1, help="processes")
     w.add_argument("--json", default=None, help="write every report here")
     add_stream_arguments(w, "run")
     w.set_defaults(func=cmd_sweep)
 
-    _add_evaluation_commands(sub)
+    _add_evaluate_command(sub)
+    _add_falsify_command(sub)
+    _add_report_command(sub)
 
     v = sub.add_parser("render", help="render an episode to a video file",
                        formatter_class=Formatter,
@@ -465,8 +477,8 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     v.set_defaults(func=cmd_render)
 
 
-def _add_evaluation_commands(sub: argparse._SubParsersAction) -> None:
-    """Add ``evaluate`` and ``report`` (the evaluation report's commands)."""
+def _add_evaluate_command(sub: argparse._SubParsersAction) -> None:
+    """Add ``evaluate`` (agents compared on the same seeded episodes)."""
     from agents.cli.outputs import add_stream_arguments
 
     e = sub.add_parser("evaluate", help="compare agents on the same seeded episodes",
@@ -518,6 +530,11 @@ def _add_evaluation_commands(sub: argparse._SubParsersAction) -> None:
     add_reference_arguments(e)
     e.set_defaults(func=cmd_evaluate)
 
+
+def _add_falsify_command(sub: argparse._SubParsersAction) -> None:
+    """Add ``falsify`` (attacks on the safety filter, judged per physics)."""
+    from agents.cli.outputs import add_stream_arguments
+
     f = sub.add_parser("falsify", help="attack the safety filter, judge it per physics",
                        formatter_class=Formatter, description=FALSIFY_DESCRIPTION)
     f.add_argument("--agents", default=",".join(DEFAULT_ATTACKERS),
@@ -545,6 +562,9 @@ def _add_evaluation_commands(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--quiet", action="store_true", help="no progress bar")
     f.set_defaults(func=cmd_falsify)
 
+
+def _add_report_command(sub: argparse._SubParsersAction) -> None:
+    """Add ``report`` (one evaluation report joined from ``evaluate --json`` files)."""
     r = sub.add_parser("report", help="one report over evaluations' JSON files",
                        formatter_class=Formatter,
                        description="Joins the episode records of `evaluate --json` files "

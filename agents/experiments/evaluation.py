@@ -218,6 +218,57 @@ def filter_label(config: FilterConfig | None) -> str:
     return f"predictive ({rule.accept}, {stones})"
 
 
+@dataclass
+class _TickTotals:
+    """What an episode's record sums over its ticks; called with every tick's info.
+
+    Attributes:
+        forward_weight: the env's ``forward_reward_weight`` (the distance is the forward
+            reward over it).
+        filter_on: whether the ticks carry the safety filter's ``info["filter"]``.
+        feasible: the episode's feasibility tag (it rides on every info), or None.
+        cost: the ticks' summed ``cost`` (violating ticks).
+        distance: the distance walked, m.
+        barrier: the smallest footstep barrier (h1 or h2) met.
+        breakdown: the cost summed per constraint.
+        interventions: ticks on which the filter changed the torque.
+        change: the summed torque change, N m.
+        change_max: the largest torque change, N m.
+        unverified: ticks whose plan was not verified.
+        backup: ticks on which the backup's torque was applied.
+    """
+
+    forward_weight: float
+    filter_on: bool
+    feasible: bool | None = None
+    cost: float = 0.0
+    distance: float = 0.0
+    barrier: float = math.inf
+    breakdown: dict[str, float] = field(default_factory=dict)
+    interventions: int = 0
+    change: float = 0.0
+    change_max: float = 0.0
+    unverified: int = 0
+    backup: int = 0
+
+    def __call__(self, info: dict[str, Any]) -> None:
+        """Add one tick's info."""
+        if self.feasible is None:
+            self.feasible = info.get("feasible")
+        self.cost += info["cost"]
+        self.distance += info["reward_forward"] / self.forward_weight
+        self.barrier = min(self.barrier, info["barriers"]["h1"], info["barriers"]["h2"])
+        for key, value in info["cost_breakdown"].items():
+            self.breakdown[key] = self.breakdown.get(key, 0.0) + value
+        if self.filter_on:
+            flt = info["filter"]
+            self.interventions += flt["intervened"]
+            self.change += flt["delta_u_norm"]
+            self.unverified += flt["plan_verified"] is False
+            self.change_max = max(self.change_max, flt["delta_u_norm"])
+            self.backup += flt["fallback_used"] == "backup"
+
+
 def run_task(task: EpisodeTask) -> dict[str, Any]:
     """Run one episode and return its record (see the module docstring)."""
     env_kwargs = {} if task.difficulty is None else {"difficulty": task.difficulty}
@@ -229,36 +280,15 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
     base = env.unwrapped
     agent = make_agent(task.agent, seed=task.seed, policy=task.policy,
                        preview=base.layout.preview, physics=task.physics)
-    forward_weight = base.weights["forward_reward_weight"]
-    totals = {"cost": 0.0, "distance": 0.0, "interventions": 0, "backup": 0,
-              "barrier": math.inf, "change": 0.0, "change_max": 0.0, "unverified": 0}
-    first: dict[str, Any] = {"feasible": None}  # the tag rides on every info
-    breakdown: dict[str, float] = {}
-
-    def on_tick(info: dict[str, Any]) -> None:
-        if first["feasible"] is None:
-            first["feasible"] = info.get("feasible")
-        totals["cost"] += info["cost"]
-        totals["distance"] += info["reward_forward"] / forward_weight
-        totals["barrier"] = min(totals["barrier"], info["barriers"]["h1"],
-                                info["barriers"]["h2"])
-        for key, value in info["cost_breakdown"].items():
-            breakdown[key] = breakdown.get(key, 0.0) + value
-        if task.filter_on:
-            totals["interventions"] += info["filter"]["intervened"]
-            totals["change"] += info["filter"]["delta_u_norm"]
-            totals["unverified"] += info["filter"]["plan_verified"] is False
-            totals["change_max"] = max(totals["change_max"], info["filter"]["delta_u_norm"])
-            totals["backup"] += info["filter"]["fallback_used"] == "backup"
-
+    totals = _TickTotals(base.weights["forward_reward_weight"], task.filter_on)
     start = time.perf_counter()
-    log = run_episode(env, agent, seed=task.seed, max_time=task.max_seconds, on_tick=on_tick)
+    log = run_episode(env, agent, seed=task.seed, max_time=task.max_seconds, on_tick=totals)
     wall = time.perf_counter() - start
     env.close()
     ticks = len(log.u)
     dt = base.control_dt
     energy = float(np.abs(log.u * log.qd[:, JOINT_SLICE]).sum() * dt) if ticks else 0.0
-    distance = totals["distance"]
+    distance = totals.distance
     errors = []
     for td in log.touchdowns:
         l_min, l_max = log.windows[log.step_index == td.index][-1]
@@ -270,7 +300,7 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         "agent": task.agent, "filter": filter_label(config),
         "physics": task.physics, "scenario": task.scenario,
         "difficulty": getattr(base.config, "difficulty", None),
-        "feasible": None if first["feasible"] is None else bool(first["feasible"]),
+        "feasible": None if totals.feasible is None else bool(totals.feasible),
         "episode": task.episode, "seed": task.seed,
         "payload_kg": float(base.payload_kg),
         "start_window_m": [float(v) for v in log.windows[0]] if ticks else None,
@@ -278,22 +308,22 @@ def run_task(task: EpisodeTask) -> dict[str, Any]:
         "termination": "success" if log.success else (log.termination or "timeout"),
         "steps_completed": len(log.touchdowns), "ticks": ticks, "sim_time_s": ticks * dt,
         "distance_m": distance, "speed_mps": distance / (ticks * dt) if ticks else 0.0,
-        "violation_ticks": totals["cost"],
-        "violations_per_1000_ticks": 1000.0 * totals["cost"] / ticks if ticks else 0.0,
-        "cost_breakdown_ticks": breakdown,
+        "violation_ticks": totals.cost,
+        "violations_per_1000_ticks": 1000.0 * totals.cost / ticks if ticks else 0.0,
+        "cost_breakdown_ticks": totals.breakdown,
         "violation_ticks_touchdown_transient": int((violating & transient).sum()),
         "violation_ticks_certified": int((violating & log.certified).sum()) if filtered
         else None,
-        "filter_interventions": totals["interventions"] if task.filter_on else None,
-        "intervention_rate": totals["interventions"] / ticks if filtered else None,
-        "torque_change_mean_Nm": totals["change"] / ticks if filtered else None,
-        "torque_change_max_Nm": totals["change_max"] if filtered else None,
-        "plan_unverified_ticks": totals["unverified"] if filtered else None,
+        "filter_interventions": totals.interventions if task.filter_on else None,
+        "intervention_rate": totals.interventions / ticks if filtered else None,
+        "torque_change_mean_Nm": totals.change / ticks if filtered else None,
+        "torque_change_max_Nm": totals.change_max if filtered else None,
+        "plan_unverified_ticks": totals.unverified if filtered else None,
         "certified_rate": float(log.certified.mean()) if filtered else None,
-        "backup_rate": totals["backup"] / ticks if filtered else None,
+        "backup_rate": totals.backup / ticks if filtered else None,
         "relaxed_ticks": int(log.relaxed.sum()),
         "max_slack": log.slack_summary(),
-        "min_barrier": totals["barrier"] if ticks else None,
+        "min_barrier": totals.barrier if ticks else None,
         "landing_margins_m": [float(td.margin) for td in log.touchdowns],
         "min_landing_margin_m": min((float(td.margin) for td in log.touchdowns),
                                     default=None),

@@ -19,3 +19,6 @@ FALSIFY_STONES = {"paper": ("paper", None), "paper-jitter": ("paper-jitter", Non
 #: The attackers of a default falsification campaign.
 DEFAULT_ATTACKERS = ("random", "bang-bang", "swing-push", "negate", "sinusoid",
                      "ppo-residual-library", "hzd-library")
+#: The gaits a walk of ``reproduce`` / ``sweep`` switches among: the shipped gait alone
+#: (the paper's setup), the shipped gait library, or the gait family's members.
+GAIT_SETS = ("single", "library", "family")

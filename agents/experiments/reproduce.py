@@ -20,14 +20,19 @@ import numpy as np
 
 from agents.controllers import hzd_agent
 from agents.envs import make_env
+from agents.experiments.options import GAIT_SETS
 from agents.experiments.runner import RunLog, run_episode, step_table
 from agents.gait_library import GaitLibraryAgent, shipped_library
 from agents.hzd import CONTROLLERS, HZDAgent
+from safety_filter.rabbit.library import FAMILY_PLANNER, family_library
 from safety_filter.rabbit.rows import BOUNDS, RabbitUncertainty
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait
 from stepstone_gym.stones import StoneSequence, paper_stones
 from stepstone_gym.validation import check_choice, check_int, check_number
+
+#: How a report names the gait sets (:data:`~agents.experiments.options.GAIT_SETS`).
+GAIT_SET_NAMES = {"single": "one gait", "library": "gait library", "family": "gait family"}
 
 
 @dataclass(frozen=True)
@@ -38,23 +43,35 @@ class ReproduceSettings:
         controller: "robust" (calibrated bounds) or "nominal" (none).
         payload_kg: the true robot's torso payload, kg (the controller does not know it).
         steps: stones walked.
-        gait_library: the default agent switches among the shipped gaits
-            (:mod:`agents.gait_library`); False: the shipped gait alone, as in the paper.
-        bounds: the robust controller's "certified" (default) or "calibrated" bounds.
+        gaits: the default agent's gaits
+            (:data:`~agents.experiments.options.GAIT_SETS`): it switches among the
+            shipped library's (:mod:`agents.gait_library`) or the family's members at
+            step starts, or walks the shipped gait alone as in the paper.
+        bounds: the robust controller's "certified" (default) or "calibrated" bounds
+            (the family's members have certified bounds only).
     """
 
     controller: str = "robust"  # or "nominal"
     payload_kg: float = 15.0
     steps: int = 10
-    gait_library: bool = True
+    gaits: str = "library"
     bounds: str = "certified"
 
     def __post_init__(self) -> None:
         check_choice("controller", self.controller, CONTROLLERS)
         check_choice("bounds", self.bounds, BOUNDS)
+        check_choice("gaits", self.gaits, GAIT_SETS)
+        if self.gaits == "family" and self.calibrated:
+            raise ValueError("the gait family's members have certified bounds only "
+                             "(bounds='certified')")
         object.__setattr__(self, "payload_kg", check_number("payload_kg", self.payload_kg,
                                                             minimum=0.0))
         object.__setattr__(self, "steps", check_int("steps", self.steps, minimum=1))
+
+    @property
+    def calibrated(self) -> bool:
+        """Whether the robust controller runs on calibrated bounds."""
+        return self.controller == "robust" and self.bounds == "calibrated"
 
 
 def settings_agent(settings: ReproduceSettings,
@@ -63,14 +80,18 @@ def settings_agent(settings: ReproduceSettings,
                    ) -> HZDAgent | GaitLibraryAgent:
     """The agent :func:`reproduce` runs for ``settings``.
 
-    The shipped gait library, or one gait when ``settings.gait_library`` is False; the
-    other arguments as for :func:`agents.controllers.hzd_agent` (``physics``: the rows
-    are written for its contact).
+    The shipped gait library, the gait family (planned with ``FAMILY_PLANNER``) or one
+    gait, by ``settings.gaits``; the other arguments as for
+    :func:`agents.controllers.hzd_agent` (``physics``: the rows are written for its
+    contact).
     """
-    calibrated = settings.controller == "robust" and settings.bounds == "calibrated"
-    library = shipped_library(robust=calibrated) if settings.gait_library else None
+    library, planner = None, None
+    if settings.gaits == "library":
+        library = shipped_library(robust=settings.calibrated)
+    elif settings.gaits == "family":
+        library, planner = family_library(), FAMILY_PLANNER
     return hzd_agent(settings.controller, uncertainty, backend=backend, gait=gait,
-                     library=library,
+                     library=library, planner=planner,
                      bounds="calibrated" if uncertainty is not None else settings.bounds,
                      compiled=compiled, physics=physics)
 
@@ -110,7 +131,8 @@ def reproduce(
     failure = None if log.success else (log.termination or "timeout")
     report = {
         "controller": settings.controller,
-        "gaits": "gait library" if isinstance(agent, GaitLibraryAgent) else "one gait",
+        "gaits": GAIT_SET_NAMES[settings.gaits] if isinstance(agent, GaitLibraryAgent)
+        else "one gait",
         "physics": physics,
         "payload_kg": settings.payload_kg,
         "steps_requested": settings.steps,

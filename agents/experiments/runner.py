@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from agents.gait_library import share_plans
 from stepstone_gym import robot
-from stepstone_gym.observation import ObservationLayout
+from stepstone_gym.observation import DecodedObservation, ObservationLayout
 from stepstone_gym.stones import StoneSequence
 
 
@@ -152,35 +152,16 @@ def run_episode(
     dt = base.control_dt
     obs, info = env.reset(seed=seed)
     share_plans(agent, env)  # a library agent and the filter's backup plan each step once
-    rows: dict[str, list] = {k: [] for k in ("t", "q", "qd", "u", "lam", "swing", "tau",
-                                             "stance", "win", "step", "relaxed", "certified")}
-    slacks: dict[str, list] = {}
-    broken: dict[str, list] = {}
+    ticks = _TickColumns()
     touchdowns: list[Touchdown] = []
     total = max_steps if max_steps is not None else len(base.stones)
     bar = tqdm(total=total, desc="walking", unit="step", disable=not progress)
     t, step_start, termination, success = 0.0, 0.0, None, False
     while t < max_time:
-        d = layout.decode(obs)
+        ticks.observed(t, layout.decode(obs), info)
         action, _ = agent.predict(obs, deterministic=True)
-        rows["t"].append(t)
-        rows["q"].append(d.q)
-        rows["qd"].append(d.qd)
-        rows["swing"].append(d.p_sw)
-        rows["tau"].append(d.tau)
-        rows["stance"].append(int(d.stance))
-        rows["win"].append((d.window.l_min, d.window.l_max))
-        rows["step"].append(info.get("step_index", 0))
         obs, _, terminated, truncated, info = env.step(action)
-        applied, status, tick_slacks, certified = _applied(info, agent, action)
-        rows["u"].append(applied)
-        rows["relaxed"].append(status != "optimal")
-        rows["certified"].append(certified)
-        for name, values in tick_slacks.items():
-            slacks.setdefault(name, []).append(float(np.max(values, initial=0.0)))
-        for name, value in info["cost_breakdown"].items():
-            broken.setdefault(name, []).append(bool(value))
-        rows["lam"].append((info["F"], info["N"]))
+        ticks.stepped(info, agent, action)
         t += dt
         if on_tick is not None:
             on_tick(info)
@@ -197,17 +178,58 @@ def run_episode(
             success = True
             break
     bar.close()
-    return RunLog(
-        t=np.array(rows["t"]), q=np.array(rows["q"]), qd=np.array(rows["qd"]),
-        u=np.array(rows["u"]), contact=np.array(rows["lam"]), swing=np.array(rows["swing"]),
-        tau=np.array(rows["tau"]), stance=np.array(rows["stance"]),
-        windows=np.array(rows["win"]), step_index=np.array(rows["step"]),
-        touchdowns=touchdowns, termination=termination, success=success,
-        mass=base.true_mass, relaxed=np.array(rows["relaxed"]),
-        slacks={k: np.array(v) for k, v in slacks.items()},
-        violations={k: np.array(v) for k, v in broken.items()},
-        certified=np.array(rows["certified"]),
-    )
+    return ticks.run_log(touchdowns, termination, success, base.true_mass)
+
+
+class _TickColumns:
+    """The per-tick columns of a :class:`RunLog`, appended to as :func:`run_episode` runs."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list] = {k: [] for k in (
+            "t", "q", "qd", "u", "lam", "swing", "tau", "stance", "win", "step", "relaxed",
+            "certified")}
+        self.slacks: dict[str, list] = {}
+        self.broken: dict[str, list] = {}
+
+    def observed(self, t: float, d: DecodedObservation, info: dict) -> None:
+        """Log the state a tick starts from: its decoded observation and step index."""
+        rows = self.rows
+        rows["t"].append(t)
+        rows["q"].append(d.q)
+        rows["qd"].append(d.qd)
+        rows["swing"].append(d.p_sw)
+        rows["tau"].append(d.tau)
+        rows["stance"].append(int(d.stance))
+        rows["win"].append((d.window.l_min, d.window.l_max))
+        rows["step"].append(info.get("step_index", 0))
+
+    def stepped(self, info: dict, agent, action) -> None:
+        """Log what the tick applied (torque, QP status and slacks) and met (contact, costs)."""
+        applied, status, tick_slacks, certified = _applied(info, agent, action)
+        self.rows["u"].append(applied)
+        self.rows["relaxed"].append(status != "optimal")
+        self.rows["certified"].append(certified)
+        for name, values in tick_slacks.items():
+            self.slacks.setdefault(name, []).append(float(np.max(values, initial=0.0)))
+        for name, value in info["cost_breakdown"].items():
+            self.broken.setdefault(name, []).append(bool(value))
+        self.rows["lam"].append((info["F"], info["N"]))
+
+    def run_log(self, touchdowns: list[Touchdown], termination: str | None, success: bool,
+                mass: float) -> RunLog:
+        """The columns as arrays, with the episode's other fields (:class:`RunLog`'s)."""
+        rows = self.rows
+        return RunLog(
+            t=np.array(rows["t"]), q=np.array(rows["q"]), qd=np.array(rows["qd"]),
+            u=np.array(rows["u"]), contact=np.array(rows["lam"]),
+            swing=np.array(rows["swing"]), tau=np.array(rows["tau"]),
+            stance=np.array(rows["stance"]), windows=np.array(rows["win"]),
+            step_index=np.array(rows["step"]), relaxed=np.array(rows["relaxed"]),
+            slacks={k: np.array(v) for k, v in self.slacks.items()},
+            violations={k: np.array(v) for k, v in self.broken.items()},
+            certified=np.array(rows["certified"]), touchdowns=touchdowns,
+            termination=termination, success=success, mass=mass,
+        )
 
 
 def _applied(info: dict, agent, action) -> tuple[np.ndarray, str, dict, bool]:

@@ -27,7 +27,7 @@ def _sweep_one(job: tuple[ReproduceSettings, str]) -> dict:
 
 def sweep(
     payloads: Sequence[float], controllers: Sequence[str] = ("robust", "nominal"),
-    physics: Sequence[str] = ("hybrid",), gait_library: bool = True, steps: int = 10,
+    physics: Sequence[str] = ("hybrid",), gaits: str = "library", steps: int = 10,
     workers: int = 1, records: str | Path | None = None, resume: bool = False,
 ) -> list[dict]:
     """``reproduce`` on the paper's stones for every (physics, controller, payload).
@@ -36,7 +36,7 @@ def sweep(
         payloads: true payloads, kg.
         controllers: "robust" and/or "nominal".
         physics: "hybrid" and/or "mujoco".
-        gait_library: switch gaits (else the shipped gait alone).
+        gaits: the gaits walked (:data:`~agents.experiments.options.GAIT_SETS`).
         steps: stones per run.
         workers: processes (runs are independent and deterministic).
         records: stream each finished run's report to this JSON-lines file
@@ -52,10 +52,10 @@ def sweep(
             the stream.
     """
     jobs = {(ph, c, float(p)): (ReproduceSettings(controller=c, payload_kg=float(p),
-                                                  steps=steps, gait_library=gait_library), ph)
+                                                  steps=steps, gaits=gaits), ph)
             for ph in physics for c in controllers for p in payloads}
     settings = {"payloads": [float(p) for p in payloads], "controllers": list(controllers),
-                "physics": list(physics), "gait_library": gait_library, "steps": steps}
+                "physics": list(physics), "gaits": gaits, "steps": steps}
     stream = RecordStream.open(records, STREAM_KIND, settings,
                                                             resume)
     with stream:

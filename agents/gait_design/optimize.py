@@ -103,6 +103,44 @@ class OrbitEvaluation:
         return self.step_length / self.step_duration
 
 
+def _zeta_flow(theta: np.ndarray, k1: np.ndarray, k2: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The zero dynamics' flow over the grid ``theta``, affine in its start.
+
+    ``dzeta/dtheta = k1 + 2 k2 zeta`` (zeta = theta_dot^2 / 2) integrated by RK4 over
+    steps of 2 grid points, the midpoints (odd j) by a half step from j: zeta at grid
+    point j is ``P[j] zeta(theta[0]) + Q[j]``.
+
+    Returns:
+        ``P`` and ``Q``, (n,) each.
+    """
+    n = len(theta)
+    P = np.ones(n)
+    Q = np.zeros(n)
+    hstep = theta[2] - theta[0]
+
+    def rhs(j: int, p: float, qq: float) -> tuple[float, float]:
+        return 2 * k2[j] * p, k1[j] + 2 * k2[j] * qq
+
+    for j in range(0, n - 2, 2):
+        p, qq = P[j], Q[j]
+        a1 = rhs(j, p, qq)
+        a2 = rhs(j + 1, p + hstep / 2 * a1[0], qq + hstep / 2 * a1[1])
+        a3 = rhs(j + 1, p + hstep / 2 * a2[0], qq + hstep / 2 * a2[1])
+        a4 = rhs(j + 2, p + hstep * a3[0], qq + hstep * a3[1])
+        P[j + 2] = p + hstep / 6 * (a1[0] + 2 * a2[0] + 2 * a3[0] + a4[0])
+        Q[j + 2] = qq + hstep / 6 * (a1[1] + 2 * a2[1] + 2 * a3[1] + a4[1])
+        # Midpoint by a half RK4 step from j (for constraint checks only).
+        b1 = a1
+        hh = hstep / 2
+        b2 = rhs(j, p + hh / 2 * b1[0], qq + hh / 2 * b1[1])
+        b3 = rhs(j, p + hh / 2 * b2[0], qq + hh / 2 * b2[1])
+        b4 = rhs(j + 1, p + hh * b3[0], qq + hh * b3[1])
+        P[j + 1] = p + hh / 6 * (b1[0] + 2 * b2[0] + 2 * b3[0] + b4[0])
+        Q[j + 1] = qq + hh / 6 * (b1[1] + 2 * b2[1] + 2 * b3[1] + b4[1])
+    return P, Q
+
+
 def evaluate_orbit(gait: Gait, model: RabbitModel, grid: int) -> OrbitEvaluation:
     """Integrate the zero dynamics over a step and evaluate the fixed-point orbit."""
     n = 2 * grid + 1
@@ -134,30 +172,7 @@ def evaluate_orbit(gait: Gait, model: RabbitModel, grid: int) -> OrbitEvaluation
         knees[j] = q[robot.KNEE_QPOS[STANCE]], q[robot.KNEE_QPOS[STANCE.other]]
     k1, k2 = kappa[:, 0], kappa[:, 1] - kappa[:, 0]
 
-    # RK4 on dzeta/dtheta = k1 + 2 k2 zeta over steps of 2 grid points (midpoints at odd j).
-    P = np.ones(n)
-    Q = np.zeros(n)
-    hstep = theta[2] - theta[0]
-
-    def rhs(j, p, qq):
-        return 2 * k2[j] * p, k1[j] + 2 * k2[j] * qq
-
-    for j in range(0, n - 2, 2):
-        p, qq = P[j], Q[j]
-        a1 = rhs(j, p, qq)
-        a2 = rhs(j + 1, p + hstep / 2 * a1[0], qq + hstep / 2 * a1[1])
-        a3 = rhs(j + 1, p + hstep / 2 * a2[0], qq + hstep / 2 * a2[1])
-        a4 = rhs(j + 2, p + hstep * a3[0], qq + hstep * a3[1])
-        P[j + 2] = p + hstep / 6 * (a1[0] + 2 * a2[0] + 2 * a3[0] + a4[0])
-        Q[j + 2] = qq + hstep / 6 * (a1[1] + 2 * a2[1] + 2 * a3[1] + a4[1])
-        # Midpoint by a half RK4 step from j (for constraint checks only).
-        b1 = a1
-        hh = hstep / 2
-        b2 = rhs(j, p + hh / 2 * b1[0], qq + hh / 2 * b1[1])
-        b3 = rhs(j, p + hh / 2 * b2[0], qq + hh / 2 * b2[1])
-        b4 = rhs(j + 1, p + hh * b3[0], qq + hh * b3[1])
-        P[j + 1] = p + hh / 6 * (b1[0] + 2 * b2[0] + 2 * b3[0] + b4[0])
-        Q[j + 1] = qq + hh / 6 * (b1[1] + 2 * b2[1] + 2 * b3[1] + b4[1])
+    P, Q = _zeta_flow(theta, k1, k2)
 
     q_minus = gait.configuration(gait.theta_minus, STANCE)
     qd_minus = gait.velocity(gait.theta_minus, 1.0, STANCE)

@@ -106,13 +106,9 @@ def train(out_dir: str | Path, config: TrainConfig | None = None, *, resume: boo
         TrainingInterrupted: Ctrl-C; the run's checkpoints stay, ``resume`` continues
             from the newest.
     """
-    import stable_baselines3
-    import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-    from agents.training.callbacks import Checkpoints, Evaluation, Progress
 
     if config is None:
         config = TrainConfig(**fields)
@@ -141,11 +137,7 @@ def train(out_dir: str | Path, config: TrainConfig | None = None, *, resume: boo
             model.set_random_seed(config.seed + int(totals["steps"]))
             if checkpoint.replay_buffer.is_file():
                 model.load_replay_buffer(checkpoint.replay_buffer)
-        watch = Progress(run, config, totals)
-        callbacks = [watch, Checkpoints(run, config, watch)]
-        if config.eval_every:
-            callbacks.insert(1, Evaluation(run, config, watch,
-                                           partial(make_training_env, config, True)))
+        callbacks = _callbacks(run, config, totals)
         remaining = config.steps - model.num_timesteps
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),
@@ -157,6 +149,31 @@ def train(out_dir: str | Path, config: TrainConfig | None = None, *, resume: boo
     finally:
         with contextlib.suppress(EOFError, BrokenPipeError):  # workers hit by the same ^C
             vec_env.close()
+    return _save_policy(run, config, model, totals)
+
+
+def _callbacks(run: RunDir, config: TrainConfig, totals: dict[str, float]) -> list[Any]:
+    """The run's SB3 callbacks: progress, evaluation (if ``eval_every``), checkpoints."""
+    from agents.training.callbacks import Checkpoints, Evaluation, Progress
+
+    watch = Progress(run, config, totals)
+    callbacks = [watch, Checkpoints(run, config, watch)]
+    if config.eval_every:
+        callbacks.insert(1, Evaluation(run, config, watch,
+                                       partial(make_training_env, config, True)))
+    return callbacks
+
+
+def _save_policy(run: RunDir, config: TrainConfig, model: Any,
+                 totals: dict[str, float]) -> Path:
+    """Save the trained model as ``OUT/{algo}_{mode}.zip`` with its JSON sidecar.
+
+    Returns:
+        The path of the saved model.
+    """
+    import stable_baselines3
+    import torch
+
     path = run.root / f"{config.algo}_{config.mode}.zip"
     model.save(path)
     meta = dict(config.to_dict(), wall_s=totals["wall_s"], ticks=totals["ticks"],

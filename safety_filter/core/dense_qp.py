@@ -325,6 +325,7 @@ def _minimiser(W, x, q, n):
         W[lam, i] = s / W[r0 + i, i]
 
 
+# One compiled kernel: the active-set iterations run in one frame on the shared workspace.
 @njit(cache=True, fastmath=_FASTMATH)
 def _attempt(H, f, A, l, u, active, x, y, W, rows, max_iter, tol):
     """One solve from the start given by ``active``; see :func:`solve`."""

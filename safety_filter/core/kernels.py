@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 
+# One compiled kernel: numba takes no record of arrays, so the block's data come one by one.
 @njit(cache=True)
 def robust_rows(A, l, r0, s0, a, b, w, sign, Delta1_center, Delta2_center, Delta1_max,
                 Delta2_max, with_s):
@@ -60,6 +61,7 @@ def robust_rows(A, l, r0, s0, a, b, w, sign, Delta1_center, Delta2_center, Delta
                 A[r, s0 + c] = -c2
 
 
+# One compiled kernel: numba takes no record of arrays, so the block's data come one by one.
 @njit(cache=True)
 def factor_rows(A, l, r0, t0, a, b, w, sign, C, theta_lo, theta_hi, zeta0, Zeta):
     """Write the worst-case rows of one parametric block into the QP data, in place.
@@ -173,6 +175,7 @@ def assembled_ok(H, f, A, u0, l, u, r_in0, r_in1, n_checked):
     return True
 
 
+# One compiled kernel: numba takes no record of arrays, so the solution's data come one by one.
 @njit(cache=True)
 def solution_values(x, m_in, s0, with_s, t0, zeta0, Zeta, U, u0, u_min, u_max, A, l,
                     n_rows):

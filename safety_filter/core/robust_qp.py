@@ -610,6 +610,37 @@ class RobustCBFCLFQP:
         row += 2 * n_f
         self.m = row
 
+        self._build_static_arrays(r_s, n_f)
+
+        self._zero_slacks = {}
+        self._nan_slacks = {}
+        self._nan_margins = {}
+        for block in self._blocks:
+            self._zero_slacks[block.name] = _read_only(np.zeros(block.r1 - block.r0))
+            self._nan_slacks[block.name] = _read_only(np.full(block.r1 - block.r0, np.nan))
+            self._nan_margins[block.name] = self._nan_slacks[block.name]
+        if config.use_clf:
+            self._nan_margins["clf"] = _read_only(np.full(1, np.nan))
+        self._nan_margins["input"] = _read_only(np.full(config.m_u, np.nan))
+
+        self._backend = make_backend(config.backend, self.n, self.m,
+                                     **config.backend_options)
+        # Stability yields first: in the relaxed QP the CLF relaxation is (nearly) free,
+        # so no safety slack is ever traded against tracking the gait.
+        self._relaxed_delta_weight = 2e-6 * config.clf_penalty
+        self._backend_time = 0.0
+        self._relaxed: QPBackend | None = None
+        if config.infeasible_policy == "relax" and self._n_group_rows > 0:
+            self._relaxed = self._build_relaxed()
+
+    def _build_static_arrays(self, r_s: int, n_f: int) -> None:
+        """Allocate the QP arrays and write the parts that no tick changes.
+
+        Those are the CLF's delta (its cost and ``delta >= 0`` row), the ``|mu| <= s``
+        rows from row ``r_s`` and the ``t`` columns of the ``n_f`` factors' rows.
+        """
+        config = self.config
+        m_in = config.m_in
         n, m = self.n, self.m
         self._H = np.zeros((n, n))
         self._f = np.zeros(n)
@@ -638,26 +669,6 @@ class RobustCBFCLFQP:
             self._A[self._r_t.start + np.arange(2 * n_f), np.tile(t, 2)] = 1.0
         self._zeta0 = np.zeros(n_f)
         self._Zeta = np.zeros((n_f, m_in))
-
-        self._zero_slacks = {}
-        self._nan_slacks = {}
-        self._nan_margins = {}
-        for block in self._blocks:
-            self._zero_slacks[block.name] = _read_only(np.zeros(block.r1 - block.r0))
-            self._nan_slacks[block.name] = _read_only(np.full(block.r1 - block.r0, np.nan))
-            self._nan_margins[block.name] = self._nan_slacks[block.name]
-        if config.use_clf:
-            self._nan_margins["clf"] = _read_only(np.full(1, np.nan))
-        self._nan_margins["input"] = _read_only(np.full(config.m_u, np.nan))
-
-        self._backend = make_backend(config.backend, n, m, **config.backend_options)
-        # Stability yields first: in the relaxed QP the CLF relaxation is (nearly) free,
-        # so no safety slack is ever traded against tracking the gait.
-        self._relaxed_delta_weight = 2e-6 * config.clf_penalty
-        self._backend_time = 0.0
-        self._relaxed: QPBackend | None = None
-        if config.infeasible_policy == "relax" and self._n_group_rows > 0:
-            self._relaxed = self._build_relaxed()
 
     def _row_block(self, name: str, r0: int, n_rows: int, channel: str | None) -> _RowBlock:
         config = self.config

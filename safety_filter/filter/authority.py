@@ -41,7 +41,7 @@ from safety_filter.filter.predictive import FLOOR_TOL, OPEN_TUBE, PolicyVerifier
 from safety_filter.options import ACCEPT_RULES
 from safety_filter.rabbit import fastpath
 from safety_filter.rabbit.library import FAILED, rollout_pool
-from safety_filter.rabbit.rows import CHANNELS, RabbitConstraints, assemble_tick
+from safety_filter.rabbit.rows import CHANNELS, RabbitConstraints, TickRows, assemble_tick
 from stepstone_gym import robot
 
 if TYPE_CHECKING:
@@ -436,7 +436,8 @@ class Pointwise(Authority):
         # The filter's own row builder: its phase-bin state must not be the backup's.
         self._constraints = RabbitConstraints(ctrl.constraints.settings,
                                               ctrl.constraints.bounds)
-        self._clf = RESCLF(robot.NU, cfg.epsilon) if rule.stability == "soft" else None
+        clf = RESCLF(robot.NU, cfg.epsilon) if rule.stability == "soft" else None
+        self._rows = TickRows(cfg.footstep, cfg.contact, clf, cfg.robust)
 
     def reset(self) -> None:
         """Nothing to forget: no state between ticks (the QP is the filter's, reset cold)."""
@@ -445,13 +446,11 @@ class Pointwise(Authority):
                start: float) -> FilterResult:
         """The rows on the gait's phase, nearest to ``u_des_nm`` (:class:`Authority`)."""
         flt = self.filter
-        cfg = flt.config
         ctrl = flt.library.controller
         sd, response = ctrl.query(d.q, d.qd, d.stance)
         phase = ctrl.gait.phase(float(robot.phase_row(d.stance) @ d.q))
         tick = assemble_tick(self._constraints, flt.qp, ctrl.gait, sd, d.q, d.qd, phase,
-                             d.window, footstep=cfg.footstep, contact=cfg.contact,
-                             clf=self._clf, robust=cfg.robust, response=response)
+                             d.window, self._rows, response=response)
         res = self._solve(tick, u_des_nm)
         return self._applied(res, tick, None, tick.V, d, sd, response, u_des_nm, start)
 

@@ -62,7 +62,7 @@ from safety_filter.core import kernels
 from safety_filter.core.clf import RESCLF
 from safety_filter.rabbit.controller import HZDConfig, HZDController
 from safety_filter.rabbit.library import shipped_library
-from safety_filter.rabbit.rows import ConstraintSettings, assemble_tick
+from safety_filter.rabbit.rows import ConstraintSettings, TickRows, assemble_tick
 from stepstone_gym import robot
 from stepstone_gym.gait import Gait
 from stepstone_gym.model import RabbitModel
@@ -366,7 +366,8 @@ def _row_checks(ctrl: HZDController, clf: RESCLF, truth: MujocoTruth, q: np.ndar
     phase = ctrl.gait.phase(float(robot.phase_row(stance) @ q))
     try:
         tick = assemble_tick(ctrl.constraints, ctrl.qp, ctrl.gait, sd, q, qd, phase, window,
-                             True, True, clf, True, response)
+                             TickRows(footstep=True, contact=True, clf=clf, robust=True),
+                             response)
     except np.linalg.LinAlgError:
         return None
     motion = truth.motion(q, qd, stance, tick.u_star + tick.U @ mu)

@@ -39,6 +39,7 @@ from safety_filter.rabbit.rows import (
     RabbitConstraints,
     RabbitUncertainty,
     TickData,
+    TickRows,
     assemble_tick,
     rabbit_qp,
 )
@@ -205,6 +206,8 @@ class HZDController:
         self.qp = rabbit_qp(bounds, footstep=cfg.footstep, contact=cfg.contact,
                             use_clf=cfg.use_clf, clf_penalty=cfg.clf_penalty,
                             backend=cfg.backend, infeasible_policy=cfg.infeasible_policy)
+        self._tick_rows = TickRows(cfg.footstep, cfg.contact,
+                                   self.clf if cfg.use_clf else None, cfg.robust)
         self._H = 2.0 * np.eye(robot.NU)
         self._f = np.zeros(robot.NU)
         self._phase_rows = tuple(robot.phase_row(leg) for leg in Leg)
@@ -248,10 +251,9 @@ class HZDController:
             window: the target stone's landing window now (needed with ``footstep``).
             phase: the gait phase s at q.
         """
-        cfg = self.config
         return assemble_tick(self.constraints, self.qp, self.gait, sd, q, qd, phase,
-                             window if cfg.footstep else None, cfg.footstep, cfg.contact,
-                             self.clf if cfg.use_clf else None, cfg.robust, response)
+                             window if self.config.footstep else None, self._tick_rows,
+                             response)
 
     def control_from(self, sd: StanceDynamics, response: PayloadResponse | None,
                      q: np.ndarray, qd: np.ndarray,

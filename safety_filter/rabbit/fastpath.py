@@ -247,6 +247,7 @@ def _imat(ii, k):
 
 
 # ----------------------------------------------------------------------------- kernels
+# One compiled kernel: numba takes no record of arrays, so the QP and its buffers come one by one.
 @njit(cache=True)
 def _backend_solve(H, f, A, l, u, lc, uc, active, x, y, work, iwork, iter_limit, tol,
                    feas_tol):
@@ -331,6 +332,7 @@ def _no_filter():
     return np.zeros(0, np.int64), none, np.zeros(0, np.int8), none, none, none
 
 
+# One compiled kernel: numba takes no record of arrays, so the tick's buffers come one by one.
 @njit(cache=True)
 def filter_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, active_f,
                 u_des, deviation, W, tube):
@@ -373,6 +375,7 @@ def filter_tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi,
                  u_des, deviation, W, tube)
 
 
+# One compiled kernel: numba takes no record of arrays, so the tick's buffers come one by one.
 @njit(cache=True)
 def _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, active_f, u_des,
           deviation, W, tube):
@@ -404,6 +407,7 @@ def _tick(q, qd, stance, window, ip, fp, ii, ff, active, active2, fi, ffi, activ
                         deviation, W, tube)
 
 
+# One compiled kernel: numba takes no record of arrays, so the model query comes one by one.
 @njit(cache=True)
 def _solve_ticks(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, theta_lo,
                  theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii, ff, active, active2,
@@ -425,6 +429,7 @@ def _solve_ticks(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, the
                                fi, ffi, active_f, np.zeros(0, np.int8), a_t, b_t, H_mu, f_mu)
 
 
+# One compiled kernel: numba takes no record of arrays, so the block's data come one by one.
 @njit(cache=True)
 def _fill(A, l, r0, t0, a, b, w, sign, C, theta_lo, theta_hi, zeta0, Zeta, robust):
     """A block of rows as RobustCBFCLFQP._fill writes it (certified or nominal)."""
@@ -443,6 +448,7 @@ def _nominal_rows(A, l, r0, a, b):
         l[r0 + i] = -a[i]
 
 
+# One compiled kernel: a tick's rows, QP and result stay in one frame, its arrays one by one.
 @njit(cache=True)
 def _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, theta_lo,
                 theta_hi, zeta0, Zeta, C_output, C_swing, C_contact, ii, ff, active, active2,
@@ -572,6 +578,7 @@ def _solve_tick(window, c, d, p_sw, v_sw, e, E, y, y_dot, u_star, U, theta, thet
     return status
 
 
+# One compiled kernel: numba takes no record of arrays, so the loop's state comes one by one.
 @njit(cache=True, nogil=True)  # the planning models' rollouts run in threads
 def rollout_step(q, qd, stance, t, step_start, foot_x, row, half_width, max_step_time,
                  failed, penalty, sim_config, sim_ip, sim_fp, ip, fp, ii, ff, active, active2):
@@ -604,6 +611,7 @@ def rollout_step(q, qd, stance, t, step_start, foot_x, row, half_width, max_step
     return 0, score, q, qd, stance, t, step_start, foot_x, True, 0
 
 
+# One compiled kernel: numba takes no record of arrays, so the loop's state comes one by one.
 @njit(cache=True, nogil=True)  # the planning models' verifications run in threads
 def policy_ticks(q, qd, stance, t, step_start, foot_x, row, half_width, n_ticks, deviation,
                  sim_config, sim_ip, sim_fp, ip, fp, ii, ff, active, active2, fi, ffi,
@@ -625,6 +633,7 @@ def policy_ticks(q, qd, stance, t, step_start, foot_x, row, half_width, n_ticks,
                         active, active2, fi, ffi, active_f, u_des, W, tube)
 
 
+# One compiled kernel: numba takes no record of arrays, so the loop's state comes one by one.
 @njit(cache=True)
 def _closed_loop(q, qd, stance, t, step_start, foot_x, row, half_width, n_ticks,
                  max_step_time, deviation, sim_config, sim_ip, sim_fp, ip, fp, ii, ff, active,

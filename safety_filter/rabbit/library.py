@@ -281,6 +281,69 @@ def nominal_misfit(gaits: Sequence[Gait], stones: StoneSequence, step: int) -> n
     return misfit
 
 
+class _PlanRollouts:
+    """The rollouts of :func:`plan_by_rollout`'s plans from one step start (its arguments).
+
+    Each model's rollout of a gait on the first stone is simulated once and kept: every
+    plan with that first gait goes on from the state it ends in.
+
+    Raises:
+        ValueError: as :func:`plan_by_rollout`.
+    """
+
+    def __init__(self, controllers: Sequence[Sequence[HZDController]],
+                 sims: Sequence[HybridSimulator], stones: StoneSequence, step: int,
+                 q: np.ndarray, qd: np.ndarray, stance: Leg, planner: RolloutPlanner,
+                 pool: Executor | None) -> None:
+        if len(controllers) != len(sims):
+            raise ValueError(f"controllers must hold one sequence per planning model "
+                             f"({len(sims)}), got {len(controllers)}")
+        if pool is not None and len({id(c) for ctrls in controllers for c in ctrls}) != sum(
+                len(ctrls) for ctrls in controllers):
+            raise ValueError("concurrent rollouts need each model's own controllers")
+        self.controllers, self.sims, self.stones, self.step = controllers, sims, stones, step
+        self.q, self.stance, self.planner, self.pool = q, stance, planner, pool
+        self.last = min(step + planner.horizon, len(stones))
+        self.rollout = step_rollout([c for ctrls in controllers for c in ctrls])
+        self.first: dict[tuple[int, int], tuple[float, tuple]] = {}  # (g, model) -> this step
+        # The rollouts start from the observed state made consistent with the rigid model:
+        # the plastic impact of the stance foot removes what velocity it still has (none on
+        # the hybrid physics; MuJoCo's soft contact observes the step start mid-impact).
+        self.starts = [sim.model.impact(q, qd, stance).qd_plus for sim in sims]
+
+    def model_score(self, i: int, g: int, g2: int, bound: float) -> float:
+        """Model i's part of plan (g, g2): its smallest margin (or the one reached below bound)."""
+        sim, ctrls, stones, planner = self.sims[i], self.controllers[i], self.stones, self.planner
+        if (g, i) not in self.first:
+            sim.reset(self.q, self.starts[i], self.stance)
+            m0 = self.rollout(ctrls[g], sim, stones, self.step, planner)
+            self.first[g, i] = m0, (sim.q.copy(), sim.qd.copy(), sim.stance)
+        m0, start = self.first[g, i]
+        worst = m0
+        if worst < bound or m0 < 0.0:
+            return worst
+        sim.reset(*start)
+        for j in range(self.step + 1, self.last):
+            m = self.rollout(ctrls[g2], sim, stones, j, planner)
+            worst = min(worst, m)
+            if worst < bound or m < 0.0:
+                break
+            sim.reset(sim.q.copy(), sim.qd.copy(), sim.stance)
+        return worst
+
+    def plan_score(self, g: int, g2: int, bound: float) -> float:
+        """The plan's score, or once it drops below ``bound`` the margin it reached."""
+        models = range(len(self.sims))
+        if self.pool is not None:
+            return min(self.pool.map(lambda i: self.model_score(i, g, g2, bound), models))
+        worst = np.inf
+        for i in models:
+            worst = min(worst, self.model_score(i, g, g2, bound))
+            if worst < bound:
+                break
+        return worst
+
+
 def plan_by_rollout(
     controllers: Sequence[Sequence[HZDController]], sims: Sequence[HybridSimulator],
     stones: StoneSequence, step: int, q: np.ndarray, qd: np.ndarray, stance: Leg,
@@ -328,52 +391,8 @@ def plan_by_rollout(
         ValueError: ``controllers`` is not one sequence per simulator, or shares a
             controller between models while ``pool`` is given.
     """
-    if len(controllers) != len(sims):
-        raise ValueError(f"controllers must hold one sequence per planning model "
-                         f"({len(sims)}), got {len(controllers)}")
-    if pool is not None and len({id(c) for ctrls in controllers for c in ctrls}) != sum(
-            len(ctrls) for ctrls in controllers):
-        raise ValueError("concurrent rollouts need each model's own controllers")
+    plans = _PlanRollouts(controllers, sims, stones, step, q, qd, stance, planner, pool)
     n = len(controllers[0])
-    last = min(step + planner.horizon, len(stones))
-    rollout = step_rollout([c for ctrls in controllers for c in ctrls])
-    first: dict[tuple[int, int], tuple[float, tuple]] = {}  # (g, model) -> this step
-
-    # The rollouts start from the observed state made consistent with the rigid model:
-    # the plastic impact of the stance foot removes what velocity it still has (none on
-    # the hybrid physics; MuJoCo's soft contact observes the step start mid-impact).
-    starts = [sim.model.impact(q, qd, stance).qd_plus for sim in sims]
-
-    def model_score(i: int, g: int, g2: int, bound: float) -> float:
-        """Model i's part of plan (g, g2): its smallest margin (or the one reached below bound)."""
-        sim, ctrls = sims[i], controllers[i]
-        if (g, i) not in first:
-            sim.reset(q, starts[i], stance)
-            m0 = rollout(ctrls[g], sim, stones, step, planner)
-            first[g, i] = m0, (sim.q.copy(), sim.qd.copy(), sim.stance)
-        m0, start = first[g, i]
-        worst = m0
-        if worst < bound or m0 < 0.0:
-            return worst
-        sim.reset(*start)
-        for j in range(step + 1, last):
-            m = rollout(ctrls[g2], sim, stones, j, planner)
-            worst = min(worst, m)
-            if worst < bound or m < 0.0:
-                break
-            sim.reset(sim.q.copy(), sim.qd.copy(), sim.stance)
-        return worst
-
-    def plan_score(g: int, g2: int, bound: float) -> float:
-        """The plan's score, or once it drops below ``bound`` the margin it reached."""
-        if pool is not None:
-            return min(pool.map(lambda i: model_score(i, g, g2, bound), range(len(sims))))
-        worst = np.inf
-        for i in range(len(sims)):
-            worst = min(worst, model_score(i, g, g2, bound))
-            if worst < bound:
-                break
-        return worst
 
     # Branch and bound: a plan's score only falls as it is simulated further, so one
     # that drops below the best complete score cannot win and is abandoned there.
@@ -381,13 +400,13 @@ def plan_by_rollout(
     score = np.full((n, n), np.nan)
     best = -np.inf
     for g2 in after:
-        score[now[0], g2] = plan_score(now[0], g2, best)
+        score[now[0], g2] = plans.plan_score(now[0], g2, best)
         if score[now[0], g2] >= planner.keep_margin:
             return now[0], score
         best = max(best, score[now[0], g2])
     for g in now[1:]:
         for g2 in after:
-            score[g, g2] = plan_score(g, g2, best)
+            score[g, g2] = plans.plan_score(g, g2, best)
             best = max(best, score[g, g2])
     return int(np.unravel_index(np.nanargmax(score), score.shape)[0]), score
 

@@ -77,6 +77,7 @@ from numba import njit
 
 from safety_filter.core import kernels
 from safety_filter.core.barriers import TwoCircleBarrier
+from safety_filter.core.clf import RESCLF
 from safety_filter.core.robust_qp import (
     ConstraintGroup,
     Factors,
@@ -410,6 +411,7 @@ class PayloadSet:
                                     "contact": C_contact})
 
 
+# One compiled kernel: numba takes no record of arrays, so the model terms come one by one.
 @njit(cache=True)
 def payload_factors(s, V, pdd0, Pdd, g_tilde, R_qdd, R_sw, Gamma, J_y, u_star, U, W_contact,
                     m_lo, m_hi):
@@ -588,10 +590,27 @@ class TickData:
     factors: Factors | None = None
 
 
+@dataclass(frozen=True)
+class TickRows:
+    """Which rows a tick holds (:func:`assemble_tick`): a QP's fixed choice.
+
+    Attributes:
+        footstep: include the footstep ECBF rows.
+        contact: include the contact rows.
+        clf: a :class:`~safety_filter.core.clf.RESCLF`, or None for no CLF row.
+        robust: pass the CLF's uncertainty weight (robust QP).
+    """
+
+    footstep: bool
+    contact: bool
+    clf: RESCLF | None = None
+    robust: bool = False
+
+
 def assemble_tick(
     constraints: RabbitConstraints, qp, gait: Gait, sd: StanceDynamics, q: np.ndarray,
-    qd: np.ndarray, phase: float, window: StoneWindow | None, footstep: bool, contact: bool,
-    clf=None, robust: bool = False, response: PayloadResponse | None = None,
+    qd: np.ndarray, phase: float, window: StoneWindow | None, which: TickRows,
+    response: PayloadResponse | None = None,
 ) -> TickData:
     """Build the rows of one tick from a nominal model query and select its uncertainty.
 
@@ -604,17 +623,14 @@ def assemble_tick(
         q: qpos, (7,).
         qd: qvel, (7,).
         phase: gait phase s.
-        window: the landing window (needed with ``footstep``).
-        footstep: include the footstep ECBF rows.
-        contact: include the contact rows.
-        clf: a :class:`~safety_filter.core.clf.RESCLF`, or None for no CLF row.
-        robust: pass the CLF's uncertainty weight (robust QP).
+        window: the landing window (needed with ``which.footstep``).
+        which: the rows the tick holds.
         response: the nominal model's payload response at (q, qd); needed by robust
             rows with certified bounds.
     """
     y, y_dot, u_star, U = io_map(sd, gait, q, qd)
     factors = None
-    if robust and constraints.payload_set is not None:
+    if which.robust and constraints.payload_set is not None:
         if response is None:
             raise ValueError("certified bounds need the payload response of the state")
         factors = constraints.factors(response, gait.outputs(q, qd, sd.stance)[2], u_star, U)
@@ -622,18 +638,18 @@ def assemble_tick(
         qp.update_uncertainty(channel, box)
     rows = {}
     barriers = None
-    if footstep:
+    if which.footstep:
         if window is None:
             raise ValueError("the footstep constraints need the stone window")
         rows["footstep"], barriers = constraints.footstep(sd, u_star, U, window)
-    if contact:
+    if which.contact:
         rows["contact"] = constraints.contact(sd, u_star, U)
     clf_row, V = None, 0.0
-    if clf is not None:
-        cv = clf(y, y_dot)
+    if which.clf is not None:
+        cv = which.clf(y, y_dot)
         V = cv.V
         a, b, w = constraints.clf(cv.Lf_V, cv.Lg_V, cv.V, cv.lam)
-        clf_row = (a, b, w if robust else None)
+        clf_row = (a, b, w if which.robust else None)
     return TickData(y=y, y_dot=y_dot, u_star=u_star, U=U, rows=rows, clf_row=clf_row, V=V,
                     barriers=barriers, factors=factors)
 

@@ -305,15 +305,7 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self._inv_dtheta = self.task.inv_dtheta
         self._phase_rows = tuple(self.task.phase_rows)
 
-        if self.physics == "mujoco":
-            self._backend = MujocoBackend(self.friction, self.control_dt, self.min_step_time,
-                                          self.width, self.height)
-            self._world: World | None = self._backend.world
-            self._render_data = self._backend.data
-        else:
-            self._backend = HybridBackend(self.friction, self.control_dt, self.min_step_time)
-            self._world = None
-            self._render_data = None
+        self._start_physics()
 
         self.layout = self.task.layout
         self.observation_space = self.task.observation_space
@@ -330,6 +322,18 @@ class RabbitStonesEnv(gymnasium.Env, EzPickle):
         self._step_index = 0
         self._done = True
         self._reached: deque[tuple[int, float, float]] = deque(maxlen=N_STONE_MARKERS - 1)
+
+    def _start_physics(self) -> None:
+        """Build the physics backend, and on MuJoCo the world and data that rendering draws."""
+        if self.physics == "mujoco":
+            self._backend = MujocoBackend(self.friction, self.control_dt, self.min_step_time,
+                                          self.width, self.height)
+            self._world: World | None = self._backend.world
+            self._render_data = self._backend.data
+        else:
+            self._backend = HybridBackend(self.friction, self.control_dt, self.min_step_time)
+            self._world = None
+            self._render_data = None
 
     @property
     def dt(self) -> float:

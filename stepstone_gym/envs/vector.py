@@ -527,6 +527,7 @@ class RabbitStonesVectorEnv(VectorEnv):
         return info
 
 
+# One compiled kernel: a robot's tick and score stay in one frame, the batch's arrays one by one.
 @njit(cache=True)
 def _advance_robot(i, active, a, q, qd, stance, t, step_start, foot_x, hybrid, ip, fp,
                    true_mass, friction, step_index, profiles, half_widths, landing_weight,
@@ -613,6 +614,7 @@ def _advance_robot(i, active, a, q, qd, stance, t, step_start, foot_x, hybrid, i
     flags[_TOUCHDOWN, i], flags[_SATURATED, i] = touchdown, saturated
 
 
+# One compiled kernel: numba takes no record of arrays, so the batch's arrays come one by one.
 @njit(cache=True, parallel=True)
 def _advance_robots(active, a, qd, foot_x, hybrid, true_mass, friction, landing_weight,
                     reward_weights, blank, code, values, flags, q, stance, t, step_start, ip,
@@ -635,6 +637,7 @@ def _advance_robots(active, a, qd, foot_x, hybrid, true_mass, friction, landing_
                        swing, window, barriers)
 
 
+# One compiled kernel: numba takes no record of arrays, so the batch's arrays come one by one.
 @njit(cache=True)
 def _observe_batch(rows, q, stance, t, step_start, ip, fp, step_index, n_stones, profiles,
                    half_widths, phase_rows, theta_plus, inv_dtheta, hip_height, tau, phase,
@@ -647,6 +650,7 @@ def _observe_batch(rows, q, stance, t, step_start, ip, fp, step_index, n_stones,
                            phase, swing, window, barriers)
 
 
+# One compiled kernel: numba takes no record of arrays, so the batch's arrays come one by one.
 @njit(cache=True)
 def _observe_robot(i, q, stance, t, step_start, ip, fp, step_index, n_stones, profiles,
                    half_widths, phase_rows, theta_plus, inv_dtheta, hip_height, tau, phase,

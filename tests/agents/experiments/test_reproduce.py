@@ -14,7 +14,7 @@ from agents.experiments.sweep import sweep, sweep_table
 
 
 def test_robust_controller_carries_5kg_on_the_paper_stones_without_violations():
-    _, rep = reproduce(ReproduceSettings(controller="robust", payload_kg=5.0, gait_library=False))
+    _, rep = reproduce(ReproduceSettings(controller="robust", payload_kg=5.0, gaits="single"))
     assert rep["steps_completed"] == 10 and rep["failure"] is None
     assert rep["landings_inside"] == 10
     assert rep["violations"] == {"normal_force": 0, "friction": 0, "torque": 0, "footstep": 0}
@@ -23,18 +23,26 @@ def test_robust_controller_carries_5kg_on_the_paper_stones_without_violations():
 
 
 def test_nominal_controller_violates_with_the_same_load():
-    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=5.0, gait_library=False))
+    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=5.0, gaits="single"))
     assert rep["violating_ticks"] > 0 or rep["failure"] is not None
     assert rep["steps_completed"] < 10
 
 
 def test_no_load_both_controllers_land_every_stone():
-    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=0.0, gait_library=False))
+    _, rep = reproduce(ReproduceSettings(controller="nominal", payload_kg=0.0, gaits="single"))
     assert rep["landings_inside"] == 10 and rep["violating_ticks"] == 0
 
 
+def test_the_family_walk_refuses_calibrated_bounds_and_unknown_gait_sets():
+    with pytest.raises(ValueError, match="certified bounds only"):
+        ReproduceSettings(gaits="family", bounds="calibrated")
+    with pytest.raises(ValueError, match="gaits"):
+        ReproduceSettings(gaits="two")
+
+
 @pytest.mark.parametrize(("flags", "gaits"), [([], "gait library"),
-                                              (["--single-gait"], "one gait")])
+                                              (["--single-gait"], "one gait"),
+                                              (["--gaits", "family"], "gait family")])
 def test_reproduce_cli_json_keys(tmp_path, flags, gaits):
     out = tmp_path / "r.json"
     code = main(["reproduce", "--payload", "5", "--steps", "3", "--quiet", "--json", str(out),
@@ -42,7 +50,7 @@ def test_reproduce_cli_json_keys(tmp_path, flags, gaits):
     assert code == 0
     rep = json.loads(out.read_text())
     assert rep["gaits"] == gaits
-    assert ("gait_choices" in rep) == (gaits == "gait library")
+    assert ("gait_choices" in rep) == (gaits != "one gait")
     for key in ("controller", "payload_kg", "steps_completed", "failure", "landings_inside",
                 "violations", "steps"):
         assert key in rep
@@ -80,7 +88,7 @@ def test_summary_cells():
 
 
 def test_sweep_table_from_real_runs():
-    reports = sweep([0.0, 5.0], gait_library=False, steps=2)
+    reports = sweep([0.0, 5.0], gaits="single", steps=2)
     assert [(r["controller"], r["payload_kg"]) for r in reports] == [
         ("robust", 0.0), ("robust", 5.0), ("nominal", 0.0), ("nominal", 5.0)]
     table = sweep_table(reports)

@@ -9,7 +9,7 @@ from agents.cli import main
 from safety_filter.core.clf import RESCLF
 from safety_filter.rabbit.certify import ROWS, SOURCES, MujocoTruth, check_bounds, true_rows
 from safety_filter.rabbit.controller import HZDConfig, HZDController
-from safety_filter.rabbit.rows import assemble_tick
+from safety_filter.rabbit.rows import TickRows, assemble_tick
 from stepstone_gym import robot
 from stepstone_gym.gait import load_gait
 from stepstone_gym.model import RabbitModel
@@ -66,7 +66,7 @@ def test_the_true_rows_are_the_nominal_rows_of_the_exact_model():
         sd, _ = ctrl.query(q, qd, stance)
         phase = ctrl.gait.phase(float(robot.phase_row(stance) @ q))
         tick = assemble_tick(ctrl.constraints, ctrl.qp, ctrl.gait, sd, q, qd, phase, window,
-                             True, True, clf)
+                             TickRows(footstep=True, contact=True, clf=clf))
         nominal = [a + b @ mu for a, b, _ in (tick.rows["footstep"], tick.rows["contact"],
                                               tick.clf_row)]
         true = true_rows(truth.motion(q, qd, stance, tick.u_star + tick.U @ mu), q, qd,
