@@ -242,6 +242,15 @@ RESULTS = (
         full=_sweep,
         note="As above, the shipped gait alone (as in the paper)."),
     Result(
+        name="sweep_family",
+        title="The paper's experiment over the gait family",
+        command="stepstone sweep --gaits family --payloads 0,5,10,15 --controllers robust "
+                "--physics hybrid --json docs/results/data/sweep_family.json",
+        path="docs/results/data/sweep_family.json",
+        full=_sweep,
+        note="The robust controller over the gait family's members (the indices in the "
+             "gaits column, 0 the shipped gait), the planner's widened search included."),
+    Result(
         name="falsify_paper",
         title="Any policy through the safety filter, on both physics",
         command="stepstone falsify --agents random,bang-bang,ppo-residual-library "
