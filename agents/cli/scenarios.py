@@ -5,9 +5,10 @@ the command resets the environment (hybrid physics, payload 0-15 kg) on seeds ``
 ``S + 1``, ... and records, per episode, what the env gait meets at its nominal
 touchdown (:func:`stepstone_gym.scenarios.touchdown_summary`: window centres, stone
 speeds ``|dl/dtau|``, the share of short stones and the longest run of them) and the
-feasibility tag of :class:`safety_filter.rabbit.feasibility.FeasibilityTag` with its wall time.
-It prints a table, and writes the per-episode values (``--json``) and one PNG of
-histograms per family (``--plots``).
+feasibility tag of :class:`safety_filter.rabbit.feasibility.FeasibilityTag` with its wall
+time (over the shipped gait library, or with ``--gaits family`` the gait family). It
+prints a table, and writes the per-episode values (``--json``) and one PNG of histograms
+per family (``--plots``).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from agents.cli.common import Formatter, choice_list, integer, write_json
+from safety_filter.options import BACKUP_GAITS
 
 # label -> (scenario, difficulty): every family the environment draws.
 FAMILIES = {
@@ -39,8 +41,9 @@ STREAM_KIND = "stepstone scenarios"
 DESCRIPTION = """\
 Per family, episodes on reset seeds S, S+1, ... (hybrid physics, payload 0-15 kg): the
 window centres and stone speeds at the env gait's nominal touchdown, the share of short
-stones (window ending before the gait's step) and their longest run, and the gait
-library's feasibility tag (a gait plan lands every stone at 0 and 15 kg) with its time.
+stones (window ending before the gait's step) and their longest run, and the
+feasibility tag (a plan of the gait library's gaits, or with --gaits family of the gait
+family's members, lands every stone at 0 and 15 kg) with its time.
 Prints a table; --json writes every episode's values, --plots one PNG per family.
 Every output path is checked first; each episode is streamed to --records (default: the
 --json path with .jsonl, removed at the end) as it finishes, Ctrl-C keeps them (exit
@@ -48,7 +51,7 @@ code 130), and the same command with --resume draws only the episodes missing.""
 
 
 def survey(label: str, episodes: int, seed: int, n_stones: int,
-           stream: Any = None) -> dict[str, Any]:
+           stream: Any = None, gaits: str = "library") -> dict[str, Any]:
     """Per-episode touchdown statistics and feasibility tags of one family.
 
     Args:
@@ -59,6 +62,7 @@ def survey(label: str, episodes: int, seed: int, n_stones: int,
         stream: a :class:`~agents.experiments.records.RecordStream`: its episodes
             (key ``(label, reset seed)``) are not drawn again, each new one is appended
             as it finishes; None: none.
+        gaits: the gaits the feasibility tag searches, "library" or "family".
 
     Returns:
         ``{"summary", "step_length_m", "step_duration_s", "episodes"}``: the env
@@ -74,7 +78,7 @@ def survey(label: str, episodes: int, seed: int, n_stones: int,
     stream = RecordStream() if stream is None else stream
     scenario, difficulty = FAMILIES[label]
     env = make_env("hybrid", scenario=scenario, difficulty=difficulty, n_stones=n_stones,
-                   payload_range=PAYLOAD_RANGE, feasibility="tag")
+                   payload_range=PAYLOAD_RANGE, feasibility="tag", feasibility_gaits=gaits)
     base = env.unwrapped
     step_duration = nominal_step_duration(base.gait)
     keys = [(label, seed + episode) for episode in range(episodes)]
@@ -138,11 +142,11 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         from agents.experiments.records import Interrupted, RecordStream
 
         settings = {"families": list(args.families), "episodes": args.episodes,
-                    "seed": args.seed, "n_stones": args.n_stones}
+                    "seed": args.seed, "n_stones": args.n_stones, "gaits": args.gaits}
         with RecordStream.open(records, STREAM_KIND, settings, args.resume) as stream:
             try:
                 results = {label: survey(label, args.episodes, args.seed, args.n_stones,
-                                         stream) for label in args.families}
+                                         stream, args.gaits) for label in args.families}
             except KeyboardInterrupt:
                 raise Interrupted(len(stream.done), args.episodes * len(args.families),
                                   stream.path, "episode") from None
@@ -158,9 +162,10 @@ def _write_survey(results: dict[str, dict[str, Any]], args: argparse.Namespace) 
     print(format_table(results))
     print(f"({args.episodes} episodes per family from seed {args.seed}, {args.n_stones} "
           "stones; centre and speed at the env gait's nominal touchdown; short: the window "
-          "ends before the gait's step; feasible: the library's tag, 0-15 kg)")
+          f"ends before the gait's step; feasible: the {args.gaits}'s tag, 0-15 kg)")
     write_json(args.json, {"episodes": args.episodes, "seed": args.seed,
-                           "n_stones": args.n_stones, "families": results})
+                           "n_stones": args.n_stones, "gaits": args.gaits,
+                           "families": results})
     if args.plots:
         from agents.experiments.plots import plot_scenario_family
 
@@ -181,6 +186,9 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--episodes", type=integer(1), default=50, help="episodes per family")
     s.add_argument("--seed", type=int, default=0, help="first reset seed")
     s.add_argument("--n-stones", type=integer(1, 10), default=10, help="stones per episode")
+    s.add_argument("--gaits", choices=BACKUP_GAITS, default="library",
+                   help="the gaits the feasibility tag searches: the shipped library's, or "
+                        "the gait family's members (the six nearest each window)")
     s.add_argument("--plots", default=None, help="write one PNG per family into this folder")
     s.add_argument("--json", default=None, help="write the per-episode values here")
     add_stream_arguments(s, "episode")

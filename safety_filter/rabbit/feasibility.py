@@ -18,6 +18,16 @@ ten stones, three gaits, two models), and a feasible one usually ``2 n``. Past t
 budget a sequence counts as infeasible: the tag is exact for True (a plan was found and
 simulated) and conservative for False.
 
+A broad library (the gait family's members, :func:`feasibility_checker`) is searched on
+the ``candidates`` entries whose nominal step lands nearest each stone's window
+(:func:`~safety_filter.rabbit.library.nominal_misfit`), nearest first: the family's
+planner's widened search (the six nearest, +-7.5 cm). What the tag decides is then
+whether the *family's closed loop* walks the sequence, not whether RABBIT can: True is a
+simulated plan of members; False says that no plan over those members was found within
+the budget, which a gait outside the family, a transition between members within a
+step, or a deeper search could still walk. It is evidence about the backup, never an
+argument that a sequence is beyond the robot.
+
 :class:`FeasibilityTag` is the environment wrapper: the tag of the drawn stones in
 ``info["feasible"]`` at reset and at every step, and, with ``reject_infeasible``, new
 draws until a feasible sequence comes (from the environment's own ``np_random``, so
@@ -35,19 +45,24 @@ from typing import Any, NamedTuple
 import gymnasium
 import numpy as np
 
+from safety_filter.options import BACKUP_GAITS
 from safety_filter.rabbit.controller import HZDConfig
 from safety_filter.rabbit.library import (
+    FAMILY_PLANNER,
     GaitLibrary,
     LibraryGait,
     RolloutPlanner,
+    family_library,
+    nominal_misfit,
     shipped_library,
     step_rollout,
 )
 from stepstone_gym.robot import Leg
 from stepstone_gym.stones import StoneSequence
-from stepstone_gym.validation import check_int, check_number
+from stepstone_gym.validation import check_choice, check_int, check_number
 
-__all__ = ["FeasibilityChecker", "FeasibilityConfig", "FeasibilityResult", "FeasibilityTag"]
+__all__ = ["FeasibilityChecker", "FeasibilityConfig", "FeasibilityResult", "FeasibilityTag",
+           "feasibility_checker"]
 
 State = tuple[np.ndarray, np.ndarray, Leg]
 """A planning model's state at a step start: qpos (7,), qvel (7,), stance leg."""
@@ -64,15 +79,22 @@ class FeasibilityConfig:
             landing in the window counts, as the environment's success does).
         payloads: payload masses of the planning models, kg; None: the ends of the
             controllers' declared payload set.
+        candidates: the entries tried on each stone, the ones whose nominal step lands
+            nearest its window, nearest first (None: every entry, in the library's
+            order).
     """
 
     width: int = 3
     max_step_time: float = 1.0
     certified: bool = False
     payloads: tuple[float, ...] | None = None
+    candidates: int | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "width", check_int("width", self.width, minimum=1))
+        if self.candidates is not None:
+            object.__setattr__(self, "candidates",
+                               check_int("candidates", self.candidates, minimum=1))
         object.__setattr__(self, "max_step_time", check_number(
             "max_step_time", self.max_step_time, minimum=0.0, strict=True))
         if not isinstance(self.certified, bool):
@@ -173,7 +195,7 @@ class FeasibilityChecker:
             if expanded[step] >= width:  # the budget of this stone is spent
                 return False
             expanded[step] += 1
-            for gait in range(len(self.library.controllers)):
+            for gait in self._order(stones, step):
                 child = land(states, gait, step)
                 if child is not None and search(step + 1, child[0], (*plan, gait),
                                                 min(margin, child[1])):
@@ -185,6 +207,31 @@ class FeasibilityChecker:
         return FeasibilityResult(feasible=feasible, plan=plan,
                                  margin=margin if plan else math.nan, reached=len(plan),
                                  rollouts=rollouts)
+
+
+    def _order(self, stones: StoneSequence, step: int) -> list[int]:
+        """The entries tried on stone ``step``, in the order they are tried."""
+        m = self.settings.candidates
+        n = len(self.library.entries)
+        if m is None or m >= n:
+            return list(range(n))
+        misfit = nominal_misfit([e.gait for e in self.library.entries], stones, step)
+        return np.argsort(misfit, kind="stable")[:m].tolist()
+
+
+def feasibility_checker(gaits: str = "library") -> FeasibilityChecker:
+    """The tag's search over the backup's gaits (``FilterConfig.gaits``).
+
+    Args:
+        gaits: ``"library"`` (the shipped three, every one on every stone) or
+            ``"family"`` (the gait family's members, the ``FAMILY_PLANNER.widen``
+            nearest each window).
+    """
+    check_choice("gaits", gaits, BACKUP_GAITS)
+    if gaits == "family":
+        return FeasibilityChecker(family_library(),
+                                  settings=FeasibilityConfig(candidates=FAMILY_PLANNER.widen))
+    return FeasibilityChecker()
 
 
 class FeasibilityTag(gymnasium.Wrapper):

@@ -30,6 +30,17 @@ def test_scenarios_writes_the_table_json_and_figures(capsys, tmp_path):
     assert len(easy["speeds_mps"]) == 2 and max(map(max, easy["speeds_mps"])) <= 0.1
 
 
+def test_scenarios_tags_with_the_gait_family(capsys, tmp_path):
+    out_json = tmp_path / "scenarios.json"
+    code = main(["scenarios", "--families", "wide-static", "--episodes", "1", "--n-stones",
+                 "3", "--gaits", "family", "--json", str(out_json)])
+    assert code == 0
+    assert "the family's tag" in capsys.readouterr().out
+    data = json.loads(out_json.read_text())
+    assert data["gaits"] == "family"
+    assert isinstance(data["families"]["wide-static"]["episodes"]["feasible"][0], bool)
+
+
 def test_scenarios_help_and_bad_family(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["scenarios", "--help"])

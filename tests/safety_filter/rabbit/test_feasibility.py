@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from agents.envs import make_env
-from safety_filter.rabbit.feasibility import FeasibilityChecker, FeasibilityConfig, FeasibilityTag
+from safety_filter.rabbit.feasibility import (
+    FeasibilityChecker,
+    FeasibilityConfig,
+    FeasibilityTag,
+    feasibility_checker,
+)
+from safety_filter.rabbit.library import nominal_misfit
 from stepstone_gym.envs.config import EnvConfig
 from stepstone_gym.envs.task import START_STANCE, StoneTask
 from stepstone_gym.stones import ConstantProfile, StoneSequence, paper_stones
@@ -69,8 +75,29 @@ def test_a_smaller_budget_costs_fewer_rollouts(start):
     assert narrow.check(stones, *start).rollouts <= len(stones) * 1 * 3 * 2
 
 
+def test_the_family_tag_searches_the_members_nearest_each_window(start):
+    """Stones walking over 0.30-0.55 m: the shipped three gaits (0.36-0.425 m) cannot
+    land them all, the family's members nearest each window do, and the search tried
+    no member farther than the six nearest."""
+    lengths = (0.30, 0.36, 0.42, 0.48, 0.55, 0.55)
+    stones = StoneSequence(steps=tuple(ConstantProfile(x) for x in lengths),
+                           half_widths=(0.025,) * len(lengths))
+    family = feasibility_checker("family")
+    assert family.settings.candidates == 6 and len(family.library.entries) > 10
+    result = family.check(stones, *start)
+    assert result.feasible and result.margin >= 0.0
+    gaits = [e.gait for e in family.library.entries]
+    for step, member in enumerate(result.plan):
+        nearest = np.argsort(nominal_misfit(gaits, stones, step), kind="stable")[:6]
+        assert member in nearest, (step, member)
+    assert not feasibility_checker("library").check(stones, *start).feasible
+    with pytest.raises(ValueError, match="gaits"):
+        feasibility_checker("three")
+
+
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"width": 0}, "width must be >= 1"),
+    ({"candidates": 0}, "candidates must be >= 1"),
     ({"max_step_time": 0.0}, "max_step_time must be > 0"),
     ({"certified": 1}, "certified must be a bool"),
     ({"payloads": ()}, "payloads must not be empty"),
