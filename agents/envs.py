@@ -32,7 +32,6 @@ def make_env(
     filter_on: bool = False,
     filter_config: Any = None,
     feasibility: str | None = None,
-    feasibility_gaits: str = "library",
     **env_kwargs: Any,
 ) -> gymnasium.Env:
     """``RabbitStones-v1`` with a time limit, safety-filtered when ``filter_on``.
@@ -55,8 +54,6 @@ def make_env(
         filter_config: the filter's ``FilterConfig`` (None: its defaults).
         feasibility: None (no tag), "tag" (``info["feasible"]``) or "reject" (the tag,
             and infeasible draws are redrawn).
-        feasibility_gaits: the gaits the tag searches, ``"library"`` or ``"family"``
-            (:func:`~safety_filter.rabbit.feasibility.feasibility_checker`).
         **env_kwargs: further environment arguments.
     """
     max_seconds = check_number("max_seconds", max_seconds, minimum=0.0, strict=True)
@@ -76,10 +73,9 @@ def make_env(
                          max_episode_steps=max(1, int(round(max_seconds / control_dt))),
                          **env_kwargs)
     if feasibility is not None:
-        from safety_filter.rabbit.feasibility import FeasibilityTag, feasibility_checker
+        from safety_filter.rabbit.feasibility import FeasibilityTag
 
-        env = FeasibilityTag(env, reject_infeasible=feasibility == "reject",
-                             checker=feasibility_checker(feasibility_gaits))
+        env = FeasibilityTag(env, reject_infeasible=feasibility == "reject")
     if filter_on:
         from safety_filter.filter.wrapper import SafetyFilterWrapper
 

@@ -72,13 +72,15 @@ def survey(label: str, episodes: int, seed: int, n_stones: int,
     """
     from agents.envs import make_env
     from agents.experiments.records import RecordStream
+    from safety_filter.rabbit.feasibility import FeasibilityTag, feasibility_checker
     from stepstone_gym.envs.task import nominal_step_duration
     from stepstone_gym.scenarios import touchdown_summary
 
     stream = RecordStream() if stream is None else stream
     scenario, difficulty = FAMILIES[label]
-    env = make_env("hybrid", scenario=scenario, difficulty=difficulty, n_stones=n_stones,
-                   payload_range=PAYLOAD_RANGE, feasibility="tag", feasibility_gaits=gaits)
+    env = FeasibilityTag(make_env("hybrid", scenario=scenario, difficulty=difficulty,
+                                  n_stones=n_stones, payload_range=PAYLOAD_RANGE),
+                         checker=feasibility_checker(gaits))
     base = env.unwrapped
     step_duration = nominal_step_duration(base.gait)
     keys = [(label, seed + episode) for episode in range(episodes)]
