@@ -309,11 +309,11 @@ RESULTS = (
         name="family_wide_static",
         title="The gait family on wide stones, still",
         command="stepstone evaluate --agents hzd-family --filter off --scenario wide-static "
-                "--episodes 50 --payload-range 0:15 --seed 0 --workers 2 "
+                "--episodes 100 --payload-range 0:15 --seed 0 --workers 2 "
                 "--json docs/results/data/family_wide_static.json",
         path="docs/results/data/family_wide_static.json",
         full=_evaluation_full, reader=_evaluation,
-        note="The `wide-static` family: the same step lengths, motionless stones, 50 "
+        note="The `wide-static` family: the same step lengths, motionless stones, 100 "
              "seeded episodes."),
     Result(
         name="family_check",
