@@ -282,18 +282,39 @@ RESULTS = (
              "with the library through the filter, episode by episode. `make evaluate` "
              "runs the larger grid."),
     Result(
+        name="hard_library",
+        title="The gait library alone, random hard stones",
+        command="stepstone evaluate --agents hzd-library --filter off --scenario random "
+                "--difficulty hard --episodes 100 --payload-range 0:15 --seed 0 --workers 2 "
+                "--json docs/results/data/hard_library.json",
+        path="docs/results/data/hard_library.json",
+        full=_evaluation_full, reader=_evaluation,
+        note="The robust controller over the shipped three gaits (`hzd-library`), alone, on "
+             "100 seeded random hard episodes (hybrid model, hidden payload 0-15 kg)."),
+    Result(
+        name="hard_family",
+        title="The gait family alone, random hard stones",
+        command="stepstone evaluate --agents hzd-family --filter off --scenario random "
+                "--difficulty hard --episodes 200 --payload-range 0:15 --seed 0 --workers 2 "
+                "--json docs/results/data/hard_family.json",
+        path="docs/results/data/hard_family.json",
+        full=_evaluation_full, reader=_evaluation,
+        note="The robust controller over the gait family's members (`hzd-family`, the "
+             "planner's widened search), alone, on 200 seeded random hard episodes, the "
+             "library's 100 among them."),
+    Result(
         name="family_hard",
         title="The gait family against the library, random hard stones",
-        command="stepstone evaluate --agents hzd-library,hzd-family --filter off "
-                "--scenario random --difficulty hard --episodes 100 --payload-range 0:15 "
-                "--seed 0 --workers 2 --reference hzd-library --reference-filter off "
-                "--json docs/results/data/family_hard.json",
+        command="stepstone report docs/results/data/hard_library.json "
+                "docs/results/data/hard_family.json --reference hzd-library "
+                "--reference-filter off --json docs/results/data/family_hard.json",
         path="docs/results/data/family_hard.json",
         full=_evaluation_full, readme=_success_readme, reader=_evaluation,
-        note="The robust controller over the shipped three gaits (`hzd-library`) and over "
-             "the gait family's members (`hzd-family`), alone, on the same 100 seeded "
-             "random hard episodes (hybrid model, hidden payload 0-15 kg); the full table "
-             "pairs the family with the library episode by episode."),
+        note="The robust controller over the shipped three gaits (`hzd-library`, 100 "
+             "seeded episodes) and over the gait family's members (`hzd-family`, 200, the "
+             "first 100 the same), alone on random hard stones (hybrid model, hidden "
+             "payload 0-15 kg): their two evaluations joined, paired episode by episode "
+             "where both ran."),
     Result(
         name="family_wide",
         title="The gait family on wide stones, moving",
