@@ -281,10 +281,11 @@ def bench_env(seconds: float) -> dict:
         str(n): measure_vector_env_speed(n, seconds=seconds)["ticks_per_s"] for n in (1, 16, 64)
     }
     # Each robot's filter runs in Python: the figure is per-robot filter bound. Every
-    # robot's filter plans its first step at the first tick (~0.15 s each), so the
-    # 64-robot run is longer; both figures include that start-up.
+    # robot's filter plans its first step at the first tick (~0.15 s each, 64 of them
+    # at once): that tick runs before the clock; the later step starts' plans count.
     out["vector_filtered_ticks_per_s"] = {
-        str(n): measure_vector_env_speed(n, seconds=s * seconds, filtered=True)["ticks_per_s"]
+        str(n): measure_vector_env_speed(n, seconds=s * seconds, filtered=True,
+                                         warmup_steps=1)["ticks_per_s"]
         for n, s in ((4, 3.0), (64, 10.0))
     }
     out["walker2d_steps_per_s"] = walker["steps_per_s"]

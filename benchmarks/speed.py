@@ -88,7 +88,7 @@ def measure_env_speed(physics: str = "mujoco", seconds: float = 2.0, seed: int =
 
 def measure_vector_env_speed(num_envs: int, seconds: float = 2.0, seed: int = 0,
                              autoreset_mode: str = "SameStep", filtered: bool = False,
-                             **kwargs: Any) -> dict[str, Any]:
+                             warmup_steps: int = 0, **kwargs: Any) -> dict[str, Any]:
     """Robot ticks per second of the batched hybrid ``RabbitStones-v1`` under random actions.
 
     ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``; uniformly random
@@ -104,6 +104,8 @@ def measure_vector_env_speed(num_envs: int, seconds: float = 2.0, seed: int = 0,
         autoreset_mode: a Gymnasium ``AutoresetMode`` value.
         filtered: every robot's actions through its safety filter
             (:class:`~safety_filter.filter.vector.SafetyFilterVectorWrapper`, defaults).
+        warmup_steps: batched steps run before the clock starts (the filters' first
+            plans, which every robot makes at once at the first step, outside the figure).
         **kwargs: further environment arguments.
 
     Returns:
@@ -122,6 +124,8 @@ def measure_vector_env_speed(num_envs: int, seconds: float = 2.0, seed: int = 0,
     rng = np.random.default_rng(seed)
     try:
         env.reset(seed=seed)
+        for _ in range(warmup_steps):
+            env.step(rng.uniform(-1.0, 1.0, (num_envs, 4)).astype(np.float32))
         ended = np.zeros(num_envs, bool)
         steps = ticks = episodes = 0
         start = time.perf_counter()

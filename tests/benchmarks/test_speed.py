@@ -47,3 +47,6 @@ def test_planner_and_cold_start_measurements():
 def test_measure_vector_env_speed_through_the_filter():
     r = measure_vector_env_speed(2, seconds=0.3, filtered=True)
     assert r["ticks"] == 2 * r["steps"] and r["ticks_per_s"] > 0
+    # The warm-up's steps (the filters' first plans) are outside the count.
+    warm = measure_vector_env_speed(2, seconds=0.3, filtered=True, warmup_steps=3)
+    assert warm["ticks"] == 2 * warm["steps"] and warm["ticks_per_s"] > 0
