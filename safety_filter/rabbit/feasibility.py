@@ -53,7 +53,7 @@ from safety_filter.rabbit.library import (
     LibraryGait,
     RolloutPlanner,
     family_library,
-    nominal_misfit,
+    nearest_entries,
     shipped_library,
     step_rollout,
 )
@@ -215,8 +215,7 @@ class FeasibilityChecker:
         n = len(self.library.entries)
         if m is None or m >= n:
             return list(range(n))
-        misfit = nominal_misfit([e.gait for e in self.library.entries], stones, step)
-        return np.argsort(misfit, kind="stable")[:m].tolist()
+        return nearest_entries([e.gait for e in self.library.entries], stones, step, m)
 
 
 def feasibility_checker(gaits: str = "library") -> FeasibilityChecker:

@@ -344,11 +344,21 @@ class _PlanRollouts:
         return worst
 
 
+def nearest_entries(gaits: Sequence[Gait], stones: StoneSequence, step: int,
+                    m: int) -> list[int]:
+    """The ``m`` gaits whose nominal step lands nearest step ``step``'s window.
+
+    Nearest first, ties in the library's order (:func:`nominal_misfit`).
+    """
+    return np.argsort(nominal_misfit(gaits, stones, step), kind="stable")[:m].tolist()
+
+
 def plan_by_rollout(
     controllers: Sequence[Sequence[HZDController]], sims: Sequence[HybridSimulator],
     stones: StoneSequence, step: int, q: np.ndarray, qd: np.ndarray, stance: Leg,
     planner: RolloutPlanner, pool: Executor | None = None,
     candidates: tuple[Sequence[int], Sequence[int]] | None = None,
+    widened: tuple[Sequence[int], Sequence[int]] | None = None,
 ) -> tuple[int, np.ndarray]:
     """Gait for the step that starts, by closed-loop rollouts on the planning models.
 
@@ -382,6 +392,9 @@ def plan_by_rollout(
             whose rollouts release the GIL); None: one model after the other.
         candidates: the entries tried on this step (the first one is kept as the
             first entry is) and on the rest of the horizon; None: every entry, both.
+        widened: tried as ``candidates`` are where no plan of theirs scores >= 0
+            (``RolloutPlanner.widen``), the plans already simulated not again (their
+            scores are exact, or upper bounds below the best, which cannot win).
 
     Returns:
         The chosen entry and the scores of the simulated plans, (n, n) (NaN: not run;
@@ -396,16 +409,18 @@ def plan_by_rollout(
 
     # Branch and bound: a plan's score only falls as it is simulated further, so one
     # that drops below the best complete score cannot win and is abandoned there.
-    now, after = candidates or (range(n), range(n))
     score = np.full((n, n), np.nan)
     best = -np.inf
-    for g2 in after:
-        score[now[0], g2] = plans.plan_score(now[0], g2, best)
-        if score[now[0], g2] >= planner.keep_margin:
-            return now[0], score
-        best = max(best, score[now[0], g2])
-    for g in now[1:]:
-        for g2 in after:
+    for stage, (now, after) in enumerate(
+            [candidates or (range(n), range(n)), *([widened] if widened else [])]):
+        if stage and np.nanmax(score) >= 0.0:  # the first search verified a plan
+            break
+        for g2 in (g2 for g2 in after if np.isnan(score[now[0], g2])):
+            score[now[0], g2] = plans.plan_score(now[0], g2, best)
+            if score[now[0], g2] >= planner.keep_margin:
+                return now[0], score
+            best = max(best, score[now[0], g2])
+        for g, g2 in ((g, g2) for g in now[1:] for g2 in after if np.isnan(score[g, g2])):
             score[g, g2] = plans.plan_score(g, g2, best)
             best = max(best, score[g, g2])
     return int(np.unravel_index(np.nanargmax(score), score.shape)[0]), score
@@ -543,23 +558,17 @@ class GaitLibrary:
         if m is None or m >= len(self.entries):
             return None
         gaits = [e.gait for e in self.entries]
-        now = np.argsort(nominal_misfit(gaits, stones, step), kind="stable")[:m]
-        nxt = min(step + 1, len(stones) - 1)
-        after = np.argsort(nominal_misfit(gaits, stones, nxt), kind="stable")[:m]
-        return now.tolist(), after.tolist()
+        return (nearest_entries(gaits, stones, step, m),
+                nearest_entries(gaits, stones, min(step + 1, len(stones) - 1), m))
 
     def _plan(self, stones: StoneSequence, k: int, q: np.ndarray, qd: np.ndarray,
               stance: Leg) -> tuple[int, np.ndarray]:
         """Step ``k``'s plan: the nearest candidates, widened where none is verified."""
-        pool = rollout_pool() if self.concurrent else None
-        plan = plan_by_rollout(self._plan_controllers, self._sims, stones, k, q, qd, stance,
-                               self.planner, pool,
-                               self._candidates(stones, k, self.planner.candidates))
-        if self.planner.widen is not None and not np.nanmax(plan[1]) >= 0.0:
-            plan = plan_by_rollout(self._plan_controllers, self._sims, stones, k, q, qd,
-                                   stance, self.planner, pool,
-                                   self._candidates(stones, k, self.planner.widen))
-        return plan
+        widen = self.planner.widen
+        return plan_by_rollout(self._plan_controllers, self._sims, stones, k, q, qd, stance,
+                               self.planner, rollout_pool() if self.concurrent else None,
+                               self._candidates(stones, k, self.planner.candidates),
+                               None if widen is None else self._candidates(stones, k, widen))
 
     @property
     def simulators(self) -> tuple[HybridSimulator, ...]:
