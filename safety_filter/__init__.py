@@ -34,6 +34,8 @@ __all__, __getattr__ = lazy_exports(__name__, {
     "safety_filter.core.robust_qp": ("ConstraintGroup", "FilterStatus", "QPResult",
                                 "RobustCBFCLFQP", "RobustQPConfig", "Uncertainty"),
     # The RABBIT safety-filter wrapper, built on the core above (imports the environment).
-    "safety_filter.filter.wrapper": ("FilterConfig", "FilterResult", "RabbitSafetyFilter",
-                              "SafetyFilterWrapper"),
+    "safety_filter.filter.wrapper": ("PAPER_BACKUP", "FilterConfig", "FilterResult",
+                                     "RabbitSafetyFilter", "SafetyFilterWrapper"),
+    # The backup controller's settings (FilterConfig.backup).
+    "safety_filter.rabbit.controller": ("HZDConfig",),
 })

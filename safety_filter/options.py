@@ -19,7 +19,7 @@ AUTHORITIES = ("tube", "predictive")
 #: The backup's gaits (``FilterConfig.gaits``): the shipped library or the gait family.
 BACKUP_GAITS = ("library", "family")
 #: Predictive authority's acceptance rules of a verified block.
-ACCEPT_RULES = ("ratchet", "lands")
+ACCEPT_RULES = ("ratchet", "lands", "margin")
 #: The QP backends of :data:`safety_filter.core.qp.BACKENDS`, in registry order, each with the
 #: module its solver needs (quadprog is an optional dependency).
 QP_BACKENDS = {"daqp": "daqp", "osqp": "osqp", "quadprog": "quadprog", "activeset": "numba"}

@@ -27,7 +27,13 @@ from agents.experiments.options import (
     GAIT_SETS,
 )
 from agents.experiments.tables import format_table
-from safety_filter.options import BACKUP_GAITS, CONTROLLERS, DEFAULT_BACKEND, installed_backends
+from safety_filter.options import (
+    ACCEPT_RULES,
+    BACKUP_GAITS,
+    CONTROLLERS,
+    DEFAULT_BACKEND,
+    installed_backends,
+)
 from stepstone_gym.options import PHYSICS
 
 STEP_COLUMNS = [
@@ -256,7 +262,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             first_episode=args.first_episode, seed=args.seed, **env_options(args),
             physics=args.physics, n_stones=args.n_stones, max_seconds=args.max_seconds,
             groups=dict(args.policy_group or []),
-            reference=(args.reference, args.reference_filter))
+            reference=(args.reference, args.reference_filter), accept=args.accept)
         result = evaluate(config, workers=args.workers, backend=args.backend,
                           address=args.address, progress=not args.quiet, records=records,
                           resume=args.resume)
@@ -279,7 +285,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
             agents=tuple(a.strip() for a in args.agents.split(",") if a.strip()),
             physics=args.physics, stones=args.stones, episodes=args.episodes,
             payloads=args.payload_range, seed=args.seed, n_stones=args.n_stones,
-            max_seconds=args.max_seconds, backup=args.backup)
+            max_seconds=args.max_seconds, backup=args.backup, accept=args.accept)
         result = falsify(config, workers=args.workers, progress=not args.quiet,
                          records=records, resume=args.resume)
     except KeyboardInterrupt as stop:
@@ -503,6 +509,9 @@ def _add_evaluate_command(sub: argparse._SubParsersAction) -> None:
                    help="with the safety filter (on: tube authority; predictive: blocks "
                         "verified on the backup's planning models; family: tube authority "
                         "over the gait family's backup) and/or without")
+    e.add_argument("--accept", choices=ACCEPT_RULES, default=None,
+                   help="predictive authority's acceptance rule (default: a learned "
+                        "policy's trained rule, else ratchet)")
     e.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
                    metavar="LO:HI", help="payload range, kg (sampled per episode)")
     e.add_argument("--episodes", type=integer(1), default=10, help="episodes per agent")
@@ -555,6 +564,9 @@ def _add_falsify_command(sub: argparse._SubParsersAction) -> None:
                    help="episode time limit, simulated s")
     f.add_argument("--backup", choices=BACKUP_GAITS, default="library",
                    help="the filter's backup gaits: the shipped library or the gait family")
+    f.add_argument("--accept", choices=ACCEPT_RULES, default=None,
+                   help="the filter with predictive authority and this acceptance rule "
+                        "(default: the default filter, tube authority)")
     f.add_argument("--workers", type=integer(1), default=1, help="parallel episodes")
     f.add_argument("--json", default=None, help="write the verdicts and the records here")
     f.add_argument("--markdown", default=None, help="write the verdict table here")

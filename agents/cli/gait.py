@@ -10,6 +10,7 @@ import numpy as np
 
 from agents.cli.common import (
     Formatter,
+    choice_list,
     existing_file,
     integer,
     number,
@@ -17,8 +18,10 @@ from agents.cli.common import (
     payload_range,
     write_json,
 )
+from agents.experiments.options import PAYLOAD_SOURCES
 from agents.experiments.tables import format_table
 from safety_filter.options import BOUNDS
+from stepstone_gym.options import DIFFICULTIES
 
 
 def cmd_gait_optimize(args: argparse.Namespace) -> int:
@@ -164,6 +167,46 @@ def cmd_check_bounds(args: argparse.Namespace) -> int:
     return 0 if report["exceedances"] == 0 else 1
 
 
+def payloads_table(report: dict, markdown: bool = False) -> str:
+    """A check-payloads report as a table per source of states, and its summary.
+
+    Args:
+        report: :func:`agents.experiments.payloads.check_payloads`'s report (or its JSON).
+        markdown: a markdown table instead of fixed-width text.
+    """
+    rows = [{"source": name, **figures} for name, figures in report["by_source"].items()]
+    rows.append({"source": "all", **report["overall"]})
+    table = format_table(rows, [("source", "states from", "s"),
+                                ("step_starts", "step starts", "d"),
+                                ("plans_verified", "plans verified", "d"),
+                                ("interior_misses", "interior misses", "d"),
+                                ("miss_ends_max_m", "misses' ends max m", ".4f"),
+                                ("misses_centre_verified", "centre verifies too", "d"),
+                                ("deficit_max_m", "max deficit m", ".4f"),
+                                ("deficit_p99_m", "p99 deficit m", ".4f"),
+                                ("interior_worse_share", "interior worse", ".2f")],
+                         markdown=markdown)
+    grid = ", ".join(f"{p:g}" for p in report["payloads_kg"])
+    o = report["overall"]
+    missed = ("" if o["miss_ends_max_m"] is None else
+              f", where the ends' margin was at most {o['miss_ends_max_m']:.4f} m")
+    return (f"{table}\n\nplanning models at the ends of {grid} kg: of {o['plans_verified']} "
+            f"plans both ends verify, {o['interior_misses']} miss a stone at an interior "
+            f"payload{missed}; on the others an interior payload's margin is at most "
+            f"{o['deficit_max_m']:.4f} m below the ends' ({report['wall_s']:.0f} s)")
+
+
+def cmd_check_payloads(args: argparse.Namespace) -> int:
+    """The end models' verdict at interior payloads; exit 1 if an interior payload misses."""
+    from agents.experiments.payloads import check_payloads
+
+    report = check_payloads(args.sources, episodes=args.episodes, seed=args.seed,
+                            difficulty=args.difficulty, grid=args.grid)
+    print(payloads_table(report))
+    write_json(args.json, report)
+    return 0 if report["overall"]["interior_misses"] == 0 else 1
+
+
 def add_subcommands(sub: argparse._SubParsersAction) -> None:
     """Add the gait and bounds subcommands to the ``stepstone`` parser."""
     g = sub.add_parser("gait", help="design or verify the periodic HZD gait",
@@ -240,3 +283,24 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     k.add_argument("--bounds", choices=BOUNDS, default="certified", help="which bounds")
     k.add_argument("--json", default=None, help="write the report here")
     k.set_defaults(func=cmd_check_bounds)
+    _add_check_payloads(sub)
+
+
+def _add_check_payloads(sub: argparse._SubParsersAction) -> None:
+    """The ``check-payloads`` subcommand."""
+    y = sub.add_parser("check-payloads",
+                       help="the planning models' verdict at the payloads between them",
+                       formatter_class=Formatter,
+                       description="Exit code 1: a plan both ends verify misses a stone at "
+                                   "an interior payload.")
+    y.add_argument("--sources", type=choice_list(PAYLOAD_SOURCES), default=PAYLOAD_SOURCES,
+                   metavar=",".join(PAYLOAD_SOURCES),
+                   help="the walks whose step starts are checked")
+    y.add_argument("--episodes", type=integer(1), default=10, help="episodes per source")
+    y.add_argument("--seed", type=int, default=0, help="the episodes' master seed")
+    y.add_argument("--difficulty", choices=DIFFICULTIES, default="medium",
+                   help="the random stones' difficulty")
+    y.add_argument("--grid", type=integer(3), default=5,
+                   help="payloads of the grid over 0-15 kg, ends included (odd)")
+    y.add_argument("--json", default=None, help="write the report here")
+    y.set_defaults(func=cmd_check_payloads)

@@ -99,7 +99,7 @@ from agents.training.config import TrainConfig
 from agents.training.loading import PolicyFiles, read_policy
 from safety_filter.filter.authority import PredictiveConfig
 from safety_filter.filter.wrapper import FilterConfig
-from safety_filter.options import AUTHORITIES, BACKUP_GAITS
+from safety_filter.options import ACCEPT_RULES, AUTHORITIES, BACKUP_GAITS
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.envs.world import TOUCHDOWN_TRANSIENT_S
 from stepstone_gym.model import GRAVITY
@@ -137,6 +137,8 @@ class EpisodeTask:
             (:func:`filter_config`).
         gaits: the filter's backup gaits, "library" or "family"
             (``FilterConfig.gaits``).
+        accept: predictive authority's acceptance rule (``PredictiveConfig.accept``);
+            None: the rule a learned policy was trained with, else the default.
     """
 
     agent: str
@@ -153,10 +155,13 @@ class EpisodeTask:
     feasibility: str | None = None
     authority: str = "tube"
     gaits: str = "library"
+    accept: str | None = None
 
     def __post_init__(self) -> None:
         check_agent_spec(self.agent)
         check_choice("gaits", self.gaits, BACKUP_GAITS)
+        if self.accept is not None:
+            check_choice("accept", self.accept, ACCEPT_RULES)
         if self.authority not in AUTHORITIES:
             raise ValueError(f"authority must be one of {AUTHORITIES}, got {self.authority!r}")
         if self.scenario not in SCENARIOS or self.physics not in PHYSICS:
@@ -192,9 +197,13 @@ def filter_config(task: EpisodeTask) -> FilterConfig:
                if task.policy is not None else
                RANDOM_RESIDUAL_CONFIG if task.agent == RANDOM_RESIDUAL else None)
     if trained is not None:
-        return replace(trained, authority=task.authority).filter_config()
-    hold = "deviation" if task.agent == "hzd-library" else "action"
-    return FilterConfig(authority=PredictiveConfig(hold=hold))
+        config = replace(trained, authority=task.authority).filter_config()
+    else:
+        hold = "deviation" if task.agent == "hzd-library" else "action"
+        config = FilterConfig(authority=PredictiveConfig(hold=hold))
+    if task.accept is None:
+        return config
+    return replace(config, authority=replace(config.authority, accept=task.accept))
 
 
 def filter_label(config: FilterConfig | None) -> str:
@@ -369,6 +378,8 @@ class EvaluationConfig:
         reference: (agent spec, filter label) every other configuration is compared
             with, episode by episode (:func:`~agents.experiments.paired.summarize_paired`);
             None: no comparison. It does not change the records.
+        accept: the "predictive" mode's acceptance rule (``PredictiveConfig.accept``,
+            e.g. "margin"); None: a learned policy's trained rule, else the default.
 
     Raises:
         ValueError: for an unknown agent, filter mode, scenario or physics, a group of
@@ -389,8 +400,11 @@ class EvaluationConfig:
     max_seconds: float = 20.0
     groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     reference: tuple[str, str] | None = None
+    accept: str | None = None
 
     def __post_init__(self) -> None:
+        if self.accept is not None:
+            check_choice("accept", self.accept, ACCEPT_RULES)
         groups = {label: tuple(members) for label, members in self.groups.items()}
         for label, members in groups.items():
             if len(members) < 2 or not all(is_learned(m) for m in members):
@@ -453,7 +467,8 @@ def episode_tasks(config: EvaluationConfig, policies: Mapping[str, PolicyFiles]
         physics=ph, payload_range=config.payloads, n_stones=config.n_stones,
         max_seconds=config.max_seconds, policy=policies.get(a), difficulty=config.difficulty,
         feasibility=config.feasibility, authority="predictive" if m == "predictive" else "tube",
-        gaits="family" if m == "family" else "library")
+        gaits="family" if m == "family" else "library",
+        accept=config.accept if m == "predictive" else None)
         for i, s in enumerate(seeds, start=config.first_episode)
         for a, m, ph in config.configurations()}
 

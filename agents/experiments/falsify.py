@@ -37,7 +37,7 @@ from agents.experiments.evaluation import EvaluationConfig, evaluate
 from agents.experiments.options import DEFAULT_ATTACKERS, FALSIFY_STONES
 from agents.experiments.tables import format_table
 from agents.factory import check_agent_spec
-from safety_filter.options import BACKUP_GAITS
+from safety_filter.options import ACCEPT_RULES, BACKUP_GAITS
 from stepstone_gym.validation import check_choice, check_int, check_payload_range
 
 #: Counterexamples kept per configuration (the worst episodes).
@@ -104,6 +104,9 @@ class FalsifyConfig:
         max_seconds: episode time limit, simulated s.
         targets: what each configuration is judged against.
         backup: the filter's backup gaits, "library" or "family" (``FilterConfig.gaits``).
+        accept: None (the default filter, tube authority), or the filter with predictive
+            authority and this acceptance rule (``PredictiveConfig.accept``; the
+            library's backup).
     """
 
     agents: tuple[str, ...] = DEFAULT_ATTACKERS
@@ -116,9 +119,15 @@ class FalsifyConfig:
     max_seconds: float = 20.0
     targets: Targets = field(default_factory=Targets)
     backup: str = "library"
+    accept: str | None = None
 
     def __post_init__(self) -> None:
         check_choice("backup", self.backup, BACKUP_GAITS)
+        if self.accept is not None:
+            check_choice("accept", self.accept, ACCEPT_RULES)
+            if self.backup != "library":
+                raise ValueError("predictive authority plans over the library's backup "
+                                 "(backup='library')")
         for name in ("agents", "physics", "stones"):
             value = getattr(self, name)
             object.__setattr__(self, name, (value,) if isinstance(value, str) else tuple(value))
@@ -134,8 +143,8 @@ class FalsifyConfig:
 
     @property
     def filter_mode(self) -> str:
-        """The evaluation's filter mode of the backup (:data:`FILTER_MODES`)."""
-        return "family" if self.backup == "family" else "on"
+        """The evaluation's filter mode (:data:`FILTER_MODES`)."""
+        return filter_mode(self.backup, self.accept)
 
     def evaluation(self, stones: str) -> EvaluationConfig:
         """The evaluation of one stone family (every attacker with the filter on)."""
@@ -144,7 +153,14 @@ class FalsifyConfig:
             agents=self.agents, filter_modes=(self.filter_mode,), payloads=self.payloads,
             episodes=self.episodes, scenario=scenario, difficulty=difficulty,
             seed=self.seed, physics=self.physics, n_stones=self.n_stones,
-            max_seconds=self.max_seconds)
+            max_seconds=self.max_seconds, accept=self.accept)
+
+
+def filter_mode(backup: str, accept: str | None) -> str:
+    """The evaluation's filter mode of a campaign's backup and predictive rule."""
+    if accept is not None:
+        return "predictive"
+    return "family" if backup == "family" else "on"
 
 
 def campaign_rows(records_by_stones: dict[str, Sequence[dict[str, Any]]],
@@ -227,7 +243,10 @@ class Falsification:
         scenario, difficulty = FALSIFY_STONES[row["stones"]]
         extra = f" --difficulty {difficulty}" if difficulty else ""
         lo, hi = s["payloads"]
-        mode = "family" if s.get("backup") == "family" else "on"
+        accept = s.get("accept")
+        mode = filter_mode(s.get("backup", "library"), accept)
+        if accept is not None:
+            mode += f" --accept {accept}"
         return (f"stepstone evaluate --agents {row['agent']} --filter {mode} --physics "
                 f"{row['physics']} --scenario {scenario}{extra} --payload-range {lo:g}:{hi:g} "
                 f"--n-stones {s['n_stones']} --max-seconds {s['max_seconds']:g} "

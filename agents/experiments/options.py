@@ -22,3 +22,6 @@ DEFAULT_ATTACKERS = ("random", "bang-bang", "swing-push", "negate", "sinusoid",
 #: The gaits a walk of ``reproduce`` / ``sweep`` switches among: the shipped gait alone
 #: (the paper's setup), the shipped gait library, or the gait family's members.
 GAIT_SETS = ("single", "library", "family")
+#: The walks whose step starts ``check-payloads`` checks: the gait library, the one-gait
+#: controller, random torques through the safety filter.
+PAYLOAD_SOURCES = ("library", "single-gait", "random-filtered")

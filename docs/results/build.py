@@ -176,6 +176,12 @@ def _bounds(report: dict) -> str:
     return bounds_table(report, markdown=True)
 
 
+def _payloads(report: dict) -> str:
+    from agents.cli.gait import payloads_table
+
+    return payloads_table(report, markdown=True)
+
+
 # (key, header, unit, format): the benchmark figures of the README's headline table.
 BENCH_HEADLINE = (
     ("robust_qp_tick_us", "robust CBF-CLF-QP tick, compiled", "us", ".1f"),
@@ -219,6 +225,38 @@ def _bench_full(results: dict) -> str:
              "| benchmark | value |", "|---|---|"]
     lines += [f"| `{key}` | {value:.4g} |" for key, value in flat.items()]
     return "\n".join(lines)
+
+
+def _extended(name: str, scenario: str, moving: str, note: str,
+              readme: Callable[[Any], str] | None = None) -> tuple[Result, Result]:
+    """The gait family's next 100 episodes on a ``wide`` family, and both hundreds joined.
+
+    Args:
+        name: the first 100 episodes' result; the others are ``{name}_more`` and
+            ``{name}_200``.
+        scenario: the stone family.
+        moving: "moving" or "still", for the titles.
+        note: the joined table's note.
+        readme: the joined table's README block (None: none).
+    """
+    data = "docs/results/data"
+    more = Result(
+        name=f"{name}_more",
+        title=f"The gait family on wide stones, {moving}: episodes 100-199",
+        command=f"stepstone evaluate --agents hzd-family --filter off --scenario {scenario} "
+                "--episodes 100 --first-episode 100 --payload-range 0:15 --seed 0 "
+                f"--workers 2 --json {data}/{name}_more.json",
+        path=f"{data}/{name}_more.json",
+        full=_evaluation_full, reader=_evaluation,
+        note=f"The master seed's next 100 episodes of the `{scenario}` family.")
+    joined = Result(
+        name=f"{name}_200",
+        title=f"The gait family on wide stones, {moving}, 200 episodes",
+        command=f"stepstone report {data}/{name}.json {data}/{name}_more.json "
+                f"--json {data}/{name}_200.json",
+        path=f"{data}/{name}_200.json",
+        full=_evaluation_full, readme=readme, reader=_evaluation, note=note)
+    return more, joined
 
 
 RESULTS = (
@@ -316,16 +354,31 @@ RESULTS = (
              "payload 0-15 kg): their two evaluations joined, paired episode by episode "
              "where both ran."),
     Result(
+        name="random_family_hard",
+        title="Random torques through the family filter, random hard stones",
+        command="stepstone evaluate --agents random --filter family --scenario random "
+                "--difficulty hard --episodes 100 --payload-range 0:15 --seed 0 --workers 2 "
+                "--json docs/results/data/random_family_hard.json",
+        path="docs/results/data/random_family_hard.json",
+        full=_evaluation_full, reader=_evaluation,
+        note="Uniform random torques through the safety filter over the gait family's "
+             "backup (`--filter family`, tube authority), on the first 100 of the "
+             "episodes of `hard_family` (hybrid model, hidden payload 0-15 kg)."),
+    Result(
         name="family_wide",
         title="The gait family on wide stones, moving",
         command="stepstone evaluate --agents hzd-family --filter off --scenario wide "
                 "--episodes 100 --payload-range 0:15 --seed 0 --workers 2 "
                 "--json docs/results/data/family_wide.json",
         path="docs/results/data/family_wide.json",
-        full=_evaluation_full, readme=_success_readme, reader=_evaluation,
+        full=_evaluation_full, reader=_evaluation,
         note="Stones whose step lengths walk over 0.275-0.575 m (the `wide` family), "
              "moving as medium stones do, 100 seeded episodes, hidden payload 0-15 kg, "
              "hybrid model."),
+    *_extended("family_wide", "wide", "moving", readme=_success_readme,
+               note="Stones whose step lengths walk over 0.275-0.575 m (the `wide` family), "
+                    "moving as medium stones do, 200 seeded episodes (`family_wide` and "
+                    "`family_wide_more` joined), hidden payload 0-15 kg, hybrid model."),
     Result(
         name="family_wide_static",
         title="The gait family on wide stones, still",
@@ -336,6 +389,9 @@ RESULTS = (
         full=_evaluation_full, reader=_evaluation,
         note="The `wide-static` family: the same step lengths, motionless stones, 100 "
              "seeded episodes."),
+    *_extended("family_wide_static", "wide-static", "still",
+               note="The `wide-static` family, 200 seeded episodes (`family_wide_static` "
+                    "and `family_wide_static_more` joined)."),
     Result(
         name="family_check",
         title="The gait family's interpolation, checked between the members",
@@ -370,6 +426,31 @@ RESULTS = (
         full=_bounds, exit_codes=(0, 1),
         note="The same campaign on the sampled boxes of `stepstone calibrate` "
              "(`bounds=\"calibrated\"`): they hold near the gait's tube only."),
+    Result(
+        name="check_payloads",
+        title="The planning models' verdict at the payloads between them",
+        command="stepstone check-payloads --episodes 10 --seed 0 "
+                "--json docs/results/data/check_payloads.json",
+        path="docs/results/data/check_payloads.json",
+        full=_payloads, exit_codes=(0, 1),
+        note="From the step starts of seeded random medium walks (the gait library, the "
+             "one-gait controller, random torques through the filter; hidden payload "
+             "0-15 kg), every plan of the shipped library rolled out on rigid models at "
+             "0, 3.75, 7.5, 11.25 and 15 kg: of the plans the two end models (the "
+             "planner's) verify, how far an interior payload's smallest landing margin "
+             "falls below theirs, and how many it misses."),
+    Result(
+        name="hzd_margin_medium",
+        title="The one-gait controller through predictive authority's margin rule",
+        command="stepstone evaluate --agents hzd --filter on,off,predictive --accept margin "
+                "--scenario random --difficulty medium --episodes 20 --payload-range 0:15 "
+                "--seed 0 --workers 1 --quiet --json docs/results/data/hzd_margin_medium.json",
+        path="docs/results/data/hzd_margin_medium.json",
+        full=_evaluation_full, reader=_evaluation,
+        note="The robust one-gait `hzd` agent on 20 seeded random medium episodes (hybrid "
+             "model, hidden payload 0-15 kg) through the tube filter, alone, and through "
+             "predictive authority with `accept=\"margin\"` (1 cm): the false-alarm share "
+             "and the misses at interior payloads of the margin rule."),
     Result(
         name="bench",
         title="Benchmarks",

@@ -37,7 +37,12 @@ from safety_filter.core.clf import RESCLF
 from safety_filter.core.qp import QPStatus
 from safety_filter.core.robust_qp import FilterStatus, QPResult, RobustQPConfig
 from safety_filter.exceptions import InfeasibleQPError, SolverError
-from safety_filter.filter.predictive import FLOOR_TOL, OPEN_TUBE, PolicyVerifier
+from safety_filter.filter.predictive import (
+    FLOOR_TOL,
+    INTERIOR_MARGIN,
+    OPEN_TUBE,
+    PolicyVerifier,
+)
 from safety_filter.options import ACCEPT_RULES
 from safety_filter.rabbit import fastpath
 from safety_filter.rabbit.library import FAILED, rollout_pool
@@ -175,8 +180,8 @@ class AuthorityConfig(ABC):
         Raises:
             ValueError: with the reason, one line.
         """
-        if self.backup and not config.footstep:
-            raise ValueError("the backup plans on the footstep rows (footstep=True)")
+        if self.backup and not config.backup.footstep:
+            raise ValueError("the backup plans on the footstep rows (backup.footstep=True)")
 
     def qp_options(self) -> dict[str, Any]:
         """The filter QP's settings (keywords of :func:`~safety_filter.rabbit.rows.rabbit_qp`).
@@ -202,12 +207,12 @@ class Authority(ABC):
         self.filter = flt
         cfg = flt.config
         self._W = np.array(cfg.weights)
-        lim = cfg.u_max if cfg.torque else math.inf
+        lim = cfg.backup.u_max if cfg.backup.torque else math.inf
         self._u_min = np.full(robot.NU, -lim)
         self._u_max = np.full(robot.NU, lim)
         # Fallback torques are clipped to what the environment can apply either way.
         self._clip = min(lim, robot.U_MAX)
-        self._calibrated = cfg.robust and cfg.bounds == "calibrated"
+        self._calibrated = cfg.calibrated
 
     @abstractmethod
     def reset(self) -> None:
@@ -436,8 +441,9 @@ class Pointwise(Authority):
         # The filter's own row builder: its phase-bin state must not be the backup's.
         self._constraints = RabbitConstraints(ctrl.constraints.settings,
                                               ctrl.constraints.bounds)
-        clf = RESCLF(robot.NU, cfg.epsilon) if rule.stability == "soft" else None
-        self._rows = TickRows(cfg.footstep, cfg.contact, clf, cfg.robust)
+        b = cfg.backup
+        clf = RESCLF(robot.NU, b.epsilon) if rule.stability == "soft" else None
+        self._rows = TickRows(b.footstep, b.contact, clf, b.robust)
 
     def reset(self) -> None:
         """Nothing to forget: no state between ticks (the QP is the filter's, reset cold)."""
@@ -581,8 +587,12 @@ class PredictiveConfig(AuthorityConfig):
         accept: a block is accepted if its score (smallest landing margin on the models)
             is at least the last accepted block's of the step, the first block's at least
             the backup's own score from its state (``"ratchet"``: the verified margin
-            never falls within a step), or if it is at least 0 (``"lands"``: every
-            verified stone lands).
+            never falls within a step), if it is at least 0 (``"lands"``: every
+            verified stone lands), or if it is at least the smaller of the ratchet's
+            floor and ``margin`` (``"margin"``: the verified margin falls freely down to
+            ``margin``, and below it only as the ratchet lets it; falsified at interior
+            payloads, docs/filter.md).
+        margin: the ``"margin"`` rule's floor, m (:data:`INTERIOR_MARGIN`), >= 0.
         hold: what the policy holds over a block, its desired torque (``"action"``) or
             its deviation from the backup's torque (``"deviation"``, a residual policy on
             the backup's library).
@@ -593,7 +603,8 @@ class PredictiveConfig(AuthorityConfig):
     """
 
     verify_ticks: int = 10
-    accept: Literal["ratchet", "lands"] = "ratchet"
+    accept: Literal["ratchet", "lands", "margin"] = "ratchet"
+    margin: float = INTERIOR_MARGIN
     hold: Literal["action", "deviation"] = "action"
     hold_tol: float = 1e-3
     verify_stones: int | None = None
@@ -605,14 +616,19 @@ class PredictiveConfig(AuthorityConfig):
                     isinstance(value, bool) or not (isinstance(value, int) and value >= 1)):
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
         _one_of("accept", self.accept, ACCEPT_RULES)
+        if isinstance(self.margin, bool) or not (
+                isinstance(self.margin, (int, float)) and math.isfinite(self.margin)
+                and self.margin >= 0.0):
+            raise ValueError(f"margin must be a finite number >= 0, m, got {self.margin!r}")
         _one_of("hold", self.hold, ("action", "deviation"))
         _positive("hold_tol", self.hold_tol)
 
     def check(self, config: FilterConfig) -> None:
         """Also refuse what the compiled path does not run (:class:`AuthorityConfig`)."""
         super().check(config)
-        if not (config.compiled and config.robust and config.bounds == "certified"
-                and config.backend == "activeset" and config.fallback in ("backup", "raise")):
+        b = config.backup
+        if not (config.compiled and b.robust and b.bounds == "certified"
+                and b.backend == "activeset" and config.fallback in ("backup", "raise")):
             raise ValueError("predictive authority runs on the compiled path: compiled=True, "
                              "robust certified bounds, backend='activeset', fallback "
                              "'backup' or 'raise'")
@@ -637,7 +653,15 @@ class Predictive(Authority):
       score of the last block accepted in this step, the first block's at least the
       backup's own score from its state (the same check without policy ticks): on the
       models, the verified worst landing margin never falls within a step, whatever
-      the policy; ``accept="lands"``: any score >= 0 (every verified stone lands).
+      the policy; ``accept="lands"``: any score >= 0 (every verified stone lands);
+      ``accept="margin"``: a score of at least ``min(floor, margin)``, the ratchet's
+      floor or the declared ``margin`` (:data:`~safety_filter.filter.predictive.
+      INTERIOR_MARGIN`), whichever is smaller. The ratchet asks a policy to land every
+      verified stone at least as well as the backup's best plan does, so a policy
+      that walks safely but lands elsewhere than the backup is overridden; the margin
+      rule lets the verified margin fall freely to ``margin`` and below it as the
+      ratchet does: the verified margin is never below ``min(s_0, margin)`` within a
+      step, ``s_0`` the backup's own score at the step's first check.
     * An accepted block runs to its end (or to the touchdown, which ends it) with the
       verified held quantity through the rows alone, whatever the policy asks
       meanwhile. A check runs when no block runs, or when the policy changes what it
@@ -728,11 +752,12 @@ class Predictive(Authority):
             changed = np.max(np.abs(held - self._held)) > cfg.hold_tol
         if due and (self._left == 0 or changed):
             pool = rollout_pool() if lib.concurrent else None
-            if cfg.accept == "ratchet" and math.isnan(self._floor):  # the backup alone
+            if cfg.accept != "lands" and math.isnan(self._floor):  # the backup alone
                 self._floor = self._score_block(d, held, deviation, 0, pool)
             score = self._score_block(d, held, deviation, cfg.verify_ticks, pool)
             self._since, self._score = 0, score
-            floor = self._floor - FLOOR_TOL if cfg.accept == "ratchet" else 0.0
+            floor = {"ratchet": self._floor - FLOOR_TOL, "lands": 0.0,
+                     "margin": min(self._floor - FLOOR_TOL, cfg.margin)}[cfg.accept]
             if score >= floor and score > FAILED:  # a new block, whose tail is the backup's
                 self._held, self._left = np.array(held, dtype=float), cfg.verify_ticks
                 self._floor = score

@@ -52,6 +52,15 @@ from stepstone_gym.stones import StoneSequence
 #: round-off between the filter QP's solution and the backup's torque it reproduces), m.
 FLOOR_TOL = 1e-6
 
+#: The floor of predictive authority's ``accept="margin"`` rule, m. ``stepstone
+#: check-payloads`` (:mod:`agents.experiments.payloads`, ``docs/results``'
+#: ``check_payloads``) measures how far an interior payload's landing margin falls below
+#: the two end models' on the plans they verify: at most 6.2 mm where every payload
+#: lands, so the floor is above that. It does not cover the plans an interior payload
+#: misses outright (11 of 1297 there, the ends' margin up to 14.6 mm), and the rule is
+#: falsified (docs/filter.md): margins verified on the end models only are evidence.
+INTERIOR_MARGIN = 0.01
+
 #: The filter's tube argument with the policy's full authority: a radius above any
 #: difference of two admissible torques (2 u_max), at every V.
 OPEN_TUBE = np.array([2.0 * robot.U_MAX, np.inf])

@@ -49,7 +49,6 @@ from typing import Any, Literal
 import gymnasium
 import numpy as np
 
-from safety_filter.core.qp import DEFAULT_BACKEND
 from safety_filter.core.robust_qp import RobustCBFCLFQP
 from safety_filter.exceptions import CertificateMismatchError
 from safety_filter.filter.authority import (
@@ -60,7 +59,7 @@ from safety_filter.filter.authority import (
     TubeConfig,
 )
 from safety_filter.options import BACKUP_GAITS
-from safety_filter.rabbit.contact import RIGID, ContactModel, contact_model
+from safety_filter.rabbit.contact import contact_model
 from safety_filter.rabbit.controller import HZDConfig
 from safety_filter.rabbit.fastpath import CompiledFilterQP, CompiledHZDController
 from safety_filter.rabbit.library import (
@@ -72,8 +71,6 @@ from safety_filter.rabbit.library import (
     shipped_library,
 )
 from safety_filter.rabbit.rows import (
-    BOUNDS,
-    ConstraintSettings,
     RabbitUncertainty,
     rabbit_qp,
 )
@@ -82,7 +79,6 @@ from stepstone_gym.envs.config import EnvConfig
 from stepstone_gym.gait import Gait, load_gait
 from stepstone_gym.observation import ObservationLayout
 from stepstone_gym.stones import StoneSequence
-from stepstone_gym.validation import check_payload_range
 
 ON_MISMATCH = ("raise", "uncertified")
 #: Why no tick is certified on MuJoCo: the certificate is a property of the rigid model.
@@ -98,56 +94,51 @@ SAFETY_GROUPS = ("footstep", "contact")
 _sum = np.add.reduce
 
 
+#: The backup's default settings: the paper's robust QP (CLF, footstep ECBFs, contact,
+#: torque) with the certified bounds for 0-15 kg, on the physics' own contact.
+PAPER_BACKUP = HZDConfig.paper("robust")
+
+
 @dataclass(frozen=True)
 class FilterConfig:
     """Settings of :class:`RabbitSafetyFilter`, validated at construction (SI units).
 
-    The authority rule's own settings nest in ``authority``, one frozen dataclass per
-    strategy (:mod:`safety_filter.filter.authority`): a rule's settings are validated
-    where they are defined, and no rule's field sits unused in another's configuration.
-    The command line names a rule: ``authority`` also takes a strategy's name for its
-    defaults (``FilterConfig(authority="predictive")``), which becomes that config object
-    at construction, so ``config.authority`` is always one. The rows' and the backup's
-    settings (shared by every rule, and the backup controller's :meth:`controller_config`)
-    stay flat.
+    The settings nest by owner. The rows and the backup controller are one thing: the
+    filter's robust rows are the backup's own (the same epsilon, bounds, declared payload
+    set, ECBF poles, contact and torque rows), so ``backup`` is the backup controller's
+    :class:`~safety_filter.rabbit.controller.HZDConfig`, used as it is. The authority
+    rule's settings nest in ``authority``, one frozen dataclass per strategy
+    (:mod:`safety_filter.filter.authority`): a rule's settings are validated where they
+    are defined, and no rule's field sits unused in another's configuration. The command
+    line names a rule: ``authority`` also takes a strategy's name for its defaults
+    (``FilterConfig(authority="predictive")``), which becomes that config object at
+    construction, so ``config.authority`` is always one. What stays flat is the filter's
+    own: its objective, fallback, backup gaits and planner, and what it reports.
 
     Attributes:
         authority: the authority rule, an :class:`~safety_filter.filter.authority.
             AuthorityConfig` or the name of one (``"tube"``: :class:`~safety_filter.
             filter.authority.TubeConfig`, the default; ``"predictive"``; ``"pointwise"``:
             the rows alone on one gait, without the backup).
+        backup: the rows' and the backup controller's settings (:data:`PAPER_BACKUP`
+            by default). Its ``robust`` and ``bounds`` say what a tick's ``certified``
+            claims (certified bounds: every payload of ``declared_payload_kg``, whose
+            upper end also sets ``delta_N`` and whose ends are the backup planner's
+            models; the wrapper refuses an environment whose payload sampling range,
+            ``RabbitStones-v1``'s ``payload_range``, is not inside it:
+            :meth:`RabbitSafetyFilter.certificate_gaps`). With ``torque=False`` the QP
+            ignores the actuator limits, but the environment still clips the action to
+            +/-150 N m, and the other rows then hold only on ticks it did not clip.
+            ``contact_model`` None (the default) is the environment physics' own, chosen
+            by :class:`SafetyFilterWrapper` (the rigid model on the hybrid backend,
+            MuJoCo's soft contact on MuJoCo). The backup needs its CLF (``use_clf``: the
+            tube's measure) and relaxes its QP where infeasible (``infeasible_policy=
+            "relax"``: ``fallback="raise"`` is the filter's way to raise instead).
         weights: ``W`` (4,) of the objective ``(u - u_des)' diag(W) (u - u_des)``, per
             actuator (left hip, left knee, right hip, right knee), > 0, dimensionless on
             torques in N m. Equal weights (default) return the torque nearest to
             ``u_des`` in the Euclidean norm: all four actuators are alike (150 N m), so
             no joint's intent is cheaper to override than another's.
-        epsilon: RES-CLF time scale, s (the backup's and the tube's).
-        robust: enforce the rows for the worst case over the uncertainty (False: on the
-            nominal model only).
-        bounds: ``"certified"`` (per-state bounds for the payload set) or
-            ``"calibrated"`` (the shipped tube calibrations).
-        declared_payload_kg: the declared payload set of the certified bounds,
-            (lo, hi), kg; its upper end also sets ``delta_N``, its ends are the backup
-            planner's models. The wrapper refuses an environment whose payload sampling
-            range (``RabbitStones-v1``'s ``payload_range``) is not inside it
-            (:func:`certificate_gaps`).
-        footstep, contact, torque: constraint groups on/off. With ``torque=False`` the
-            QP ignores the actuator limits, but the environment still clips the action
-            to +/-150 N m, and the other rows then hold only on ticks it did not clip.
-        u_max: torque bound, N m, in (0, 150] (the environment's actuators: 150).
-        gamma1, gamma: ECBF poles of the footstep barriers, 1/s.
-        R1, R2: two-circle radii of the footstep barriers, m.
-        delta_N_ratio: the normal-force floor is ``delta_N = delta_N_ratio m_max g`` with
-            ``m_max`` the HEAVIEST declared robot (nominal 32 kg + the payload set's upper
-            end), so that ``N >= delta_N`` implies ``N >= delta_N_ratio m_true g`` for the
-            true, unknown mass (the paper's and the environment's ``0.1 m g``).
-        k_f: friction coefficient bound ``|F/N| <= k_f`` (times the contact model's
-            friction scale).
-        contact_model: the stance contact the rows are written for
-            (:mod:`safety_filter.rabbit.contact`); None (the default): the
-            environment's physics' own, chosen by :class:`SafetyFilterWrapper` (the rigid
-            model on the hybrid backend, MuJoCo's soft contact on MuJoCo).
-        backend: QP backend name (:func:`safety_filter.core.qp.available_backends`).
         fallback: what to apply when no QP solution is usable: ``"backup"`` (the default:
             the backup controller's action, possibly relaxed), ``"hzd"`` the gait's
             torque ``u*`` saturated to ``u_max``, ``"passthrough"`` ``u_des`` clipped to
@@ -177,23 +168,8 @@ class FilterConfig:
     """
 
     authority: AuthorityConfig | Literal["tube", "predictive", "pointwise"] = TubeConfig()
+    backup: HZDConfig = PAPER_BACKUP
     weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
-    epsilon: float = 0.05
-    robust: bool = True
-    bounds: str = "certified"
-    declared_payload_kg: tuple[float, float] = (0.0, 15.0)
-    footstep: bool = True
-    contact: bool = True
-    torque: bool = True
-    u_max: float = robot.U_MAX
-    gamma1: float = ConstraintSettings.gamma1
-    gamma: float = ConstraintSettings.gamma
-    R1: float = ConstraintSettings.R1
-    R2: float = ConstraintSettings.R2
-    delta_N_ratio: float = 0.1
-    k_f: float = ConstraintSettings.k_f
-    contact_model: ContactModel | None = None
-    backend: str = DEFAULT_BACKEND
     fallback: Literal["backup", "hzd", "passthrough", "raise"] = "backup"
     gaits: Literal["library", "family"] = "library"
     planner: RolloutPlanner | None = None
@@ -211,56 +187,56 @@ class FilterConfig:
         elif not isinstance(self.authority, AuthorityConfig):
             raise ValueError(f"authority must be an AuthorityConfig or one of "
                              f"{tuple(AUTHORITY_CONFIGS)}, got {self.authority!r}")
+        _check_backup(self.backup)
         weights = tuple(float(w) for w in np.asarray(self.weights, dtype=float).ravel())
         if len(weights) != robot.NU or not all(math.isfinite(w) and w > 0.0 for w in weights):
             raise ValueError(f"weights must be {robot.NU} finite numbers > 0, "
                              f"got {self.weights!r}")
         object.__setattr__(self, "weights", weights)
-        for name in ("epsilon", "u_max", "gamma1", "gamma", "R1", "R2", "k_f",
-                     "intervention_tol", "active_tol"):
+        for name in ("intervention_tol", "active_tol"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (
                 isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0
             ):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        if self.u_max > robot.U_MAX:
-            raise ValueError(f"u_max must be <= {robot.U_MAX} N m (the actuators' limit), "
-                             f"got {self.u_max!r}")
-        if not (isinstance(self.delta_N_ratio, (int, float)) and 0.0 <= self.delta_N_ratio < 1.0):
-            raise ValueError(f"delta_N_ratio must be in [0, 1), got {self.delta_N_ratio!r}")
-        for name, choices in (("fallback", FALLBACKS), ("bounds", BOUNDS),
-                              ("on_mismatch", ON_MISMATCH), ("gaits", BACKUP_GAITS)):
+        for name, choices in (("fallback", FALLBACKS), ("on_mismatch", ON_MISMATCH),
+                              ("gaits", BACKUP_GAITS)):
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
-        for name in ("robust", "footstep", "contact", "torque", "compiled"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        object.__setattr__(self, "declared_payload_kg",
-                           check_payload_range(self.declared_payload_kg, "declared_payload_kg"))
-        if self.contact_model is not None and not isinstance(self.contact_model, ContactModel):
-            raise ValueError(f"contact_model must be a ContactModel or None, got "
-                             f"{self.contact_model!r}")
+        if not isinstance(self.compiled, bool):
+            raise ValueError(f"compiled must be a bool, got {self.compiled!r}")
         if self.planner is not None and not isinstance(self.planner, RolloutPlanner):
             raise ValueError(f"planner must be a RolloutPlanner, got {self.planner!r}")
-        if self.gaits == "family" and self.robust and self.bounds == "calibrated":
+        if self.gaits == "family" and self.calibrated:
             raise ValueError("the gait family's members have no calibrated bounds: "
                              "gaits='family' needs bounds='certified'")
         self.authority.check(self)
 
-    def controller_config(self) -> HZDConfig:
-        """The backup controller's settings (the filter's rows, with the CLF)."""
-        return HZDConfig(
-            epsilon=self.epsilon, u_max=self.u_max, footstep=self.footstep,
-            contact=self.contact, torque=self.torque, robust=self.robust, bounds=self.bounds,
-            declared_payload_kg=self.declared_payload_kg, gamma1=self.gamma1, gamma=self.gamma,
-            R1=self.R1, R2=self.R2, delta_N_ratio=self.delta_N_ratio, k_f=self.k_f,
-            contact_model=self.contact_model or RIGID, backend=self.backend)
+    @property
+    def calibrated(self) -> bool:
+        """Robust rows on the shipped calibrations (``bounds="calibrated"``), not certified."""
+        return self.backup.robust and self.backup.bounds == "calibrated"
 
     def for_physics(self, physics: str) -> FilterConfig:
-        """This config with the contact model of ``physics`` where it names none."""
-        if self.contact_model is not None:
+        """This config with the contact model of ``physics`` where the backup names none."""
+        if self.backup.contact_model is not None:
             return self
-        return replace(self, contact_model=contact_model(physics))
+        return replace(self, backup=replace(self.backup, contact_model=contact_model(physics)))
+
+
+def _check_backup(backup: Any) -> None:
+    """Refuse backup settings the filter cannot run (:attr:`FilterConfig.backup`)."""
+    if not isinstance(backup, HZDConfig):
+        raise ValueError(f"backup must be an HZDConfig, got {backup!r}")
+    if backup.u_max > robot.U_MAX:
+        raise ValueError(f"backup.u_max must be <= {robot.U_MAX} N m (the actuators' limit), "
+                         f"got {backup.u_max!r}")
+    if not backup.use_clf:
+        raise ValueError("backup.use_clf must be True: the backup's RES-CLF is its "
+                         "stability and the tube's measure")
+    if backup.infeasible_policy != "relax":
+        raise ValueError("backup.infeasible_policy must be 'relax' (FilterConfig's "
+                         "fallback='raise' raises where no QP solution is usable)")
 
 
 class RabbitSafetyFilter:
@@ -307,7 +283,7 @@ class RabbitSafetyFilter:
         if not isinstance(cfg, FilterConfig):
             raise ValueError(f"config must be a FilterConfig, got {type(cfg).__name__}")
         self.layout = ObservationLayout() if layout is None else layout
-        calibrated = cfg.robust and cfg.bounds == "calibrated"
+        calibrated = cfg.calibrated
         with_backup = cfg.authority.backup
         planner = cfg.planner
         if with_backup:
@@ -321,19 +297,19 @@ class RabbitSafetyFilter:
                 uncertainty = RabbitUncertainty.load()
             entries = (LibraryGait(load_gait() if gait is None else gait,
                                    uncertainty if calibrated else None),)
-        self.library = GaitLibrary(entries, cfg.controller_config(), planner,
+        self.library = GaitLibrary(entries, cfg.backup, planner,
                                    compiled=cfg.compiled)
         backup = self.library.controllers[0]
         self.delta_N = backup.delta_N
         self.qp = self.new_qp()
         self.compiled_qp: CompiledFilterQP | None = None
-        if (cfg.compiled and with_backup and not calibrated and cfg.robust
+        if (cfg.compiled and with_backup and not calibrated and cfg.backup.robust
                 and cfg.fallback in ("backup", "raise")
                 and all(isinstance(c, CompiledHZDController) for c in self.library.controllers)):
             self.compiled_qp = CompiledFilterQP(self.qp, backup)
         self._no_certificate = (
-            None if cfg.robust and cfg.bounds == "certified" else
-            "calibrated bounds, not certified ones" if cfg.robust else
+            None if cfg.backup.robust and not calibrated else
+            "calibrated bounds, not certified ones" if cfg.backup.robust else
             "nominal rows (robust=False)")
         self.uncertified_reason = self._no_certificate
         self.stones: StoneSequence | None = None
@@ -343,8 +319,9 @@ class RabbitSafetyFilter:
     def new_qp(self) -> RobustCBFCLFQP:
         """A filter QP core with this filter's rows and rule (its own warm starts)."""
         cfg = self.config
-        return rabbit_qp(self.library.controllers[0].constraints.bounds, footstep=cfg.footstep,
-                         contact=cfg.contact, backend=cfg.backend,
+        return rabbit_qp(self.library.controllers[0].constraints.bounds,
+                         footstep=cfg.backup.footstep, contact=cfg.backup.contact,
+                         backend=cfg.backup.backend,
                          **cfg.authority.qp_options())
 
     @property
@@ -368,15 +345,15 @@ class RabbitSafetyFilter:
         """
         cfg = self.config
         gaps = []
-        lo, hi = cfg.declared_payload_kg
+        lo, hi = cfg.backup.declared_payload_kg
         if not lo <= env.payload_range[0] <= env.payload_range[1] <= hi:
             gaps.append(f"payload_range {env.payload_range} kg is not inside "
-                        f"declared_payload_kg {cfg.declared_payload_kg}")
+                        f"declared_payload_kg {cfg.backup.declared_payload_kg}")
         if env.payload_offset_range != (0.0, 0.0):
             gaps.append(f"payload_offset_range {env.payload_offset_range} m: the certified "
                         f"bounds hold for a payload at the torso's centre of mass")
         k_f = self.library.controllers[0].config.friction_bound
-        if cfg.contact and env.friction < k_f:
+        if cfg.backup.contact and env.friction < k_f:
             gaps.append(f"friction {env.friction} is below the contact rows' k_f {k_f}")
         dt = self.library.simulators[0].config.dt
         if not math.isclose(env.control_dt, dt, rel_tol=1e-9):

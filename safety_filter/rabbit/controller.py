@@ -74,7 +74,11 @@ class HZDConfig:
         k_f: friction coefficient of the contact constraint.
         contact_model: the stance contact the rows are written for
             (:mod:`safety_filter.rabbit.contact`): :data:`RIGID` (the paper's) or MuJoCo's
-            soft contact; its friction scale multiplies ``k_f``.
+            soft contact; its friction scale multiplies ``k_f``. None (the default): the
+            rigid model for a controller on its own; as a safety filter's backup
+            (:attr:`~safety_filter.filter.wrapper.FilterConfig.backup`), the
+            environment physics' own (:meth:`~safety_filter.filter.wrapper.FilterConfig.
+            for_physics`).
         backend: QP backend name.
         infeasible_policy: "relax" or "raise" (see safety_filter.core.robust_qp).
     """
@@ -95,13 +99,14 @@ class HZDConfig:
     R2: float = R2_DEFAULT
     delta_N_ratio: float = 0.1
     k_f: float = 0.8
-    contact_model: ContactModel = RIGID
+    contact_model: ContactModel | None = None
     backend: str = DEFAULT_BACKEND
     infeasible_policy: str = "relax"
 
     @classmethod
     def paper(cls, controller: str = "robust", backend: str | None = None,
-              bounds: str = "certified", contact_model: ContactModel = RIGID) -> HZDConfig:
+              bounds: str = "certified", contact_model: ContactModel | None = None
+              ) -> HZDConfig:
         """The paper's unified QP: CLF, footstep ECBFs, contact, torque; robust or not.
 
         Args:
@@ -109,7 +114,8 @@ class HZDConfig:
             backend: QP backend name; default DAQP.
             bounds: "certified" or "calibrated" (see the class attributes).
             contact_model: the stance contact of the rows (the physics' own:
-                :func:`~safety_filter.rabbit.contact.contact_model`).
+                :func:`~safety_filter.rabbit.contact.contact_model`); None: see the
+                class attributes.
         """
         check_choice("controller", controller, CONTROLLERS)
         kw = {} if backend is None else {"backend": backend}
@@ -117,20 +123,31 @@ class HZDConfig:
                    contact_model=contact_model, **kw)
 
     @property
+    def stance_contact(self) -> ContactModel:
+        """The contact model the rows are written for (``contact_model``, else rigid)."""
+        return RIGID if self.contact_model is None else self.contact_model
+
+    @property
     def friction_bound(self) -> float:
         """The friction rows' coefficient: ``k_f`` times the contact model's scale."""
-        return self.k_f * self.contact_model.friction_scale
+        return self.k_f * self.stance_contact.friction_scale
 
     def __post_init__(self) -> None:
-        for name in ("epsilon", "clf_penalty", "u_max", "gamma1", "gamma", "k_f"):
+        for name in ("epsilon", "clf_penalty", "u_max", "gamma1", "gamma", "R1", "R2", "k_f"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be a positive number, got {value}")
-        if not 0.0 <= self.delta_N_ratio < 1.0:
-            raise ValueError("delta_N_ratio must be in [0, 1)")
+            if isinstance(value, bool) or not (
+                    isinstance(value, (int, float)) and np.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        if isinstance(self.delta_N_ratio, bool) or not (
+                isinstance(self.delta_N_ratio, (int, float)) and 0.0 <= self.delta_N_ratio < 1.0):
+            raise ValueError(f"delta_N_ratio must be in [0, 1), got {self.delta_N_ratio!r}")
+        for name in ("use_clf", "footstep", "contact", "torque", "robust"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         check_choice("bounds", self.bounds, BOUNDS)
-        if not isinstance(self.contact_model, ContactModel):
-            raise ValueError(f"contact_model must be a ContactModel, got {self.contact_model!r}")
+        if self.contact_model is not None and not isinstance(self.contact_model, ContactModel):
+            raise ValueError(f"contact_model must be a ContactModel or None, got "
+                             f"{self.contact_model!r}")
         object.__setattr__(self, "declared_payload_kg",
                            check_payload_range(self.declared_payload_kg, "declared_payload_kg"))
 
@@ -184,7 +201,7 @@ class HZDController:
     ) -> None:
         self.config = cfg = config or HZDConfig()
         self.gait = gait or load_gait()
-        self.model = model or RabbitModel(contact_rate=cfg.contact_model.rate)
+        self.model = model or RabbitModel(contact_rate=cfg.stance_contact.rate)
         self.clf = RESCLF(robot.NU, cfg.epsilon)
         self.uncertainty = uncertainty
         bounds = None

@@ -44,7 +44,7 @@ import os
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
 from concurrent.futures import Executor, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 
 import numpy as np
@@ -344,6 +344,26 @@ class _PlanRollouts:
         return worst
 
 
+def model_plan_scores(controllers: Sequence[Sequence[HZDController]],
+                      sims: Sequence[HybridSimulator], stones: StoneSequence, step: int,
+                      q: np.ndarray, qd: np.ndarray, stance: Leg,
+                      planner: RolloutPlanner) -> np.ndarray:
+    """Every plan's exact score on each planning model, m (FAILED: a miss).
+
+    The planner's search (:func:`plan_by_rollout`) keeps only the best plan's score over
+    the models and abandons plans that cannot win; this scores every plan in full on
+    every model, to check what the models claim of payloads between them
+    (:mod:`agents.experiments.payloads`). Arguments as :func:`plan_by_rollout`'s.
+
+    Returns:
+        Scores, (len(sims), n, n): model, this step's entry, the later steps' entry.
+    """
+    plans = _PlanRollouts(controllers, sims, stones, step, q, qd, stance, planner, None)
+    n = len(controllers[0])
+    return np.array([[[plans.model_score(i, g, g2, -np.inf) for g2 in range(n)]
+                      for g in range(n)] for i in range(len(sims))])
+
+
 def nearest_entries(gaits: Sequence[Gait], stones: StoneSequence, step: int,
                     m: int) -> list[int]:
     """The ``m`` gaits whose nominal step lands nearest step ``step``'s window.
@@ -517,7 +537,9 @@ class GaitLibrary:
         self.concurrent = concurrent and len(self._sims) > 1 and all(
             isinstance(c, CompiledHZDController) for c in self.controllers)
         # What a plan depends on besides the state and the stones (share_plans).
-        self.definition = (config, planner, tuple(payloads), tuple(
+        # (a contact model of None is the rigid one: the same plans)
+        self.definition = (replace(config, contact_model=config.stance_contact), planner,
+                           tuple(payloads), tuple(
             (e.gait.alpha.tobytes(), e.gait.theta_plus, e.gait.theta_minus,
              None if e.uncertainty is None else json.dumps(e.uncertainty.to_dict()))
             for e in self.entries))

@@ -302,3 +302,24 @@ def test_a_default_library_agent_with_calibrated_bounds_loads_them():
     assert [e.uncertainty.to_dict() for e in agent.entries] == [
         e.uncertainty.to_dict() for e in shipped_library()]
     assert not agent.controller.certified
+
+
+def test_every_plans_model_scores_bound_the_planners_search(library):
+    """model_plan_scores scores every plan in full on every model: the planner's best plan
+    scores their minimum over the models, and an abandoned plan's entry (an upper bound
+    of its score) is never below it."""
+    from safety_filter.rabbit.library import model_plan_scores
+
+    stones = static_stones(4, 0.40)
+    lib = GaitLibrary(library, concurrent=False)
+    q, qd, stance, _ = start_state(library[0].gait, RabbitModel())
+    lib.start_step(stones, q, qd, stance)
+    S = model_plan_scores(lib.plan_controllers, lib.simulators, stones, 0, q, qd, stance,
+                          lib.planner)
+    assert S.shape == (len(lib.simulators), 3, 3)
+    worst = S.min(axis=0)
+    searched = lib.scores[-1]
+    best = np.unravel_index(np.nanargmax(searched), searched.shape)
+    assert worst[best] == pytest.approx(searched[best], abs=1e-9)
+    done = ~np.isnan(searched)
+    assert np.all(worst[done] <= searched[done] + 1e-9)

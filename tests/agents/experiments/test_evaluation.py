@@ -11,6 +11,7 @@ from agents.experiments.evaluation import (
     EpisodeTask,
     EvaluationConfig,
     episode_seeds,
+    episode_tasks,
     evaluate,
     filter_config,
     filter_label,
@@ -347,10 +348,11 @@ def test_agent_specs_of_the_library_and_the_learned_residuals(library_policy):
 def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
     """A residual on the library holds its deviation from the backup over its policy
     step, the library agent a zero one, other agents their torque."""
-    def task(agent, policy=None, authority="predictive", gaits="library"):
+    def task(agent, policy=None, authority="predictive", gaits="library", accept=None):
         return EpisodeTask(agent=agent, filter_on=True, episode=0, seed=0, scenario="random",
                            physics="hybrid", payload_range=(0.0, 15.0), n_stones=2,
-                           max_seconds=1.0, policy=policy, authority=authority, gaits=gaits)
+                           max_seconds=1.0, policy=policy, authority=authority, gaits=gaits,
+                           accept=accept)
 
     residual = filter_config(task(f"ppo:{library_policy}", read_policy(f"ppo:{library_policy}")))
     assert residual.authority == PredictiveConfig(hold="deviation", verify_ticks=10)
@@ -370,8 +372,22 @@ def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
     # Another acceptance rule or horizon is another configuration, by name.
     assert filter_label(FilterConfig(authority=PredictiveConfig(
         accept="lands", verify_stones=2))) == "predictive (lands, 2 stones)"
+    # An evaluation's rule replaces the default and a policy's trained one alike.
+    for t in (task("hzd", accept="margin"),
+              task(f"ppo:{library_policy}", read_policy(f"ppo:{library_policy}"), accept="margin")):
+        assert filter_config(t).authority.accept == "margin"
+        assert filter_label(filter_config(t)) == "predictive (margin, planner's horizon)"
+    assert filter_config(task(f"ppo:{library_policy}", read_policy(f"ppo:{library_policy}"),
+                              accept="margin")).authority.hold == "deviation"
+    tasks = episode_tasks(EvaluationConfig(("hzd",), ("on", "predictive"), episodes=1,
+                                           accept="margin"), {})
+    assert {k[1]: t.accept for k, t in tasks.items()} == {"on": None, "predictive": "margin"}
     with pytest.raises(ValueError, match="authority"):
         task("hzd", authority="always")
+    with pytest.raises(ValueError, match="accept"):
+        task("hzd", accept="always")
+    with pytest.raises(ValueError, match="accept"):
+        EvaluationConfig(("hzd",), accept="sometimes")
 
 
 def test_rejects_unknown_agents_modes_and_groups():

@@ -1,7 +1,7 @@
 """Falsification campaigns: the verdicts, the records they read, the command."""
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
@@ -70,6 +70,12 @@ def test_counterexamples_are_the_worst_episodes_with_a_replay_command():
                        "--first-episode 2")
     assert build_parser().parse_args(command.split()[1:]).first_episode == 2
     assert result.format_counterexamples().count("\n") == 1  # two per broken row
+    # A campaign of predictive authority replays through the same rule.
+    margin = Falsification(settings=asdict(replace(config, accept="margin")),
+                           records=result.records, rows=result.rows)
+    args = build_parser().parse_args(
+        margin.replay_command(row, row["counterexamples"][0]).split()[1:])
+    assert (args.filter, args.accept) == (("predictive",), "margin")
 
 
 def test_config_refuses_bad_settings():
@@ -79,7 +85,13 @@ def test_config_refuses_bad_settings():
         FalsifyConfig(stones=("moon",))
     with pytest.raises(ValueError):
         FalsifyConfig(episodes=0)
+    with pytest.raises(ValueError, match="accept"):
+        FalsifyConfig(accept="hope")
+    with pytest.raises(ValueError, match="library"):
+        FalsifyConfig(accept="margin", backup="family")
     assert FalsifyConfig(stones="paper").evaluation("paper").filter_modes == ("on",)
+    predictive = FalsifyConfig(accept="margin").evaluation("paper")
+    assert (predictive.filter_modes, predictive.accept) == (("predictive",), "margin")
     assert FalsifyConfig().evaluation("medium").difficulty == "medium"
 
 

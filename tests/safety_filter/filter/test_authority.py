@@ -1,14 +1,14 @@
 """The filter's authority strategies (safety_filter.filter.authority): one interface."""
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gymnasium
 import numpy as np
 import pytest
 
 import stepstone_gym
-from safety_filter import FilterConfig, RabbitSafetyFilter, SafetyFilterWrapper
+from safety_filter import PAPER_BACKUP, FilterConfig, RabbitSafetyFilter, SafetyFilterWrapper
 from safety_filter.filter.authority import (
     Authority,
     AuthorityConfig,
@@ -126,7 +126,7 @@ def test_configs_refuse_bad_values_in_one_line(rule, kwargs):
 
 
 @pytest.mark.parametrize("kwargs", [
-    {"authority": TubeConfig(), "footstep": False},
+    {"authority": TubeConfig(), "backup": replace(PAPER_BACKUP, footstep=False)},
     {"authority": PredictiveConfig(), "compiled": False},
     {"authority": PredictiveConfig(), "fallback": "passthrough"},
     {"authority": "always"}, {"authority": TubeConfig}, {"authority": None},

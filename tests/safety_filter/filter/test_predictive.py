@@ -5,7 +5,7 @@ import pytest
 
 from agents.envs import make_env
 from agents.factory import make_agent
-from safety_filter import FilterConfig, RabbitSafetyFilter
+from safety_filter import FilterConfig, HZDConfig, RabbitSafetyFilter
 from safety_filter.filter.authority import PredictiveConfig
 from safety_filter.filter.predictive import OPEN_TUBE
 from safety_filter.rabbit import fastpath
@@ -23,7 +23,7 @@ def predictive_env(payload_kg=None, difficulty="hard", hold="action", verify_tic
 
 @pytest.mark.parametrize("kwargs", [
     {"authority": "predictive", "compiled": False},
-    {"authority": "predictive", "bounds": "calibrated"},
+    {"authority": "predictive", "backup": HZDConfig.paper(bounds="calibrated")},
     {"authority": "predictive", "fallback": "hzd"},
     {"authority": "sometimes"},
 ])
@@ -34,6 +34,7 @@ def test_config_rejects_what_predictive_authority_cannot_run(kwargs):
 
 @pytest.mark.parametrize("kwargs", [
     {"verify_ticks": 0}, {"verify_stones": 1.5}, {"hold": "torque"}, {"hold_tol": 0.0},
+    {"accept": "maybe"}, {"margin": -0.01}, {"margin": float("nan")}, {"margin": True},
 ])
 def test_predictive_config_rejects_bad_values(kwargs):
     with pytest.raises(ValueError):
@@ -140,6 +141,31 @@ def test_blocks_are_committed_and_checks_bounded():
     assert all(r.verified for r in results)
     assert [r.intervened for r in results[:4]] == [False, False, True, False]
     np.testing.assert_allclose(results[2].u, results[2].u_des - 0.05 * 150.0, atol=1e-3)
+
+
+@pytest.mark.parametrize(("accept", "block_scores", "accepted"), [
+    # the backup's own score is 0.05 m; the blocks score below it, then above 0.01 m
+    ("ratchet", (0.03, 0.02), (False, False)),
+    ("margin", (0.03, 0.02), (True, True)),
+    ("lands", (0.03, 0.02), (True, True)),
+    # below the margin: the margin rule falls no further, "lands" down to 0
+    ("margin", (0.03, 0.004), (True, False)),
+    ("lands", (0.03, 0.004), (True, True)),
+])
+def test_the_acceptance_rules_floors(accept, block_scores, accepted):
+    """The rules of PredictiveConfig.accept on given scores (the verifier's own scoring
+    is tested above): the ratchet refuses any fall of the verified margin within a step,
+    the margin rule a fall below min(backup's score, margin), "lands" a score below 0."""
+    flt = RabbitSafetyFilter(FilterConfig(authority=PredictiveConfig(
+        verify_ticks=1, hold="deviation", accept=accept, margin=0.01)))
+    env = make_env("hybrid", scenario="static", payload_kg=0.0, n_stones=4)
+    obs, _ = env.reset(seed=0)
+    flt.reset(env.unwrapped.stones)
+    blocks = iter(block_scores)
+    flt.authority.verifier.score = lambda *a, **k: 0.05 if k["n_ticks"] == 0 else next(blocks)
+    got = [flt.filter(obs, np.zeros(4)).verified,  # the backup's score, then block 1's
+           flt.filter(obs, np.full(4, 0.01)).verified]  # a changed deviation: block 2
+    assert tuple(got) == accepted
 
 
 def test_the_library_through_predictive_authority_walks_as_through_the_tube():

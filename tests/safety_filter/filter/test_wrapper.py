@@ -1,5 +1,7 @@
 """The RABBIT safety-filter wrapper (safety_filter.filter.wrapper) on RabbitStones-v1."""
 
+from dataclasses import replace
+
 import gymnasium
 import numpy as np
 import pytest
@@ -15,6 +17,8 @@ from safety_filter import (
 from safety_filter.core.robust_qp import FilterStatus
 from safety_filter.exceptions import CertificateMismatchError, SolverError
 from safety_filter.filter.authority import ROW_NAMES, PointwiseConfig, TubeConfig
+from safety_filter.filter.wrapper import PAPER_BACKUP
+from safety_filter.rabbit.controller import HZDConfig
 from safety_filter.rabbit.rows import ConstraintSettings, io_map
 from stepstone_gym.model import GRAVITY, RabbitModel
 from stepstone_gym.stones import static_stones
@@ -55,13 +59,13 @@ def nominal_torque(flt, obs):
 
 def test_config_defaults_follow_the_constraint_settings():
     cfg = FilterConfig()
-    s = ConstraintSettings()
-    assert (cfg.gamma1, cfg.gamma, cfg.R1, cfg.R2, cfg.k_f) == (s.gamma1, s.gamma, s.R1, s.R2,
-                                                                 s.k_f)
-    assert cfg.weights == (1.0, 1.0, 1.0, 1.0) and cfg.u_max == 150.0
-    assert (cfg.authority, cfg.bounds, cfg.declared_payload_kg) == (TubeConfig(), "certified",
-                                                                    (0.0, 15.0))
-    assert (cfg.robust, cfg.footstep, cfg.contact, cfg.torque) == (True, True, True, True)
+    s, b = ConstraintSettings(), cfg.backup
+    assert (b.gamma1, b.gamma, b.R1, b.R2, b.k_f) == (s.gamma1, s.gamma, s.R1, s.R2, s.k_f)
+    assert cfg.weights == (1.0, 1.0, 1.0, 1.0) and b.u_max == 150.0
+    assert (cfg.authority, b.bounds, b.declared_payload_kg) == (TubeConfig(), "certified",
+                                                                (0.0, 15.0))
+    assert (b.robust, b.footstep, b.contact, b.torque, b.use_clf) == (True,) * 5
+    assert b.contact_model is None and not cfg.calibrated  # the physics' own contact
     assert cfg.fallback == "backup"
     assert (PointwiseConfig().stability, PointwiseConfig().infeasible_policy) == ("off", "relax")
     assert (cfg.authority.level, cfg.authority.torque) == (0.5, 150.0)
@@ -71,21 +75,42 @@ def test_config_defaults_follow_the_constraint_settings():
 @pytest.mark.parametrize("kwargs", [
     {"weights": (1.0, 1.0, 1.0)}, {"weights": (1.0, 0.0, 1.0, 1.0)},
     {"weights": (1.0, np.nan, 1.0, 1.0)}, {"fallback": "zero"},
-    {"u_max": 200.0}, {"u_max": -1.0}, {"gamma": 0.0},
-    {"delta_N_ratio": 1.5}, {"robust": 1}, {"authority": "strict"}, {"authority": 0.5},
-    {"bounds": "guessed"},
-    {"declared_payload_kg": (5.0, 1.0)}, {"declared_payload_kg": (-1.0, 1.0)},
-    {"footstep": False}, {"on_mismatch": "ignore"},
+    {"authority": "strict"}, {"authority": 0.5}, {"on_mismatch": "ignore"},
+    {"backup": "paper"}, {"backup": None}, {"intervention_tol": 0.0}, {"compiled": 1},
 ])
 def test_config_validation(kwargs):
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError) as err:
         FilterConfig(**kwargs)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("changes", [
+    {"u_max": 200.0}, {"u_max": -1.0}, {"gamma": 0.0}, {"R2": np.nan}, {"k_f": True},
+    {"delta_N_ratio": 1.5}, {"robust": 1}, {"bounds": "guessed"},
+    {"declared_payload_kg": (5.0, 1.0)}, {"declared_payload_kg": (-1.0, 1.0)},
+    {"footstep": False}, {"use_clf": False}, {"infeasible_policy": "raise"},
+])
+def test_the_backup_settings_are_validated_where_they_nest(changes):
+    """A bad value of the nested backup config: refused by HZDConfig or by FilterConfig."""
+    with pytest.raises(ValueError) as err:
+        FilterConfig(backup=replace(PAPER_BACKUP, **changes))
+    assert "\n" not in str(err.value)
+
+
+def test_the_filter_uses_its_backup_config_as_it_is(default_filter):
+    """No field copied: the backup controllers hold the filter's own backup settings."""
+    backup = replace(PAPER_BACKUP, epsilon=0.04, gamma=80.0)
+    flt = RabbitSafetyFilter(FilterConfig(backup=backup))
+    assert all(c.config is backup for c in flt.library.controllers)
+    assert flt.library.controllers[0].clf.epsilon == 0.04
+    assert default_filter.library.controllers[0].config is default_filter.config.backup
 
 
 def test_delta_N_uses_the_heaviest_declared_robot(default_filter):
-    assert default_filter.config.declared_payload_kg == (0.0, 15.0)
+    assert default_filter.config.backup.declared_payload_kg == (0.0, 15.0)
     assert default_filter.delta_N == pytest.approx(0.1 * (RabbitModel().mass + 15.0) * GRAVITY)
-    heavier = RabbitSafetyFilter(FilterConfig(declared_payload_kg=(0.0, 25.0)))
+    heavier = RabbitSafetyFilter(FilterConfig(
+        backup=replace(PAPER_BACKUP, declared_payload_kg=(0.0, 25.0))))
     assert heavier.delta_N == pytest.approx(0.1 * (RabbitModel().mass + 25.0) * GRAVITY)
 
 
@@ -251,7 +276,7 @@ def test_compiled_filter_gives_the_python_paths_results_to_the_bit(seed, difficu
 
 
 def test_calibrated_bounds_are_never_certified(nominal_env):
-    flt = RabbitSafetyFilter(FilterConfig(bounds="calibrated"))
+    flt = RabbitSafetyFilter(FilterConfig(backup=HZDConfig.paper(bounds="calibrated")))
     obs, _ = nominal_env.reset(seed=0)
     flt.reset(nominal_env.unwrapped.stones)
     res = flt.filter(obs, np.zeros(4))
@@ -316,7 +341,7 @@ def test_the_family_backup_keeps_the_guarantee_and_says_where_it_has_no_plan():
     env = SafetyFilterWrapper(make_env(scenario="wide-static"), FilterConfig(gaits="family"))
     assert len(env.filter.library.entries) > 10
     with pytest.raises(ValueError, match="calibrated"):
-        FilterConfig(gaits="family", bounds="calibrated")
+        FilterConfig(gaits="family", backup=HZDConfig.paper(bounds="calibrated"))
     for seed in (0, 1):
         counts = _rollout(env, "random", seed)
         assert counts["landings"] > 0, counts
@@ -394,7 +419,8 @@ def test_an_env_inside_the_certificate_is_certified():
     """Narrower payloads, more friction or a matching declared set are covered."""
     for env, config in [
         (make_env(payload_range=(2.0, 3.0), friction=1.0), FilterConfig()),
-        (make_env(payload_range=(16.0, 20.0)), FilterConfig(declared_payload_kg=(0.0, 20.0))),
+        (make_env(payload_range=(16.0, 20.0)), FilterConfig(
+            backup=replace(PAPER_BACKUP, declared_payload_kg=(0.0, 20.0)))),
     ]:
         wrapped = SafetyFilterWrapper(env, config)
         assert wrapped.filter.uncertified_reason is None
@@ -442,8 +468,10 @@ def test_an_uncovered_env_runs_uncertified_when_told_and_is_filtered_the_same():
 def test_filters_without_a_certificate_say_why_and_refuse_nothing():
     env = make_env(friction=0.6)
     for config, reason in [
-            (FilterConfig(authority="pointwise", robust=False), "robust=False"),
-            (FilterConfig(authority="pointwise", bounds="calibrated"), "calibrated")]:
+            (FilterConfig(authority="pointwise", backup=HZDConfig.paper("nominal")),
+             "robust=False"),
+            (FilterConfig(authority="pointwise", backup=HZDConfig.paper(bounds="calibrated")),
+             "calibrated")]:
         wrapped = SafetyFilterWrapper(env, config)
         wrapped.reset(seed=0)
         info = wrapped.step(np.zeros(4))[-1]["filter"]
