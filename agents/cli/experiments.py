@@ -262,7 +262,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             first_episode=args.first_episode, seed=args.seed, **env_options(args),
             physics=args.physics, n_stones=args.n_stones, max_seconds=args.max_seconds,
             groups=dict(args.policy_group or []),
-            reference=(args.reference, args.reference_filter), accept=args.accept)
+            reference=(args.reference, args.reference_filter), accept=args.accept,
+            planning_payloads=args.planning_payloads)
         result = evaluate(config, workers=args.workers, backend=args.backend,
                           address=args.address, progress=not args.quiet, records=records,
                           resume=args.resume)
@@ -512,6 +513,10 @@ def _add_evaluate_command(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--accept", choices=ACCEPT_RULES, default=None,
                    help="predictive authority's acceptance rule (default: a learned "
                         "policy's trained rule, else ratchet)")
+    e.add_argument("--planning-payloads", type=number_list(0.0), default=None,
+                   metavar="KG,KG,...",
+                   help="payloads of the filter's planning models (default: the declared "
+                        "set's ends, 0,15)")
     e.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
                    metavar="LO:HI", help="payload range, kg (sampled per episode)")
     e.add_argument("--episodes", type=integer(1), default=10, help="episodes per agent")

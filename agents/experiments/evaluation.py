@@ -98,7 +98,7 @@ from agents.factory import (
 from agents.training.config import TrainConfig
 from agents.training.loading import PolicyFiles, read_policy
 from safety_filter.filter.authority import PredictiveConfig
-from safety_filter.filter.wrapper import FilterConfig
+from safety_filter.filter.wrapper import PAPER_BACKUP, FilterConfig
 from safety_filter.options import ACCEPT_RULES, AUTHORITIES, BACKUP_GAITS
 from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.envs.world import TOUCHDOWN_TRANSIENT_S
@@ -139,6 +139,9 @@ class EpisodeTask:
             (``FilterConfig.gaits``).
         accept: predictive authority's acceptance rule (``PredictiveConfig.accept``);
             None: the rule a learned policy was trained with, else the default.
+        planning_payloads: the payloads of the backup planner's (and the predictive
+            verifier's) models, kg (``RolloutPlanner.payloads``); None: the ends of the
+            declared set.
     """
 
     agent: str
@@ -156,6 +159,7 @@ class EpisodeTask:
     authority: str = "tube"
     gaits: str = "library"
     accept: str | None = None
+    planning_payloads: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         check_agent_spec(self.agent)
@@ -192,7 +196,7 @@ def filter_config(task: EpisodeTask) -> FilterConfig:
     zero deviation); any other agent holds its torque for the filter's default block.
     """
     if task.authority == "tube":
-        return FilterConfig(gaits=task.gaits)
+        return _with_planning_payloads(FilterConfig(gaits=task.gaits), task.planning_payloads)
     trained = (TrainConfig.from_dict(json.loads(task.policy.sidecar))
                if task.policy is not None else
                RANDOM_RESIDUAL_CONFIG if task.agent == RANDOM_RESIDUAL else None)
@@ -201,9 +205,17 @@ def filter_config(task: EpisodeTask) -> FilterConfig:
     else:
         hold = "deviation" if task.agent == "hzd-library" else "action"
         config = FilterConfig(authority=PredictiveConfig(hold=hold))
-    if task.accept is None:
+    if task.accept is not None:
+        config = replace(config, authority=replace(config.authority, accept=task.accept))
+    return _with_planning_payloads(config, task.planning_payloads)
+
+
+def _with_planning_payloads(config: FilterConfig,
+                            payloads: tuple[float, ...] | None) -> FilterConfig:
+    """``config`` whose backup plans on models at ``payloads`` (None: as it is)."""
+    if payloads is None:
         return config
-    return replace(config, authority=replace(config.authority, accept=task.accept))
+    return replace(config, planner=replace(config.backup_planner, payloads=tuple(payloads)))
 
 
 def filter_label(config: FilterConfig | None) -> str:
@@ -380,6 +392,8 @@ class EvaluationConfig:
             None: no comparison. It does not change the records.
         accept: the "predictive" mode's acceptance rule (``PredictiveConfig.accept``,
             e.g. "margin"); None: a learned policy's trained rule, else the default.
+        planning_payloads: the payloads of the filter's planning models, kg, e.g.
+            (0, 7.5, 15) (``RolloutPlanner.payloads``); None: the declared set's ends.
 
     Raises:
         ValueError: for an unknown agent, filter mode, scenario or physics, a group of
@@ -401,10 +415,14 @@ class EvaluationConfig:
     groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     reference: tuple[str, str] | None = None
     accept: str | None = None
+    planning_payloads: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.accept is not None:
             check_choice("accept", self.accept, ACCEPT_RULES)
+        if self.planning_payloads is not None:
+            object.__setattr__(self, "planning_payloads",
+                               _planning_payloads(self.planning_payloads))
         groups = {label: tuple(members) for label, members in self.groups.items()}
         for label, members in groups.items():
             if len(members) < 2 or not all(is_learned(m) for m in members):
@@ -445,6 +463,16 @@ class EvaluationConfig:
         return {k: v for k, v in asdict(self).items() if k != "reference"}
 
 
+def _planning_payloads(payloads: Sequence[float]) -> tuple[float, ...]:
+    """Planning models' payloads, kg: at least one, each in the filter's declared set."""
+    values = tuple(float(p) for p in payloads)
+    lo, hi = PAPER_BACKUP.declared_payload_kg
+    if not values or not all(math.isfinite(p) and lo <= p <= hi for p in values):
+        raise ValueError(f"planning_payloads must be payloads in the declared set "
+                         f"{lo:g}-{hi:g} kg, got {payloads!r}")
+    return values
+
+
 def read_policies(agents: Sequence[str]) -> dict[str, PolicyFiles]:
     """The learned agents' files, each agent built once (fails here, not in a worker)."""
     policies = {}
@@ -468,7 +496,8 @@ def episode_tasks(config: EvaluationConfig, policies: Mapping[str, PolicyFiles]
         max_seconds=config.max_seconds, policy=policies.get(a), difficulty=config.difficulty,
         feasibility=config.feasibility, authority="predictive" if m == "predictive" else "tube",
         gaits="family" if m == "family" else "library",
-        accept=config.accept if m == "predictive" else None)
+        accept=config.accept if m == "predictive" else None,
+        planning_payloads=config.planning_payloads if m != "off" else None)
         for i, s in enumerate(seeds, start=config.first_episode)
         for a, m, ph in config.configurations()}
 

@@ -213,6 +213,13 @@ class FilterConfig:
         self.authority.check(self)
 
     @property
+    def backup_planner(self) -> RolloutPlanner:
+        """The backup's planner: ``planner``, else the default of the backup's gaits."""
+        if self.planner is not None:
+            return self.planner
+        return FAMILY_PLANNER if self.gaits == "family" else RolloutPlanner()
+
+    @property
     def calibrated(self) -> bool:
         """Robust rows on the shipped calibrations (``bounds="calibrated"``), not certified."""
         return self.backup.robust and self.backup.bounds == "calibrated"
@@ -290,8 +297,7 @@ class RabbitSafetyFilter:
             entries = (tuple(library) if library is not None else
                        family_library() if cfg.gaits == "family" else
                        shipped_library(calibrated))
-            if cfg.gaits == "family" and planner is None:
-                planner = FAMILY_PLANNER
+            planner = cfg.backup_planner
         else:
             if calibrated and uncertainty is None:
                 uncertainty = RabbitUncertainty.load()

@@ -388,6 +388,19 @@ def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
         task("hzd", accept="always")
     with pytest.raises(ValueError, match="accept"):
         EvaluationConfig(("hzd",), accept="sometimes")
+    # The planning models replace the backup planner's, whatever its gaits and rule.
+    three = EvaluationConfig(("hzd",), ("on", "off", "family", "predictive"), episodes=1,
+                             planning_payloads=[0, 7.5, 15])
+    for (_, mode, _, _), t in episode_tasks(three, {}).items():
+        if mode == "off":
+            assert t.planning_payloads is None
+            continue
+        planner = filter_config(t).backup_planner
+        assert planner.payloads == (0.0, 7.5, 15.0)
+        assert planner.widen == (FilterConfig(gaits=t.gaits).backup_planner.widen)
+    for bad in ([], [0.0, 20.0], [float("nan")]):
+        with pytest.raises(ValueError, match="planning_payloads"):
+            EvaluationConfig(("hzd",), planning_payloads=bad)
 
 
 def test_rejects_unknown_agents_modes_and_groups():
