@@ -224,19 +224,23 @@ def filter_label(config: FilterConfig | None) -> str:
     "off", "on" (tube authority), "family" (tube authority over the gait family's
     backup) or "predictive" (its default acceptance and horizon); another predictive
     rule is named, e.g. "predictive (lands, 2 stones)", so that episodes verified under
-    different rules are different configurations.
+    different rules are different configurations; planning models other than the
+    declared set's ends are named too, e.g. "on, models 0/7.5/15 kg".
     """
     if config is None:
         return "off"
+    payloads = config.backup_planner.payloads
+    models = ("" if payloads is None else
+              ", models " + "/".join(f"{p:g}" for p in payloads) + " kg")
     rule = config.authority
     if not isinstance(rule, PredictiveConfig):
-        return "family" if config.gaits == "family" else "on"
+        return ("family" if config.gaits == "family" else "on") + models
     default = PredictiveConfig()
     if (rule.accept, rule.verify_stones) == (default.accept, default.verify_stones):
-        return "predictive"
+        return "predictive" + models
     stones = "planner's horizon" if rule.verify_stones is None else \
         f"{rule.verify_stones} stones"
-    return f"predictive ({rule.accept}, {stones})"
+    return f"predictive ({rule.accept}, {stones}{models})"
 
 
 @dataclass

@@ -397,6 +397,9 @@ def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
             continue
         planner = filter_config(t).backup_planner
         assert planner.payloads == (0.0, 7.5, 15.0)
+        assert filter_label(filter_config(t)) == {
+            "on": "on", "family": "family", "predictive": "predictive"}[mode] + \
+            ", models 0/7.5/15 kg"
         assert planner.widen == (FilterConfig(gaits=t.gaits).backup_planner.widen)
     for bad in ([], [0.0, 20.0], [float("nan")]):
         with pytest.raises(ValueError, match="planning_payloads"):
