@@ -227,31 +227,29 @@ def _bench_full(results: dict) -> str:
     return "\n".join(lines)
 
 
-def _extended(name: str, scenario: str, moving: str, note: str,
+def _extended(name: str, evaluate: str, title: str, note: str,
               readme: Callable[[Any], str] | None = None) -> tuple[Result, Result]:
-    """The gait family's next 100 episodes on a ``wide`` family, and both hundreds joined.
+    """An evaluation's next 100 episodes of the master seed, and both hundreds joined.
 
     Args:
         name: the first 100 episodes' result; the others are ``{name}_more`` and
             ``{name}_200``.
-        scenario: the stone family.
-        moving: "moving" or "still", for the titles.
+        evaluate: the ``stepstone evaluate`` arguments of the first hundred, but the
+            episodes and the output.
+        title: the first hundred's title.
         note: the joined table's note.
         readme: the joined table's README block (None: none).
     """
     data = "docs/results/data"
     more = Result(
-        name=f"{name}_more",
-        title=f"The gait family on wide stones, {moving}: episodes 100-199",
-        command=f"stepstone evaluate --agents hzd-family --filter off --scenario {scenario} "
-                "--episodes 100 --first-episode 100 --payload-range 0:15 --seed 0 "
-                f"--workers 2 --json {data}/{name}_more.json",
+        name=f"{name}_more", title=f"{title}: episodes 100-199",
+        command=f"stepstone evaluate {evaluate} --episodes 100 --first-episode 100 "
+                f"--json {data}/{name}_more.json",
         path=f"{data}/{name}_more.json",
         full=_evaluation_full, reader=_evaluation,
-        note=f"The master seed's next 100 episodes of the `{scenario}` family.")
+        note=f"The master seed's next 100 episodes of `{name}`.")
     joined = Result(
-        name=f"{name}_200",
-        title=f"The gait family on wide stones, {moving}, 200 episodes",
+        name=f"{name}_200", title=f"{title}, 200 episodes",
         command=f"stepstone report {data}/{name}.json {data}/{name}_more.json "
                 f"--json {data}/{name}_200.json",
         path=f"{data}/{name}_200.json",
@@ -364,6 +362,12 @@ RESULTS = (
         note="Uniform random torques through the safety filter over the gait family's "
              "backup (`--filter family`, tube authority), on the first 100 of the "
              "episodes of `hard_family` (hybrid model, hidden payload 0-15 kg)."),
+    *_extended("random_family_hard", "--agents random --filter family --scenario random "
+               "--difficulty hard --payload-range 0:15 --seed 0 --workers 2",
+               "Random torques through the family filter, random hard stones",
+               note="Uniform random torques through the safety filter over the gait "
+                    "family's backup on the 200 episodes of `hard_family` "
+                    "(`random_family_hard` and `random_family_hard_more` joined)."),
     Result(
         name="family_wide",
         title="The gait family on wide stones, moving",
@@ -375,7 +379,9 @@ RESULTS = (
         note="Stones whose step lengths walk over 0.275-0.575 m (the `wide` family), "
              "moving as medium stones do, 100 seeded episodes, hidden payload 0-15 kg, "
              "hybrid model."),
-    *_extended("family_wide", "wide", "moving", readme=_success_readme,
+    *_extended("family_wide", "--agents hzd-family --filter off --scenario wide "
+               "--payload-range 0:15 --seed 0 --workers 2",
+               "The gait family on wide stones, moving", readme=_success_readme,
                note="Stones whose step lengths walk over 0.275-0.575 m (the `wide` family), "
                     "moving as medium stones do, 200 seeded episodes (`family_wide` and "
                     "`family_wide_more` joined), hidden payload 0-15 kg, hybrid model."),
@@ -389,7 +395,9 @@ RESULTS = (
         full=_evaluation_full, reader=_evaluation,
         note="The `wide-static` family: the same step lengths, motionless stones, 100 "
              "seeded episodes."),
-    *_extended("family_wide_static", "wide-static", "still",
+    *_extended("family_wide_static", "--agents hzd-family --filter off --scenario "
+               "wide-static --payload-range 0:15 --seed 0 --workers 2",
+               "The gait family on wide stones, still",
                note="The `wide-static` family, 200 seeded episodes (`family_wide_static` "
                     "and `family_wide_static_more` joined)."),
     Result(
@@ -451,6 +459,27 @@ RESULTS = (
              "model, hidden payload 0-15 kg) through the tube filter, alone, and through "
              "predictive authority with `accept=\"margin\"` (1 cm): the false-alarm share "
              "and the misses at interior payloads of the margin rule."),
+    Result(
+        name="hzd_ratchet_medium",
+        title="The one-gait controller through predictive authority's ratchet",
+        command="stepstone evaluate --agents hzd --filter predictive --scenario random "
+                "--difficulty medium --episodes 20 --payload-range 0:15 --seed 0 "
+                "--workers 2 --quiet --json docs/results/data/hzd_ratchet_medium.json",
+        path="docs/results/data/hzd_ratchet_medium.json",
+        full=_evaluation_full, reader=_evaluation,
+        note="The same 20 episodes through predictive authority's default rule (the "
+             "ratchet)."),
+    Result(
+        name="hzd_authority_medium",
+        title="The one-gait controller's false alarms under each authority rule",
+        command="stepstone report docs/results/data/hzd_margin_medium.json "
+                "docs/results/data/hzd_ratchet_medium.json "
+                "--json docs/results/data/hzd_authority_medium.json",
+        path="docs/results/data/hzd_authority_medium.json",
+        full=_evaluation_full, reader=_evaluation,
+        note="The two evaluations above joined: the tube, the ratchet and the margin "
+             "rule on the same 20 episodes, each rule's false-alarm share on the "
+             "episodes the agent walks alone."),
     Result(
         name="bench",
         title="Benchmarks",
