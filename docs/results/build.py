@@ -477,9 +477,20 @@ RESULTS = (
                 "--json docs/results/data/hzd_authority_medium.json",
         path="docs/results/data/hzd_authority_medium.json",
         full=_evaluation_full, reader=_evaluation,
-        note="The two evaluations above joined: the tube, the ratchet and the margin "
-             "rule on the same 20 episodes, each rule's false-alarm share on the "
-             "episodes the agent walks alone."),
+        note="`hzd_margin_medium` and `hzd_ratchet_medium` joined: the tube, the ratchet "
+             "and the margin rule on the same 20 episodes, each rule's false-alarm share "
+             "on the episodes the agent walks alone (`hzd_margin3_medium` has its own)."),
+    Result(
+        name="hzd_margin3_medium",
+        title="The margin rule verified on three planning models",
+        command="stepstone evaluate --agents hzd --filter off,predictive --accept margin "
+                "--planning-payloads 0,7.5,15 --scenario random --difficulty medium "
+                "--episodes 20 --payload-range 0:15 --seed 0 --workers 2 --quiet "
+                "--json docs/results/data/hzd_margin3_medium.json",
+        path="docs/results/data/hzd_margin3_medium.json",
+        full=_evaluation_full, reader=_evaluation,
+        note="The same 20 episodes through the margin rule with the declared set's "
+             "centre (7.5 kg) as a third planning model of the backup and the verifier."),
     Result(
         name="bench",
         title="Benchmarks",
