@@ -248,6 +248,14 @@ def add_reference_arguments(parser: argparse.ArgumentParser) -> None:
                         default=DEFAULT_REFERENCE[1], help="the reference's filter mode")
 
 
+def _add_planning_payloads(parser: argparse.ArgumentParser) -> None:
+    """``--planning-payloads``: the filter's planning models."""
+    parser.add_argument("--planning-payloads", type=number_list(0.0), default=None,
+                        metavar="KG,KG,...",
+                        help="payloads of the filter's planning models (default: the "
+                             "declared set's ends, 0,15)")
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Evaluate agents on the same seeded episodes; print and write the report."""
     from agents.cli.outputs import check_outputs, drop_default_stream, interrupted
@@ -286,7 +294,8 @@ def cmd_falsify(args: argparse.Namespace) -> int:
             agents=tuple(a.strip() for a in args.agents.split(",") if a.strip()),
             physics=args.physics, stones=args.stones, episodes=args.episodes,
             payloads=args.payload_range, seed=args.seed, n_stones=args.n_stones,
-            max_seconds=args.max_seconds, backup=args.backup, accept=args.accept)
+            max_seconds=args.max_seconds, backup=args.backup, accept=args.accept,
+            planning_payloads=args.planning_payloads)
         result = falsify(config, workers=args.workers, progress=not args.quiet,
                          records=records, resume=args.resume)
     except KeyboardInterrupt as stop:
@@ -513,10 +522,7 @@ def _add_evaluate_command(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--accept", choices=ACCEPT_RULES, default=None,
                    help="predictive authority's acceptance rule (default: a learned "
                         "policy's trained rule, else ratchet)")
-    e.add_argument("--planning-payloads", type=number_list(0.0), default=None,
-                   metavar="KG,KG,...",
-                   help="payloads of the filter's planning models (default: the declared "
-                        "set's ends, 0,15)")
+    _add_planning_payloads(e)
     e.add_argument("--payload-range", type=payload_range, default=(0.0, 15.0),
                    metavar="LO:HI", help="payload range, kg (sampled per episode)")
     e.add_argument("--episodes", type=integer(1), default=10, help="episodes per agent")
@@ -572,6 +578,7 @@ def _add_falsify_command(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--accept", choices=ACCEPT_RULES, default=None,
                    help="the filter with predictive authority and this acceptance rule "
                         "(default: the default filter, tube authority)")
+    _add_planning_payloads(f)
     f.add_argument("--workers", type=integer(1), default=1, help="parallel episodes")
     f.add_argument("--json", default=None, help="write the verdicts and the records here")
     f.add_argument("--markdown", default=None, help="write the verdict table here")

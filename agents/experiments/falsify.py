@@ -107,6 +107,8 @@ class FalsifyConfig:
         accept: None (the default filter, tube authority), or the filter with predictive
             authority and this acceptance rule (``PredictiveConfig.accept``; the
             library's backup).
+        planning_payloads: the payloads of the filter's planning models, kg
+            (:attr:`EvaluationConfig.planning_payloads`); None: the declared set's ends.
     """
 
     agents: tuple[str, ...] = DEFAULT_ATTACKERS
@@ -120,6 +122,7 @@ class FalsifyConfig:
     targets: Targets = field(default_factory=Targets)
     backup: str = "library"
     accept: str | None = None
+    planning_payloads: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         check_choice("backup", self.backup, BACKUP_GAITS)
@@ -153,7 +156,8 @@ class FalsifyConfig:
             agents=self.agents, filter_modes=(self.filter_mode,), payloads=self.payloads,
             episodes=self.episodes, scenario=scenario, difficulty=difficulty,
             seed=self.seed, physics=self.physics, n_stones=self.n_stones,
-            max_seconds=self.max_seconds, accept=self.accept)
+            max_seconds=self.max_seconds, accept=self.accept,
+            planning_payloads=self.planning_payloads)
 
 
 def filter_mode(backup: str, accept: str | None) -> str:
@@ -247,6 +251,8 @@ class Falsification:
         mode = filter_mode(s.get("backup", "library"), accept)
         if accept is not None:
             mode += f" --accept {accept}"
+        if s.get("planning_payloads"):
+            mode += " --planning-payloads " + ",".join(f"{p:g}" for p in s["planning_payloads"])
         return (f"stepstone evaluate --agents {row['agent']} --filter {mode} --physics "
                 f"{row['physics']} --scenario {scenario}{extra} --payload-range {lo:g}:{hi:g} "
                 f"--n-stones {s['n_stones']} --max-seconds {s['max_seconds']:g} "

@@ -76,6 +76,12 @@ def test_counterexamples_are_the_worst_episodes_with_a_replay_command():
     args = build_parser().parse_args(
         margin.replay_command(row, row["counterexamples"][0]).split()[1:])
     assert (args.filter, args.accept) == (("predictive",), "margin")
+    three = Falsification(settings=asdict(replace(config, accept="margin",
+                                                  planning_payloads=(0.0, 7.5, 15.0))),
+                          records=result.records, rows=result.rows)
+    args = build_parser().parse_args(
+        three.replay_command(row, row["counterexamples"][0]).split()[1:])
+    assert args.planning_payloads == [0.0, 7.5, 15.0]
 
 
 def test_config_refuses_bad_settings():
@@ -90,8 +96,9 @@ def test_config_refuses_bad_settings():
     with pytest.raises(ValueError, match="library"):
         FalsifyConfig(accept="margin", backup="family")
     assert FalsifyConfig(stones="paper").evaluation("paper").filter_modes == ("on",)
-    predictive = FalsifyConfig(accept="margin").evaluation("paper")
+    predictive = FalsifyConfig(accept="margin", planning_payloads=(0, 7.5, 15)).evaluation("paper")
     assert (predictive.filter_modes, predictive.accept) == (("predictive",), "margin")
+    assert predictive.planning_payloads == (0.0, 7.5, 15.0)
     assert FalsifyConfig().evaluation("medium").difficulty == "medium"
 
 
