@@ -492,6 +492,19 @@ RESULTS = (
         note="The same 20 episodes through the margin rule with the declared set's "
              "centre (7.5 kg) as a third planning model of the backup and the verifier."),
     Result(
+        name="falsify_margin3",
+        title="Attackers through the margin rule on three planning models",
+        command="stepstone falsify --agents random,swing-push,negate --physics hybrid "
+                "--stones paper,medium --episodes 10 --accept margin --planning-payloads "
+                "0,7.5,15 --workers 2 --quiet --json docs/results/data/falsify_margin3.json",
+        path="docs/results/data/falsify_margin3.json",
+        full=_falsify, exit_codes=(0, 1),
+        note="Uniform random torques, the swing leg pushed forward late in each step and "
+             "the last torque negated, through predictive authority's margin rule with "
+             "the declared set's centre as a third planning model, on the paper's and "
+             "random medium stones (hybrid model, hidden payload 0-15 kg, 10 episodes "
+             "each), judged as the default filter's campaigns."),
+    Result(
         name="bench",
         title="Benchmarks",
         command="make bench",
