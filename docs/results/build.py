@@ -448,6 +448,16 @@ RESULTS = (
              "planner's) verify, how far an interior payload's smallest landing margin "
              "falls below theirs, and how many it misses."),
     Result(
+        name="check_payloads_fine",
+        title="The planning models' verdict on a finer payload grid",
+        command="stepstone check-payloads --episodes 10 --seed 0 --grid 9 "
+                "--json docs/results/data/check_payloads_fine.json",
+        path="docs/results/data/check_payloads_fine.json",
+        full=_payloads, exit_codes=(0, 1),
+        note="The same step starts, every plan rolled out at nine payloads 1.875 kg "
+             "apart: `centre verifies too` counts the misses that three planning models "
+             "(0, 7.5 and 15 kg) would not have caught."),
+    Result(
         name="hzd_margin_medium",
         title="The one-gait controller through predictive authority's margin rule",
         command="stepstone evaluate --agents hzd --filter on,off,predictive --accept margin "

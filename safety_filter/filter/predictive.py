@@ -56,9 +56,10 @@ FLOOR_TOL = 1e-6
 #: check-payloads`` (:mod:`agents.experiments.payloads`, ``docs/results``'
 #: ``check_payloads``) measures how far an interior payload's landing margin falls below
 #: the two end models' on the plans they verify: at most 6.2 mm where every payload
-#: lands, so the floor is above that. It does not cover the plans an interior payload
-#: misses outright (11 of 1297 there, the ends' margin up to 14.6 mm), and the rule is
-#: falsified (docs/filter.md): margins verified on the end models only are evidence.
+#: lands on five payloads, 9.6 mm on nine (``check_payloads_fine``), so the floor is
+#: above that. It does not cover the plans an interior payload misses outright (11 and
+#: 15 of 1297, the ends' margin up to 14.6 mm), and the rule is falsified
+#: (docs/filter.md): margins verified on the end models only are evidence.
 INTERIOR_MARGIN = 0.01
 
 #: The filter's tube argument with the policy's full authority: a radius above any
