@@ -104,7 +104,7 @@ from stepstone_gym.envs.config import PHYSICS, SCENARIOS
 from stepstone_gym.envs.world import TOUCHDOWN_TRANSIENT_S
 from stepstone_gym.model import GRAVITY
 from stepstone_gym.observation import JOINT_SLICE
-from stepstone_gym.validation import check_choice, check_int, check_payload_range
+from stepstone_gym.validation import check_choice, check_int, check_number, check_payload_range
 
 COT_FORMULA = ("sum_k sum_j |u_jk * qd_jk| * dt / (m_true * g * hip_displacement); "
                "u applied torque, qd joint rates from the observation at the tick's start")
@@ -424,6 +424,9 @@ class EvaluationConfig:
     def __post_init__(self) -> None:
         if self.accept is not None:
             check_choice("accept", self.accept, ACCEPT_RULES)
+            if "predictive" not in self.filter_modes:
+                raise ValueError("accept is predictive authority's rule: give the "
+                                 "'predictive' filter mode")
         if self.planning_payloads is not None:
             object.__setattr__(self, "planning_payloads",
                                _planning_payloads(self.planning_payloads))
@@ -469,12 +472,10 @@ class EvaluationConfig:
 
 def _planning_payloads(payloads: Sequence[float]) -> tuple[float, ...]:
     """Planning models' payloads, kg: at least one, each in the filter's declared set."""
-    values = tuple(float(p) for p in payloads)
+    if not payloads:
+        raise ValueError("planning_payloads must name at least one payload")
     lo, hi = PAPER_BACKUP.declared_payload_kg
-    if not values or not all(math.isfinite(p) and lo <= p <= hi for p in values):
-        raise ValueError(f"planning_payloads must be payloads in the declared set "
-                         f"{lo:g}-{hi:g} kg, got {payloads!r}")
-    return values
+    return tuple(check_number("planning_payloads", p, lo, hi) for p in payloads)
 
 
 def read_policies(agents: Sequence[str]) -> dict[str, PolicyFiles]:

@@ -47,8 +47,8 @@ SOURCES: dict[str, tuple[str, bool]] = dict(zip(PAYLOAD_SOURCES, (
 
 def _step_starts(agent_spec: str, filter_on: bool, seed: int, difficulty: str,
                  payload_range: tuple[float, float], max_ticks: int
-                 ) -> tuple[list[tuple[int, np.ndarray, np.ndarray, Any]], Any, float]:
-    """One episode's step-start states ``(step, q, qd, stance)``, its stones and payload."""
+                 ) -> tuple[list[tuple[int, np.ndarray, np.ndarray, Any]], Any]:
+    """One episode's step-start states ``(step, q, qd, stance)`` and its stones."""
     env = make_env("hybrid", scenario="random", difficulty=difficulty,
                    payload_range=payload_range, filter_on=filter_on)
     obs, _ = env.reset(seed=seed)
@@ -67,9 +67,9 @@ def _step_starts(agent_spec: str, filter_on: bool, seed: int, difficulty: str,
             break
         if info["touchdown"]:
             record(obs, len(starts))
-    stones, payload = base.stones, float(base.payload_kg)
+    stones = base.stones
     env.close()
-    return starts, stones, payload
+    return starts, stones
 
 
 def check_payloads(sources: Sequence[str] = PAYLOAD_SOURCES, episodes: int = 10,
@@ -121,7 +121,7 @@ def check_payloads(sources: Sequence[str] = PAYLOAD_SOURCES, episodes: int = 10,
         spec, filter_on = SOURCES[name]
         deficits, missed, n_starts, centre = [], [], 0, 0
         for s in episode_seeds(seed, episodes):
-            starts, stones, _ = _step_starts(spec, filter_on, s, difficulty, payload_range,
+            starts, stones = _step_starts(spec, filter_on, s, difficulty, payload_range,
                                              max_ticks)
             for step, q, qd, stance in starts:
                 if step >= len(stones):

@@ -48,6 +48,7 @@ from safety_filter.rabbit import fastpath
 from safety_filter.rabbit.library import FAILED, rollout_pool
 from safety_filter.rabbit.rows import CHANNELS, RabbitConstraints, TickRows, assemble_tick
 from stepstone_gym import robot
+from stepstone_gym.validation import check_number
 
 if TYPE_CHECKING:
     from safety_filter.filter.wrapper import FilterConfig, RabbitSafetyFilter
@@ -616,10 +617,7 @@ class PredictiveConfig(AuthorityConfig):
                     isinstance(value, bool) or not (isinstance(value, int) and value >= 1)):
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
         _one_of("accept", self.accept, ACCEPT_RULES)
-        if isinstance(self.margin, bool) or not (
-                isinstance(self.margin, (int, float)) and math.isfinite(self.margin)
-                and self.margin >= 0.0):
-            raise ValueError(f"margin must be a finite number >= 0, m, got {self.margin!r}")
+        object.__setattr__(self, "margin", check_number("margin", self.margin, minimum=0.0))
         _one_of("hold", self.hold, ("action", "deviation"))
         _positive("hold_tol", self.hold_tol)
 

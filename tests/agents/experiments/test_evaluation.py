@@ -388,6 +388,8 @@ def test_predictive_filter_verifies_each_agent_as_it_acts(library_policy):
         task("hzd", accept="always")
     with pytest.raises(ValueError, match="accept"):
         EvaluationConfig(("hzd",), accept="sometimes")
+    with pytest.raises(ValueError, match="'predictive' filter mode"):
+        EvaluationConfig(("hzd",), ("on", "off"), accept="margin")
     # The planning models replace the backup planner's, whatever its gaits and rule.
     three = EvaluationConfig(("hzd",), ("on", "off", "family", "predictive"), episodes=1,
                              planning_payloads=[0, 7.5, 15])
